@@ -1,0 +1,430 @@
+//! Typed vehicle and sand parameter sets (SPEC §2) and their TOML files.
+//!
+//! A vehicle file and a sand file are flat TOML tables whose keys are the names of SPEC §2.
+//! They are parsed from text (the caller reads the file) so that this crate does no IO.
+//! Each key carries a plausible range: a value outside it is far more likely to be a unit
+//! mistake (a tire radius of 338 instead of 0.338) than a real vehicle, so it is refused.
+
+use crate::error::{ModelError, Result};
+use std::fmt::Write as _;
+
+/// Which file a parameter lives in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Group {
+    Vehicle,
+    Sand,
+}
+
+/// Every parameter of the model, vehicle first, in SPEC §2 order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum ParamId {
+    Mass,
+    MotorInertia,
+    WheelInertia,
+    GearRatio,
+    ShaftStiffness,
+    ShaftDamping,
+    TireRadius,
+    TireWidth,
+    UnsprungMass,
+    SprungMass,
+    SpringRate,
+    DamperRate,
+    RollingCoefficient,
+    PeakTraction,
+    TractionSlope,
+    F0,
+    C0,
+    A0,
+    A1,
+    E0,
+    KSlip,
+    TauKt,
+}
+
+/// Static description of one parameter: its file name, unit, meaning and plausible range.
+#[derive(Debug, Clone, Copy)]
+pub struct ParamInfo {
+    pub id: ParamId,
+    pub name: &'static str,
+    pub unit: &'static str,
+    pub meaning: &'static str,
+    pub group: Group,
+    /// Smallest plausible value (inclusive).
+    pub min: f64,
+    /// Largest plausible value (inclusive).
+    pub max: f64,
+    /// Whether the value must be strictly positive (and so can be fitted in log space).
+    pub positive: bool,
+}
+
+const fn info(
+    id: ParamId,
+    name: &'static str,
+    unit: &'static str,
+    meaning: &'static str,
+    group: Group,
+    min: f64,
+    max: f64,
+    positive: bool,
+) -> ParamInfo {
+    ParamInfo {
+        id,
+        name,
+        unit,
+        meaning,
+        group,
+        min,
+        max,
+        positive,
+    }
+}
+
+use Group::{Sand as S, Vehicle as V};
+use ParamId::*;
+
+/// The parameter table. Ranges are generous for road vehicles and narrow enough to catch a
+/// factor-of-1000 unit slip.
+pub const PARAMS: [ParamInfo; 22] = [
+    info(Mass, "mass", "kg", "equivalent vehicle mass", V, 100.0, 50_000.0, true),
+    info(MotorInertia, "motor_inertia", "kg m^2", "motor inertia (reflected to its shaft)", V, 1e-4, 10.0, true),
+    info(WheelInertia, "wheel_inertia", "kg m^2", "inertia of one drive wheel", V, 1e-2, 50.0, true),
+    info(GearRatio, "gear_ratio", "-", "overall gear ratio", V, 0.5, 60.0, true),
+    info(ShaftStiffness, "shaft_stiffness", "Nm/rad", "drive-shaft torsional stiffness", V, 100.0, 1e7, true),
+    info(ShaftDamping, "shaft_damping", "Nm s/rad", "drive-shaft damping (extension)", V, 0.0, 1e5, false),
+    info(TireRadius, "tire_radius", "m", "loaded tire radius", V, 0.1, 1.5, true),
+    info(TireWidth, "tire_width", "m", "tire width", V, 0.05, 1.5, true),
+    info(UnsprungMass, "unsprung_mass", "kg", "drive-axle unsprung mass", V, 5.0, 5_000.0, true),
+    info(SprungMass, "sprung_mass", "kg", "drive-axle sprung mass", V, 20.0, 30_000.0, true),
+    info(SpringRate, "spring_rate", "N/m", "drive-axle suspension spring rate", V, 1e3, 1e7, true),
+    info(DamperRate, "damper_rate", "N s/m", "drive-axle suspension damper rate", V, 0.0, 1e6, false),
+    info(RollingCoefficient, "rolling_coefficient", "-", "road friction coefficient of eq (2)", V, 0.0, 1.0, false),
+    info(PeakTraction, "peak_traction", "-", "peak traction coefficient, F_max = mu_p F_z", V, 0.01, 3.0, true),
+    info(TractionSlope, "traction_slope", "N s/m", "traction slope in the linear region (eq 8)", V, 10.0, 1e8, true),
+    info(F0, "f0", "N/m^3", "sand resistance factor, eq (2)", S, 0.0, 1e9, false),
+    info(C0, "c0", "s", "slip sinkage parameter, eq (3)", S, 0.0, 10.0, false),
+    info(A0, "a0", "m/N", "static sinkage parameter 1, eq (4)", S, 0.0, 1e-3, false),
+    info(A1, "a1", "m", "static sinkage parameter 2, eq (4)", S, 0.0, 0.5, false),
+    info(E0, "e0", "1/m", "transient response parameter, eq (5)", S, 1e-3, 1e4, true),
+    info(KSlip, "k_slip", "N s/m", "traction slope in the non-linear region, eq (9)", S, 1.0, 1e8, true),
+    info(TauKt, "tau_kt", "s", "traction lag, eq (9)", S, 1e-4, 10.0, true),
+];
+
+impl ParamId {
+    /// All parameters in table order.
+    pub fn all() -> impl Iterator<Item = ParamId> {
+        PARAMS.iter().map(|p| p.id)
+    }
+
+    /// The sand and traction parameters that a fit identifies by default.
+    pub const SAND: [ParamId; 7] = [F0, C0, A0, A1, E0, KSlip, TauKt];
+
+    pub fn info(self) -> &'static ParamInfo {
+        &PARAMS[self as usize]
+    }
+
+    pub fn name(self) -> &'static str {
+        self.info().name
+    }
+
+    /// Looks a parameter up by its file name.
+    pub fn from_name(name: &str) -> Option<ParamId> {
+        PARAMS.iter().find(|p| p.name == name).map(|p| p.id)
+    }
+}
+
+/// Vehicle parameters (SPEC §2, first table).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Vehicle {
+    pub mass: f64,
+    pub motor_inertia: f64,
+    pub wheel_inertia: f64,
+    pub gear_ratio: f64,
+    pub shaft_stiffness: f64,
+    pub shaft_damping: f64,
+    pub tire_radius: f64,
+    pub tire_width: f64,
+    pub unsprung_mass: f64,
+    pub sprung_mass: f64,
+    pub spring_rate: f64,
+    pub damper_rate: f64,
+    pub rolling_coefficient: f64,
+    pub peak_traction: f64,
+    pub traction_slope: f64,
+}
+
+/// Sand and traction parameters (SPEC §2, second table): what the fit identifies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sand {
+    pub f0: f64,
+    pub c0: f64,
+    pub a0: f64,
+    pub a1: f64,
+    pub e0: f64,
+    pub k_slip: f64,
+    pub tau_kt: f64,
+}
+
+/// A complete parameter set: one vehicle on one sand.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params {
+    pub vehicle: Vehicle,
+    pub sand: Sand,
+}
+
+impl Params {
+    pub fn new(vehicle: Vehicle, sand: Sand) -> Self {
+        Self { vehicle, sand }
+    }
+
+    /// The value of one parameter by id, so that identification can treat them uniformly.
+    pub fn get(&self, id: ParamId) -> f64 {
+        let (v, s) = (&self.vehicle, &self.sand);
+        match id {
+            Mass => v.mass,
+            MotorInertia => v.motor_inertia,
+            WheelInertia => v.wheel_inertia,
+            GearRatio => v.gear_ratio,
+            ShaftStiffness => v.shaft_stiffness,
+            ShaftDamping => v.shaft_damping,
+            TireRadius => v.tire_radius,
+            TireWidth => v.tire_width,
+            UnsprungMass => v.unsprung_mass,
+            SprungMass => v.sprung_mass,
+            SpringRate => v.spring_rate,
+            DamperRate => v.damper_rate,
+            RollingCoefficient => v.rolling_coefficient,
+            PeakTraction => v.peak_traction,
+            TractionSlope => v.traction_slope,
+            F0 => s.f0,
+            C0 => s.c0,
+            A0 => s.a0,
+            A1 => s.a1,
+            E0 => s.e0,
+            KSlip => s.k_slip,
+            TauKt => s.tau_kt,
+        }
+    }
+
+    /// Sets one parameter by id. No validation: call [`Params::validate`] when the set is complete.
+    pub fn set(&mut self, id: ParamId, value: f64) {
+        let (v, s) = (&mut self.vehicle, &mut self.sand);
+        let slot = match id {
+            Mass => &mut v.mass,
+            MotorInertia => &mut v.motor_inertia,
+            WheelInertia => &mut v.wheel_inertia,
+            GearRatio => &mut v.gear_ratio,
+            ShaftStiffness => &mut v.shaft_stiffness,
+            ShaftDamping => &mut v.shaft_damping,
+            TireRadius => &mut v.tire_radius,
+            TireWidth => &mut v.tire_width,
+            UnsprungMass => &mut v.unsprung_mass,
+            SprungMass => &mut v.sprung_mass,
+            SpringRate => &mut v.spring_rate,
+            DamperRate => &mut v.damper_rate,
+            RollingCoefficient => &mut v.rolling_coefficient,
+            PeakTraction => &mut v.peak_traction,
+            TractionSlope => &mut v.traction_slope,
+            F0 => &mut s.f0,
+            C0 => &mut s.c0,
+            A0 => &mut s.a0,
+            A1 => &mut s.a1,
+            E0 => &mut s.e0,
+            KSlip => &mut s.k_slip,
+            TauKt => &mut s.tau_kt,
+        };
+        *slot = value;
+    }
+
+    /// Checks every value against its range and the cross-conditions of SPEC §3.
+    /// `origin` names where the values came from, for the message.
+    pub fn validate(&self, origin: &str) -> Result<()> {
+        for info in &PARAMS {
+            check_range(origin, info, self.get(info.id))?;
+        }
+        if self.sand.k_slip >= self.vehicle.traction_slope {
+            return Err(ModelError::BadValue {
+                origin: origin.to_string(),
+                key: "k_slip".into(),
+                value: fmt_num(self.sand.k_slip),
+                reason: format!(
+                    "must be below traction_slope = {} (SPEC §3: K_slip < K_t)",
+                    fmt_num(self.vehicle.traction_slope)
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+fn fmt_num(v: f64) -> String {
+    format!("{v}")
+}
+
+fn check_range(origin: &str, info: &ParamInfo, value: f64) -> Result<()> {
+    let bad = |reason: String| ModelError::BadValue {
+        origin: origin.to_string(),
+        key: info.name.to_string(),
+        value: fmt_num(value),
+        reason,
+    };
+    if !value.is_finite() {
+        return Err(bad("must be a finite number".into()));
+    }
+    if info.positive && value <= 0.0 {
+        return Err(bad(format!("must be positive ({})", info.unit)));
+    }
+    if value < info.min || value > info.max {
+        return Err(bad(format!(
+            "outside the plausible range [{}, {}] {} for {}; check the unit",
+            info.min, info.max, info.unit, info.meaning
+        )));
+    }
+    Ok(())
+}
+
+/// Optional descriptive keys that a parameter file may carry besides the parameters.
+const TEXT_KEYS: [&str; 2] = ["name", "description"];
+
+/// The parsed contents of one parameter file: its values by id, and its name if it has one.
+fn parse_group(text: &str, origin: &str, group: Group) -> Result<(Option<String>, Vec<f64>)> {
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| ModelError::Toml {
+        origin: origin.to_string(),
+        message: e.to_string().trim().to_string(),
+    })?;
+    let wanted: Vec<&ParamInfo> = PARAMS.iter().filter(|p| p.group == group).collect();
+    for key in table.keys() {
+        if !TEXT_KEYS.contains(&key.as_str()) && !wanted.iter().any(|p| p.name == key) {
+            let known: Vec<&str> = wanted.iter().map(|p| p.name).collect();
+            return Err(ModelError::UnknownKey {
+                origin: origin.to_string(),
+                key: key.clone(),
+                known: known.join(", "),
+            });
+        }
+    }
+    let name = match table.get("name") {
+        None => None,
+        Some(toml::Value::String(s)) => Some(s.clone()),
+        Some(other) => {
+            return Err(ModelError::BadValue {
+                origin: origin.to_string(),
+                key: "name".into(),
+                value: other.to_string(),
+                reason: "must be a string".into(),
+            });
+        }
+    };
+    let mut values = Vec::with_capacity(wanted.len());
+    for info in wanted {
+        let value = match table.get(info.name) {
+            None => {
+                return Err(ModelError::MissingKey {
+                    origin: origin.to_string(),
+                    key: info.name.to_string(),
+                    meaning: info.meaning.to_string(),
+                    unit: info.unit.to_string(),
+                });
+            }
+            Some(toml::Value::Float(f)) => *f,
+            Some(toml::Value::Integer(i)) => *i as f64,
+            Some(other) => {
+                return Err(ModelError::BadValue {
+                    origin: origin.to_string(),
+                    key: info.name.to_string(),
+                    value: other.to_string(),
+                    reason: format!("must be a number in {}", info.unit),
+                });
+            }
+        };
+        check_range(origin, info, value)?;
+        values.push(value);
+    }
+    Ok((name, values))
+}
+
+impl Vehicle {
+    /// Parses a vehicle file. `origin` (usually the path) is used in error messages.
+    pub fn from_toml(text: &str, origin: &str) -> Result<(Vehicle, Option<String>)> {
+        let (name, v) = parse_group(text, origin, Group::Vehicle)?;
+        let vehicle = Vehicle {
+            mass: v[0],
+            motor_inertia: v[1],
+            wheel_inertia: v[2],
+            gear_ratio: v[3],
+            shaft_stiffness: v[4],
+            shaft_damping: v[5],
+            tire_radius: v[6],
+            tire_width: v[7],
+            unsprung_mass: v[8],
+            sprung_mass: v[9],
+            spring_rate: v[10],
+            damper_rate: v[11],
+            rolling_coefficient: v[12],
+            peak_traction: v[13],
+            traction_slope: v[14],
+        };
+        Ok((vehicle, name))
+    }
+}
+
+impl Sand {
+    /// Parses a sand file. `origin` (usually the path) is used in error messages.
+    pub fn from_toml(text: &str, origin: &str) -> Result<(Sand, Option<String>)> {
+        let (name, v) = parse_group(text, origin, Group::Sand)?;
+        let sand = Sand {
+            f0: v[0],
+            c0: v[1],
+            a0: v[2],
+            a1: v[3],
+            e0: v[4],
+            k_slip: v[5],
+            tau_kt: v[6],
+        };
+        Ok((sand, name))
+    }
+
+    /// Writes the sand parameters as a sand file that [`Sand::from_toml`] reads back exactly.
+    /// `header` lines become leading comments (provenance).
+    pub fn to_toml(&self, name: &str, header: &[String]) -> String {
+        let mut out = String::new();
+        for line in header {
+            let _ = writeln!(out, "# {line}");
+        }
+        let _ = writeln!(out, "name = {:?}", name);
+        let p = Params {
+            vehicle: EMPTY_VEHICLE,
+            sand: *self,
+        };
+        for info in PARAMS.iter().filter(|i| i.group == Group::Sand) {
+            // `{:?}` prints the shortest representation that round-trips exactly.
+            let _ = writeln!(
+                out,
+                "{} = {:?}  # {}, {}",
+                info.name,
+                p.get(info.id),
+                info.unit,
+                info.meaning
+            );
+        }
+        out
+    }
+}
+
+const EMPTY_VEHICLE: Vehicle = Vehicle {
+    mass: 0.0,
+    motor_inertia: 0.0,
+    wheel_inertia: 0.0,
+    gear_ratio: 0.0,
+    shaft_stiffness: 0.0,
+    shaft_damping: 0.0,
+    tire_radius: 0.0,
+    tire_width: 0.0,
+    unsprung_mass: 0.0,
+    sprung_mass: 0.0,
+    spring_rate: 0.0,
+    damper_rate: 0.0,
+    rolling_coefficient: 0.0,
+    peak_traction: 0.0,
+    traction_slope: 0.0,
+};

@@ -1,0 +1,115 @@
+//! Signal metrics of SPEC §7: Welch spectra, spectral peaks, band RMS and fit percent.
+
+use num_complex::Complex64;
+use rustfft::FftPlanner;
+
+/// A one-sided power spectral density.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spectrum {
+    /// Frequencies, Hz.
+    pub freq: Vec<f64>,
+    /// Power spectral density, (unit)²/Hz.
+    pub psd: Vec<f64>,
+}
+
+/// Welch's method: Hann-windowed segments of `segment` samples with 50 % overlap, each
+/// detrended by its mean, averaged. `fs` is the sample rate, Hz. A signal shorter than one
+/// segment is analysed as a single segment of its own length.
+pub fn welch(x: &[f64], fs: f64, segment: usize) -> Spectrum {
+    let n = segment.min(x.len()).max(2);
+    let step = (n / 2).max(1);
+    let window: Vec<f64> = (0..n)
+        .map(|i| 0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / n as f64).cos())
+        .collect();
+    let wpow: f64 = window.iter().map(|w| w * w).sum();
+    let fft = FftPlanner::<f64>::new().plan_fft_forward(n);
+    let bins = n / 2 + 1;
+    let mut psd = vec![0.0; bins];
+    let mut buf = vec![Complex64::new(0.0, 0.0); n];
+    let mut count = 0usize;
+    let mut start = 0;
+    while start + n <= x.len() {
+        let seg = &x[start..start + n];
+        let mean = seg.iter().sum::<f64>() / n as f64;
+        for (b, (&v, &w)) in buf.iter_mut().zip(seg.iter().zip(&window)) {
+            *b = Complex64::new((v - mean) * w, 0.0);
+        }
+        fft.process(&mut buf);
+        for (k, p) in psd.iter_mut().enumerate() {
+            *p += buf[k].norm_sqr();
+        }
+        count += 1;
+        start += step;
+    }
+    let scale = 1.0 / (fs * wpow * count.max(1) as f64);
+    for (k, p) in psd.iter_mut().enumerate() {
+        // One-sided: every bin but DC and Nyquist carries the power of its negative twin.
+        let twice = k != 0 && !(n % 2 == 0 && k == n / 2);
+        *p *= scale * if twice { 2.0 } else { 1.0 };
+    }
+    Spectrum {
+        freq: (0..bins).map(|k| k as f64 * fs / n as f64).collect(),
+        psd,
+    }
+}
+
+impl Spectrum {
+    /// The frequency of the largest PSD value within `[lo, hi]` Hz, refined by a parabola
+    /// through the peak bin and its neighbours. `None` when the band holds no bin.
+    pub fn peak(&self, lo: f64, hi: f64) -> Option<f64> {
+        let (k, _) = self
+            .freq
+            .iter()
+            .zip(&self.psd)
+            .enumerate()
+            .filter(|(_, (f, _))| **f >= lo && **f <= hi)
+            .max_by(|a, b| a.1.1.total_cmp(b.1.1))?;
+        if k == 0 || k + 1 >= self.psd.len() {
+            return Some(self.freq[k]);
+        }
+        let (a, b, c) = (self.psd[k - 1], self.psd[k], self.psd[k + 1]);
+        let denom = a - 2.0 * b + c;
+        let shift = if denom.abs() > 0.0 {
+            (0.5 * (a - c) / denom).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        let df = self.freq[1] - self.freq[0];
+        Some(self.freq[k] + shift * df)
+    }
+
+    /// RMS of the signal's content in `[lo, hi]` Hz: the square root of the PSD integrated
+    /// over the band.
+    pub fn band_rms(&self, lo: f64, hi: f64) -> f64 {
+        if self.freq.len() < 2 {
+            return 0.0;
+        }
+        let df = self.freq[1] - self.freq[0];
+        self.freq
+            .iter()
+            .zip(&self.psd)
+            .filter(|(f, _)| **f >= lo && **f <= hi)
+            .map(|(_, p)| p * df)
+            .sum::<f64>()
+            .sqrt()
+    }
+}
+
+/// Fit percent as MATLAB's `compare` (SPEC §7): `100 (1 − ‖y − ŷ‖ / ‖y − mean(y)‖)`.
+/// `None` when the lengths differ or the measured signal is constant.
+pub fn fit_percent(measured: &[f64], simulated: &[f64]) -> Option<f64> {
+    if measured.len() != simulated.len() || measured.is_empty() {
+        return None;
+    }
+    let mean = measured.iter().sum::<f64>() / measured.len() as f64;
+    let err: f64 = measured
+        .iter()
+        .zip(simulated)
+        .map(|(y, s)| (y - s).powi(2))
+        .sum();
+    let spread: f64 = measured.iter().map(|y| (y - mean).powi(2)).sum();
+    if spread <= 0.0 {
+        return None;
+    }
+    Some(100.0 * (1.0 - (err / spread).sqrt()))
+}
