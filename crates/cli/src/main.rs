@@ -1,1 +1,60 @@
-fn main(){}
+//! `sandvib`: the command-line tool. Every subcommand reads its files here, hands text and
+//! numbers to the library crates, and writes its outputs atomically.
+
+mod files;
+mod linearize;
+mod run;
+mod simulate;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Vehicle dynamics on dry sand: fit the paper's model, calibrate the vibration controller,
+/// and prove both against measured runs.
+#[derive(Debug, Parser)]
+#[command(name = "sandvib", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print the poles, zeros and coefficients of the linear plant G_p(s) (SPEC §4).
+    Linearize(linearize::Args),
+    /// Simulate the full nonlinear model for a scenario and write every state and output as CSV.
+    Simulate(simulate::Args),
+    /// Run a pipeline file and write its outputs into a directory.
+    Run {
+        /// The pipeline file (TOML).
+        pipeline: PathBuf,
+        /// Output directory (created; an existing one is refused unless --force).
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace the contents of an existing output directory.
+        #[arg(long)]
+        force: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Linearize(args) => linearize::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
+        Command::Run {
+            pipeline,
+            out,
+            force,
+        } => run::run(&pipeline, &out, force),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // `{:#}` prints the whole chain: what failed, and why, down to the root cause.
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -58,12 +58,7 @@ pub struct StateSpace {
 /// paper) with traction slope `k`.
 pub fn state_space(p: &Params, k: f64) -> StateSpace {
     let v = &p.vehicle;
-    let (jm, jw2, m, n) = (
-        v.motor_inertia,
-        2.0 * v.wheel_inertia,
-        v.mass,
-        v.gear_ratio,
-    );
+    let (jm, jw2, m, n) = (v.motor_inertia, 2.0 * v.wheel_inertia, v.mass, v.gear_ratio);
     let (kd, cd, r, tau) = (
         v.shaft_stiffness,
         v.shaft_damping,
@@ -257,11 +252,7 @@ impl Gp {
             alpha[i] = den[i] * a4;
             beta[i] = num[i] * a4;
         }
-        Ok(Gp {
-            alpha,
-            beta,
-            slope,
-        })
+        Ok(Gp { alpha, beta, slope })
     }
 
     /// `M_p = β_4 / α_4`.
@@ -313,10 +304,13 @@ fn pair(roots: &[Complex64], what: &str) -> Result<[Mode; 2]> {
             roots.len()
         )));
     }
-    let scale = roots.iter().map(|r| r.norm()).fold(0.0, f64::max).max(1e-300);
-    let (mut complex, mut real): (Vec<Complex64>, Vec<Complex64>) = roots
+    let scale = roots
         .iter()
-        .partition(|r| r.im.abs() > 1e-10 * scale);
+        .map(|r| r.norm())
+        .fold(0.0, f64::max)
+        .max(1e-300);
+    let (mut complex, mut real): (Vec<Complex64>, Vec<Complex64>) =
+        roots.iter().partition(|r| r.im.abs() > 1e-10 * scale);
     complex.retain(|r| r.im > 0.0);
     real.sort_by(|a, b| a.re.abs().total_cmp(&b.re.abs()));
     let mut modes = Vec::with_capacity(2);

@@ -12,10 +12,13 @@ pub fn eval(p: &[f64], s: Complex64) -> Complex64 {
 /// The roots of `p` as the eigenvalues of its companion matrix (faer's QR algorithm).
 /// Leading zero coefficients are dropped; `what` names the polynomial in errors.
 pub fn roots(p: &[f64], what: &str) -> Result<Vec<Complex64>> {
-    let start = p.iter().position(|&c| c != 0.0).ok_or_else(|| ModelError::Degenerate {
-        what: what.to_string(),
-        reason: "all coefficients are zero".into(),
-    })?;
+    let start = p
+        .iter()
+        .position(|&c| c != 0.0)
+        .ok_or_else(|| ModelError::Degenerate {
+            what: what.to_string(),
+            reason: "all coefficients are zero".into(),
+        })?;
     let p = &p[start..];
     let n = p.len() - 1;
     if n == 0 {

@@ -23,8 +23,12 @@ pub struct Scenario {
     /// Largest internal integration step, s.
     #[serde(default = "default_step")]
     pub internal_step: f64,
-    /// Motor torque profile.
+    /// Torque profile.
     pub torque: TorqueSpec,
+    /// Whether the profile's values are torque at the motor shaft or at the wheels (the
+    /// sum of both drive wheels); wheel torque is divided by the gear ratio.
+    #[serde(default)]
+    pub torque_at: TorqueAt,
     /// Sand surface height disturbance; flat when absent.
     #[serde(default)]
     pub surface: Option<SurfaceSpec>,
@@ -37,7 +41,7 @@ fn default_step() -> f64 {
     crate::sim::DEFAULT_STEP
 }
 
-/// Where a scenario's motor torque comes from. Torque is at the motor shaft, Nm.
+/// Where a scenario's torque comes from, Nm (at the motor or the wheels, see [`TorqueAt`]).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum TorqueSpec {
@@ -52,6 +56,15 @@ pub enum TorqueSpec {
         #[serde(default = "default_time_column")]
         time_column: String,
     },
+}
+
+/// Where a scenario's torque values act.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TorqueAt {
+    #[default]
+    Motor,
+    Wheel,
 }
 
 fn default_time_column() -> String {
@@ -75,7 +88,11 @@ impl Scenario {
             return Err(bad("duration", sc.duration, "must be in (0, 3600] s"));
         }
         if !(sc.initial_speed.is_finite() && sc.initial_speed.abs() < 100.0) {
-            return Err(bad("initial_speed", sc.initial_speed, "must be within ±100 m/s"));
+            return Err(bad(
+                "initial_speed",
+                sc.initial_speed,
+                "must be within ±100 m/s",
+            ));
         }
         if !(sc.output_rate.is_finite() && sc.output_rate >= 1.0 && sc.output_rate <= 1e5) {
             return Err(bad("output_rate", sc.output_rate, "must be in [1, 1e5] Hz"));

@@ -44,7 +44,7 @@ pub fn welch(x: &[f64], fs: f64, segment: usize) -> Spectrum {
     let scale = 1.0 / (fs * wpow * count.max(1) as f64);
     for (k, p) in psd.iter_mut().enumerate() {
         // One-sided: every bin but DC and Nyquist carries the power of its negative twin.
-        let twice = k != 0 && !(n % 2 == 0 && k == n / 2);
+        let twice = k != 0 && !(n.is_multiple_of(2) && k == n / 2);
         *p *= scale * if twice { 2.0 } else { 1.0 };
     }
     Spectrum {

@@ -45,9 +45,7 @@ pub const STATE_NAMES: [&str; NSTATE] = [
 ];
 
 /// Units of the states, in [`State`] order.
-pub const STATE_UNITS: [&str; NSTATE] = [
-    "rad/s", "rad/s", "m/s", "rad", "N", "m", "m", "m/s", "m",
-];
+pub const STATE_UNITS: [&str; NSTATE] = ["rad/s", "rad/s", "m/s", "rad", "N", "m", "m", "m/s", "m"];
 
 /// Algebraic quantities at one instant, for outputs and plots.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -89,7 +87,14 @@ impl Aux {
     /// The fields in [`AUX_NAMES`] order.
     pub fn to_array(&self) -> [f64; 9] {
         [
-            self.t_m, self.slip, self.f_z, self.f_d, self.f_ss, self.t_d, self.h, self.a_body,
+            self.t_m,
+            self.slip,
+            self.f_z,
+            self.f_d,
+            self.f_ss,
+            self.t_d,
+            self.h,
+            self.a_body,
             self.a_tire,
         ]
     }
@@ -300,8 +305,8 @@ impl Plant {
     pub fn initial_state(&self, omega_m: f64, omega_w: f64, v: f64, t_m: f64, h0: f64) -> State {
         let p = &self.params.vehicle;
         let z0 = self.a0 * self.static_load + self.a1 + h0;
-        let f_d = (self.mu * self.static_load + self.drag_per_sinkage * z0.max(0.0))
-            * tanh(v / SIGN_EPS);
+        let f_d =
+            (self.mu * self.static_load + self.drag_per_sinkage * z0.max(0.0)) * tanh(v / SIGN_EPS);
         let n = p.gear_ratio;
         let r = p.tire_radius;
         let m_eq = p.mass + (2.0 * p.wheel_inertia + p.motor_inertia * n * n) / (r * r);
@@ -490,7 +495,7 @@ impl<'a> Simulator<'a> {
     fn rk4_from(&self, x: &State, h: f64, k1: &State, tq_mid: f64, tq1: f64) -> State {
         let p = self.plant;
         let s = self.surface;
-        let k2 = p.derivative(&axpy(x, 0.5 * h, &k1), tq_mid, s);
+        let k2 = p.derivative(&axpy(x, 0.5 * h, k1), tq_mid, s);
         let k3 = p.derivative(&axpy(x, 0.5 * h, &k2), tq_mid, s);
         let k4 = p.derivative(&axpy(x, h, &k3), tq1, s);
         let mut out = *x;

@@ -80,7 +80,11 @@ impl Surface {
             return Err(bad("rms", spec.rms, "must be in [0, 0.5) m"));
         }
         if !(spec.wavelength_min.is_finite() && spec.wavelength_min > 0.01) {
-            return Err(bad("wavelength_min", spec.wavelength_min, "must be above 0.01 m"));
+            return Err(bad(
+                "wavelength_min",
+                spec.wavelength_min,
+                "must be above 0.01 m",
+            ));
         }
         if !(spec.wavelength_max.is_finite() && spec.wavelength_max >= spec.wavelength_min) {
             return Err(bad(
@@ -90,7 +94,11 @@ impl Surface {
             ));
         }
         if !(spec.length.is_finite() && spec.length >= spec.wavelength_max && spec.length <= 1e5) {
-            return Err(bad("length", spec.length, "must be in [wavelength_max, 1e5] m"));
+            return Err(bad(
+                "length",
+                spec.length,
+                "must be in [wavelength_max, 1e5] m",
+            ));
         }
         let k0 = std::f64::consts::TAU / spec.length;
         let mut rng = SplitMix64(spec.seed ^ 0x5A4D_5649_4200_0001);

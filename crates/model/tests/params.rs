@@ -46,12 +46,36 @@ fn bad_vehicle_files_name_the_key() {
     check_vehicle_error(&ev_with("mass", None, ""), "mass", "missing");
     check_vehicle_error(&ev_with("mass", Some("-1860.0"), ""), "mass", "-1860");
     check_vehicle_error(&ev_with("mass", Some("nan"), ""), "mass", "finite");
-    check_vehicle_error(&ev_with("gear_ratio", Some("inf"), ""), "gear_ratio", "finite");
-    check_vehicle_error(&ev_with("tire_radius", Some("338"), ""), "tire_radius", "338");
-    check_vehicle_error(&ev_with("tire_radius", Some("338"), ""), "tire_radius", "plausible range");
-    check_vehicle_error(&ev_with("spring_rate", Some("\"stiff\""), ""), "spring_rate", "must be a number");
-    check_vehicle_error(&ev_with("mass", Some("1860.0"), "colour = \"red\""), "colour", "unknown key");
-    check_vehicle_error(&ev_with("mass", Some("1860.0"), "f0 = 4e5"), "f0", "unknown key");
+    check_vehicle_error(
+        &ev_with("gear_ratio", Some("inf"), ""),
+        "gear_ratio",
+        "finite",
+    );
+    check_vehicle_error(
+        &ev_with("tire_radius", Some("338"), ""),
+        "tire_radius",
+        "338",
+    );
+    check_vehicle_error(
+        &ev_with("tire_radius", Some("338"), ""),
+        "tire_radius",
+        "plausible range",
+    );
+    check_vehicle_error(
+        &ev_with("spring_rate", Some("\"stiff\""), ""),
+        "spring_rate",
+        "must be a number",
+    );
+    check_vehicle_error(
+        &ev_with("mass", Some("1860.0"), "colour = \"red\""),
+        "colour",
+        "unknown key",
+    );
+    check_vehicle_error(
+        &ev_with("mass", Some("1860.0"), "f0 = 4e5"),
+        "f0",
+        "unknown key",
+    );
     check_vehicle_error("mass = = 3", "", "not valid TOML");
 }
 
@@ -59,7 +83,9 @@ fn bad_vehicle_files_name_the_key() {
 fn bad_sand_files_name_the_key() {
     let (good, _) = common::data_file("sand/dry-sand.toml");
     let check = |text: &str, key: &str| {
-        let msg = Sand::from_toml(text, "bad-sand.toml").unwrap_err().to_string();
+        let msg = Sand::from_toml(text, "bad-sand.toml")
+            .unwrap_err()
+            .to_string();
         assert!(msg.contains("bad-sand.toml") && msg.contains(key), "{msg}");
     };
     check(&good.replace("e0 = 6.0", "e0 = 0.0"), "e0");

@@ -4,7 +4,7 @@
 mod common;
 
 use sandvib_model::signal::welch;
-use sandvib_model::sim::{idx, Piecewise, Simulator};
+use sandvib_model::sim::{Piecewise, Simulator, idx};
 use sandvib_model::{ModelError, Params, Plant, Surface, SurfaceSpec, Trajectory};
 
 /// The surface of the Fig. 10 comparison: 5 mm RMS, wavelengths 0.2–1 m.
@@ -20,14 +20,33 @@ fn sand_surface(seed: u64) -> Surface {
 }
 
 /// A constant wheel torque from 3 m/s without slip, at 1 kHz output.
-fn constant_wheel_torque(p: &Params, wheel_torque: f64, surface: &Surface, seconds: f64, step: f64) -> Trajectory {
+fn constant_wheel_torque(
+    p: &Params,
+    wheel_torque: f64,
+    surface: &Surface,
+    seconds: f64,
+    step: f64,
+) -> Trajectory {
     let plant = Plant::new(p);
     let v = &p.vehicle;
     let t_m = wheel_torque / v.gear_ratio;
     let v0 = 3.0;
-    let x0 = plant.initial_state(v0 / v.tire_radius * v.gear_ratio, v0 / v.tire_radius, v0, t_m, surface.eval(0.0).0);
+    let x0 = plant.initial_state(
+        v0 / v.tire_radius * v.gear_ratio,
+        v0 / v.tire_radius,
+        v0,
+        t_m,
+        surface.eval(0.0).0,
+    );
     let sim = Simulator::new(&plant, surface, step).unwrap();
-    sim.simulate(&|_t: f64| t_m, x0, 0.0, 1e-3, (seconds * 1000.0) as usize + 1).unwrap()
+    sim.simulate(
+        &|_t: f64| t_m,
+        x0,
+        0.0,
+        1e-3,
+        (seconds * 1000.0) as usize + 1,
+    )
+    .unwrap()
 }
 
 /// Welch spectrum of one signal after the first 2 s (the start-up transient), 4 s segments.
@@ -49,10 +68,19 @@ fn static_equilibrium_holds() {
         let tr = sim.simulate(&|_t: f64| 0.0, x0, 0.0, 1e-3, 5001).unwrap();
         for (x, t) in tr.x.iter().zip(&tr.t) {
             for i in 0..x.len() {
-                assert!((x[i] - x0[i]).abs() <= 1e-12 * (1.0 + x0[i].abs()), "t = {t}: state {i} moved from {} to {}", x0[i], x[i]);
+                assert!(
+                    (x[i] - x0[i]).abs() <= 1e-12 * (1.0 + x0[i].abs()),
+                    "t = {t}: state {i} moved from {} to {}",
+                    x0[i],
+                    x[i]
+                );
             }
         }
-        assert!(tr.aux.iter().all(|a| (a.f_z - plant.static_load()).abs() < 1e-9));
+        assert!(
+            tr.aux
+                .iter()
+                .all(|a| (a.f_z - plant.static_load()).abs() < 1e-9)
+        );
     }
 }
 
@@ -65,14 +93,24 @@ fn halving_the_step_changes_outputs_little() {
     let coarse = constant_wheel_torque(&p, 2000.0, &surface, 6.0, 5e-4);
     let fine = constant_wheel_torque(&p, 2000.0, &surface, 6.0, 2.5e-4);
     let columns = |tr: &Trajectory| -> Vec<Vec<f64>> {
-        let mut cols: Vec<Vec<f64>> = (0..9).map(|i| tr.x.iter().map(|x| x[i]).collect()).collect();
+        let mut cols: Vec<Vec<f64>> = (0..9)
+            .map(|i| tr.x.iter().map(|x| x[i]).collect())
+            .collect();
         cols.extend((0..9).map(|i| tr.aux.iter().map(|a| a.to_array()[i]).collect()));
         cols
     };
     for (k, (c, f)) in columns(&coarse).iter().zip(columns(&fine)).enumerate() {
-        let range = f.iter().cloned().fold(f64::MIN, f64::max) - f.iter().cloned().fold(f64::MAX, f64::min);
-        let diff = c.iter().zip(&f).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(diff <= 1e-4 * range.max(1e-9), "column {k}: max change {diff:e} vs range {range:e}");
+        let range =
+            f.iter().cloned().fold(f64::MIN, f64::max) - f.iter().cloned().fold(f64::MAX, f64::min);
+        let diff = c
+            .iter()
+            .zip(&f)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            diff <= 1e-4 * range.max(1e-9),
+            "column {k}: max change {diff:e} vs range {range:e}"
+        );
     }
 }
 
@@ -85,7 +123,9 @@ fn blow_up_is_reported_with_time_and_state() {
     let surface = Surface::flat();
     let sim = Simulator::new(&plant, &surface, 0.05).unwrap();
     let x0 = plant.initial_state(80.0, 8.8, 3.0, 200.0, 0.0);
-    let err = sim.simulate(&|_t: f64| 200.0, x0, 0.0, 0.05, 2000).unwrap_err();
+    let err = sim
+        .simulate(&|_t: f64| 200.0, x0, 0.0, 0.05, 2000)
+        .unwrap_err();
     match &err {
         ModelError::NonFinite { t, state } => {
             assert!(*t > 0.0 && *t < 100.0);
@@ -102,7 +142,13 @@ fn bad_step_is_refused() {
     let plant = Plant::new(&common::ev());
     let surface = Surface::flat();
     for step in [0.0, -1e-3, f64::NAN, 1.0] {
-        assert!(matches!(Simulator::new(&plant, &surface, step), Err(ModelError::BadOption { .. })), "step {step}");
+        assert!(
+            matches!(
+                Simulator::new(&plant, &surface, step),
+                Err(ModelError::BadOption { .. })
+            ),
+            "step {step}"
+        );
     }
 }
 
@@ -112,15 +158,25 @@ fn paper_fig10_ev_vibrates_more_than_conventional() {
     let surface = sand_surface(1);
     let ev = constant_wheel_torque(&common::ev(), 2000.0, &surface, 8.0, 5e-4);
     let cv = constant_wheel_torque(&common::conventional(), 2000.0, &surface, 8.0, 5e-4);
-    let band = |tr: &Trajectory, f: fn(&sandvib_model::Aux) -> f64| spectrum(tr.aux.iter().map(f)).band_rms(1.5, 6.0);
+    let band = |tr: &Trajectory, f: fn(&sandvib_model::Aux) -> f64| {
+        spectrum(tr.aux.iter().map(f)).band_rms(1.5, 6.0)
+    };
     let slip_ratio = band(&ev, |a| a.slip) / band(&cv, |a| a.slip);
     let body_ratio = band(&ev, |a| a.a_body) / band(&cv, |a| a.a_body);
-    assert!(slip_ratio >= 5.0, "slip-speed band RMS EV/conventional = {slip_ratio}");
-    assert!(body_ratio >= 2.0, "body-acceleration band RMS EV/conventional = {body_ratio}");
+    assert!(
+        slip_ratio >= 5.0,
+        "slip-speed band RMS EV/conventional = {slip_ratio}"
+    );
+    assert!(
+        body_ratio >= 2.0,
+        "body-acceleration band RMS EV/conventional = {body_ratio}"
+    );
     // The EV really is in the non-linear region: its mean slip is well past s_k = F_max / K_t.
     let plant = Plant::new(&common::ev());
-    let s_k = common::ev().vehicle.peak_traction * plant.static_load() / common::ev().vehicle.traction_slope;
-    let mean_slip = ev.aux.iter().skip(2000).map(|a| a.slip).sum::<f64>() / (ev.aux.len() - 2000) as f64;
+    let s_k = common::ev().vehicle.peak_traction * plant.static_load()
+        / common::ev().vehicle.traction_slope;
+    let mean_slip =
+        ev.aux.iter().skip(2000).map(|a| a.slip).sum::<f64>() / (ev.aux.len() - 2000) as f64;
     assert!(mean_slip > 2.0 * s_k, "mean slip {mean_slip} vs s_k {s_k}");
 }
 
@@ -129,14 +185,30 @@ fn paper_fig15_slip_sinkage_and_body_share_one_frequency() {
     for seed in [1, 2, 3] {
         let surface = sand_surface(seed);
         let ev = constant_wheel_torque(&common::ev(), 2000.0, &surface, 8.0, 5e-4);
-        let slip = spectrum(ev.aux.iter().map(|a| a.slip)).peak(0.5, 10.0).unwrap();
-        let sink = spectrum(ev.x.iter().map(|x| x[idx::Z_T])).peak(0.5, 10.0).unwrap();
-        let body = spectrum(ev.aux.iter().map(|a| a.a_body)).peak(0.5, 10.0).unwrap();
-        for (name, f) in [("slip", slip), ("sinkage", sink), ("body acceleration", body)] {
-            assert!((1.5..=4.0).contains(&f), "seed {seed}: {name} peaks at {f} Hz");
+        let slip = spectrum(ev.aux.iter().map(|a| a.slip))
+            .peak(0.5, 10.0)
+            .unwrap();
+        let sink = spectrum(ev.x.iter().map(|x| x[idx::Z_T]))
+            .peak(0.5, 10.0)
+            .unwrap();
+        let body = spectrum(ev.aux.iter().map(|a| a.a_body))
+            .peak(0.5, 10.0)
+            .unwrap();
+        for (name, f) in [
+            ("slip", slip),
+            ("sinkage", sink),
+            ("body acceleration", body),
+        ] {
+            assert!(
+                (1.5..=4.0).contains(&f),
+                "seed {seed}: {name} peaks at {f} Hz"
+            );
         }
         // One Welch bin is 0.24 Hz wide.
-        assert!((slip - sink).abs() < 0.25 && (slip - body).abs() < 0.25, "seed {seed}: peaks {slip}, {sink}, {body} Hz");
+        assert!(
+            (slip - sink).abs() < 0.25 && (slip - body).abs() < 0.25,
+            "seed {seed}: peaks {slip}, {sink}, {body} Hz"
+        );
     }
 }
 
@@ -151,11 +223,18 @@ fn restart_from_a_state_continues_the_run() {
     let torque = Piecewise::new(vec![(0.0, 50.0), (1.0, 220.0), (3.0, 150.0)]).unwrap();
     let x0 = plant.initial_state(80.0, 8.8, 3.0, 50.0, surface.eval(0.0).0);
     let whole = sim.simulate(&torque, x0, 0.0, 1e-3, 4001).unwrap();
-    let second = sim.simulate(&torque, whole.x[2000], 2.0, 1e-3, 2001).unwrap();
+    let second = sim
+        .simulate(&torque, whole.x[2000], 2.0, 1e-3, 2001)
+        .unwrap();
     // Equal up to the rounding of the sample times (t0 + k dt is formed differently).
     let (a, b) = (second.x.last().unwrap(), whole.x.last().unwrap());
     for i in 0..9 {
-        assert!((a[i] - b[i]).abs() <= 1e-9 * (1.0 + b[i].abs()), "state {i}: {} vs {}", a[i], b[i]);
+        assert!(
+            (a[i] - b[i]).abs() <= 1e-9 * (1.0 + b[i].abs()),
+            "state {i}: {} vs {}",
+            a[i],
+            b[i]
+        );
     }
 }
 
@@ -170,17 +249,29 @@ fn held_torque_matches_constant_input() {
     let run = sim.simulate(&|_t: f64| 200.0, x0, 0.0, 1e-3, 1001).unwrap();
     let mut x = x0;
     for k in 0..1000 {
-        sim.advance_hold(&mut x, k as f64 * 1e-3, 1e-3, 200.0).unwrap();
+        sim.advance_hold(&mut x, k as f64 * 1e-3, 1e-3, 200.0)
+            .unwrap();
     }
     let last = run.x.last().unwrap();
     for i in 0..9 {
-        assert!((x[i] - last[i]).abs() <= 1e-9 * (1.0 + last[i].abs()), "state {i}: {} vs {}", x[i], last[i]);
+        assert!(
+            (x[i] - last[i]).abs() <= 1e-9 * (1.0 + last[i].abs()),
+            "state {i}: {} vs {}",
+            x[i],
+            last[i]
+        );
     }
 }
 
 #[test]
 fn surface_has_its_rms_and_is_deterministic() {
-    let spec = SurfaceSpec { rms: 0.005, wavelength_min: 0.3, wavelength_max: 4.0, seed: 7, length: 500.0 };
+    let spec = SurfaceSpec {
+        rms: 0.005,
+        wavelength_min: 0.3,
+        wavelength_max: 4.0,
+        seed: 7,
+        length: 500.0,
+    };
     let a = Surface::new(&spec).unwrap();
     let b = Surface::new(&spec).unwrap();
     let c = Surface::new(&SurfaceSpec { seed: 8, ..spec }).unwrap();

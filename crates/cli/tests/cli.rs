@@ -1,0 +1,154 @@
+//! The command-line interface end to end: the binary on the shipped files.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn sandvib(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sandvib"))
+        .current_dir(root())
+        .args(args)
+        .output()
+        .expect("run sandvib")
+}
+
+const EV: &str = "data-samples/vehicles/ev-csuv.toml";
+const SAND: &str = "data-samples/sand/dry-sand.toml";
+
+/// Runs `linearize --json` and checks its shape and that the first pole lies in `[lo, hi]` Hz.
+fn check_linearize_json(region: &str, lo: f64, hi: f64) {
+    let out = sandvib(&[
+        "linearize",
+        "--vehicle",
+        EV,
+        "--sand",
+        SAND,
+        "--region",
+        region,
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let poles = v["poles"].as_array().unwrap();
+    assert_eq!(poles.len(), 2);
+    assert_eq!(v["zeros"].as_array().unwrap().len(), 2);
+    let f: Vec<f64> = poles
+        .iter()
+        .map(|p| p["freq_hz"].as_f64().unwrap())
+        .collect();
+    assert!(f[0] < f[1], "poles not ascending: {f:?}");
+    assert!(poles.iter().all(|p| p["zeta"].as_f64().unwrap() > 0.0));
+    assert_eq!(v["alpha"].as_array().unwrap().len(), 5);
+    assert_eq!(v["beta"].as_array().unwrap().len(), 5);
+    // In both regions the low pole pair is the resonance that Fig. 9 shows.
+    assert!(
+        (lo..=hi).contains(&f[0]),
+        "{region}: first pole at {} Hz",
+        f[0]
+    );
+}
+
+#[test]
+fn linearize_prints_json_modes() {
+    check_linearize_json("linear", 8.0, 12.0);
+    check_linearize_json("nonlinear", 2.0, 4.0);
+}
+
+#[test]
+fn linearize_reports_a_bad_file_with_its_key() {
+    let dir = tempdir("badveh");
+    let bad = dir.join("v.toml");
+    let text = std::fs::read_to_string(root().join(EV))
+        .unwrap()
+        .replace("tire_radius = 0.338", "tire_radius = 338");
+    std::fs::write(&bad, text).unwrap();
+    let out = sandvib(&[
+        "linearize",
+        "--vehicle",
+        bad.to_str().unwrap(),
+        "--sand",
+        SAND,
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("tire_radius") && err.contains("338") && err.contains("v.toml"),
+        "{err}"
+    );
+}
+
+#[test]
+fn simulate_writes_every_state_and_output() {
+    let dir = tempdir("sim");
+    let csv = dir.join("run.csv");
+    let out = sandvib(&[
+        "simulate",
+        "--vehicle",
+        EV,
+        "--sand",
+        SAND,
+        "--scenario",
+        "data-samples/scenarios/tip-in.toml",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for col in [
+        "t[s]",
+        "omega_m[rad/s]",
+        "z_t[m]",
+        "x[m]",
+        "a_body[m/s^2]",
+        "a_tire[m/s^2]",
+        "slip[m/s]",
+        "f_z[N]",
+    ] {
+        assert!(header.contains(&col), "missing column {col}");
+    }
+    // 10 s at 1 kHz, both ends included.
+    assert_eq!(lines.clone().count(), 10_001);
+    let last: Vec<f64> = lines
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|c| c.parse().unwrap())
+        .collect();
+    assert_eq!(last.len(), header.len());
+    assert!((last[0] - 10.0).abs() < 1e-9);
+}
+
+#[test]
+fn run_refuses_a_non_empty_out_dir() {
+    let dir = tempdir("runout");
+    std::fs::write(dir.join("old.txt"), "x").unwrap();
+    let out = sandvib(&[
+        "run",
+        "pipelines/sample.toml",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--force"));
+    assert!(dir.join("old.txt").exists());
+}
+
+fn tempdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sandvib-cli-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
