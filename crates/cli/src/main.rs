@@ -2,6 +2,7 @@
 //! numbers to the library crates, and writes its outputs atomically.
 
 mod files;
+mod ingest_cmd;
 mod linearize;
 mod run;
 mod simulate;
@@ -25,6 +26,38 @@ enum Command {
     Linearize(linearize::Args),
     /// Simulate the full nonlinear model for a scenario and write every state and output as CSV.
     Simulate(simulate::Args),
+    /// List the topics (MCAP) or columns (CSV) of a log with counts, rates and spans.
+    Inspect {
+        log: PathBuf,
+        /// Print JSON for scripts.
+        #[arg(long)]
+        json: bool,
+        /// CSV field separator.
+        #[arg(long, default_value = ",")]
+        separator: String,
+        /// CSV numbers use a decimal comma.
+        #[arg(long)]
+        decimal_comma: bool,
+    },
+    /// Read every run of a pipeline and write one aligned CSV per run plus ingest.json.
+    Ingest {
+        pipeline: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        force: bool,
+    },
+    /// Simulate the runs of a plan and write them as a data logger would (MCAP, CSV).
+    Synth {
+        plan: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        force: bool,
+        /// Also write each run's simulated truth at 1 kHz as `<name>.truth.csv`.
+        #[arg(long)]
+        truth: bool,
+    },
     /// Run a pipeline file and write its outputs into a directory.
     Run {
         /// The pipeline file (TOML).
@@ -43,6 +76,23 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Linearize(args) => linearize::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Inspect {
+            log,
+            json,
+            separator,
+            decimal_comma,
+        } => ingest_cmd::inspect(&log, json, &separator, decimal_comma),
+        Command::Ingest {
+            pipeline,
+            out,
+            force,
+        } => ingest_cmd::ingest(&pipeline, &out, force),
+        Command::Synth {
+            plan,
+            out,
+            force,
+            truth,
+        } => ingest_cmd::synth(&plan, &out, force, truth),
         Command::Run {
             pipeline,
             out,

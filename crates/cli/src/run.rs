@@ -1,12 +1,13 @@
 //! `sandvib run`: a pipeline file through every stage this version has, into one directory.
 //!
-//! Stages now: the linear plant of every vehicle in both traction regions, and the
-//! simulation of every scenario the pipeline lists. Ingest, fit, synthesis and validation
+//! Stages now: ingest of every measured run, the linear plant of every vehicle in both
+//! traction regions, and the simulation of every scenario the pipeline lists. Ingest, fit, synthesis and validation
 //! join as their crates land (see ARCHITECTURE.md).
 
 use crate::files::{load_params, load_scenario, read_text, relative_to, write_atomic};
 use crate::{linearize, simulate};
 use anyhow::{Context, Result, bail};
+use sandvib_ingest::{ChannelMap, IngestOptions};
 use sandvib_model::Region;
 use sandvib_model::signal::welch;
 use serde::Deserialize;
@@ -22,9 +23,52 @@ pub struct Pipeline {
     pub vehicles: BTreeMap<String, String>,
     /// The sand parameter file (the starting point, or the truth for simulations).
     pub sand: String,
+    /// Alignment and data-quality settings.
+    #[serde(default)]
+    pub ingest: IngestOptions,
+    /// Channel maps by logger name.
+    #[serde(default)]
+    pub channels: BTreeMap<String, ChannelMap>,
+    /// Measured runs.
+    #[serde(default)]
+    pub runs: Vec<RunEntry>,
     /// Scenarios to simulate.
     #[serde(default)]
     pub simulate: Vec<SimulateEntry>,
+}
+
+/// What a run is used for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Role {
+    Fit,
+    Validate,
+}
+
+/// Whether the vibration controller ran during the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Control {
+    Off,
+    On,
+}
+
+/// One measured run: `[[runs]]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunEntry {
+    pub name: String,
+    /// The log, `.mcap` or `.csv`.
+    pub log: String,
+    /// A key of `[vehicles]`.
+    pub vehicle: String,
+    pub role: Role,
+    pub control: Control,
+    /// A key of `[channels]`.
+    pub channels: String,
+    /// The calibration a control-on CSV run was driven with (MCAP runs carry it attached).
+    #[serde(default)]
+    pub calibration: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -39,8 +83,66 @@ pub struct SimulateEntry {
 }
 
 pub fn load(path: &Path) -> Result<Pipeline> {
-    toml::from_str(&read_text(path)?)
-        .with_context(|| format!("{}: invalid pipeline file", path.display()))
+    let p: Pipeline = toml::from_str(&read_text(path)?)
+        .with_context(|| format!("{}: invalid pipeline file", path.display()))?;
+    let mut names = std::collections::BTreeSet::new();
+    for r in &p.runs {
+        if !names.insert(&r.name) {
+            bail!("{}: run name `{}` is used twice", path.display(), r.name);
+        }
+        if !p.vehicles.contains_key(&r.vehicle) {
+            bail!(
+                "{}: run `{}` names vehicle `{}`, which is not in [vehicles]",
+                path.display(),
+                r.name,
+                r.vehicle
+            );
+        }
+        if !p.channels.contains_key(&r.channels) {
+            bail!(
+                "{}: run `{}` names channel map `{}`, which is not in [channels] (maps: {})",
+                path.display(),
+                r.name,
+                r.channels,
+                p.channels.keys().cloned().collect::<Vec<_>>().join(", ")
+            );
+        }
+    }
+    Ok(p)
+}
+
+/// Ingests every run of a pipeline, one after another with a progress line each, and
+/// prints their warnings.
+pub fn ingest_runs(
+    pipeline_path: &Path,
+    p: &Pipeline,
+) -> Result<Vec<(String, sandvib_ingest::Ingested)>> {
+    let mut out = Vec::with_capacity(p.runs.len());
+    for (i, r) in p.runs.iter().enumerate() {
+        let log = relative_to(pipeline_path, &r.log);
+        let ing = sandvib_ingest::ingest(
+            &r.name,
+            &log,
+            &r.channels,
+            &p.channels[&r.channels],
+            &p.ingest,
+        )
+        .with_context(|| format!("ingesting run `{}`", r.name))?;
+        for w in &ing.warnings {
+            eprintln!("  warning: {w}");
+        }
+        eprintln!(
+            "  ({}/{}) {}: {:.2} s at {} Hz, {} signals",
+            i + 1,
+            p.runs.len(),
+            r.name,
+            ing.run.duration(),
+            p.ingest.rate,
+            ing.run.signals.len()
+        );
+        out.push((r.name.clone(), ing));
+    }
+    Ok(out)
 }
 
 /// Creates the output directory; an existing non-empty one is refused without `force` so that
@@ -76,7 +178,21 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
         params.insert(name.clone(), p);
     }
 
-    eprintln!("[1/2] linear plant G_p(s) of {} vehicle(s)", params.len());
+    eprintln!("[1/3] ingesting {} run(s)", pipeline.runs.len());
+    let runs = ingest_runs(pipeline_path, &pipeline)?;
+    let runs_json: Vec<_> = runs
+        .iter()
+        .zip(&pipeline.runs)
+        .map(|((name, ing), entry)| {
+            json!({
+                "run": name, "log": entry.log, "vehicle": entry.vehicle, "role": entry.role, "control": entry.control, "calibration": entry.calibration,
+                "duration_s": ing.run.duration(), "samples": ing.run.t.len(),
+                "signals": ing.run.signals.keys().collect::<Vec<_>>(), "warnings": ing.warnings,
+            })
+        })
+        .collect();
+
+    eprintln!("[2/3] linear plant G_p(s) of {} vehicle(s)", params.len());
     let mut modes = serde_json::Map::new();
     for (name, p) in &params {
         let mut per_region = serde_json::Map::new();
@@ -92,7 +208,7 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
         serde_json::to_string_pretty(&modes)?.as_bytes(),
     )?;
 
-    eprintln!("[2/2] simulating {} scenario(s)", pipeline.simulate.len());
+    eprintln!("[3/3] simulating {} scenario(s)", pipeline.simulate.len());
     let mut sims = Vec::new();
     for (i, entry) in pipeline.simulate.iter().enumerate() {
         let p = params.get(&entry.vehicle).with_context(|| {
@@ -137,6 +253,7 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
     let summary = json!({
         "tool": format!("sandvib {}", env!("CARGO_PKG_VERSION")),
         "pipeline": pipeline_path.display().to_string(),
+        "runs": runs_json,
         "simulations": sims,
     });
     write_atomic(

@@ -156,7 +156,11 @@ fn tempdir(tag: &str) -> PathBuf {
 #[test]
 fn simulate_reads_a_csv_torque_column() {
     let dir = tempdir("csvtorque");
-    std::fs::write(dir.join("torque.csv"), "time,tq\n0,100\n1,100\n1.5,200\n3,200\n").unwrap();
+    std::fs::write(
+        dir.join("torque.csv"),
+        "time,tq\n0,100\n1,100\n1.5,200\n3,200\n",
+    )
+    .unwrap();
     std::fs::write(
         dir.join("sc.toml"),
         "duration = 3.0\ninitial_speed = 3.0\n[torque]\nkind = \"csv\"\nfile = \"torque.csv\"\ncolumn = \"tq\"\ntime_column = \"time\"\n",
@@ -164,24 +168,58 @@ fn simulate_reads_a_csv_torque_column() {
     .unwrap();
     let csv = dir.join("out.csv");
     let out = sandvib(&[
-        "simulate", "--vehicle", EV, "--sand", SAND,
-        "--scenario", dir.join("sc.toml").to_str().unwrap(), "--out", csv.to_str().unwrap(),
+        "simulate",
+        "--vehicle",
+        EV,
+        "--sand",
+        SAND,
+        "--scenario",
+        dir.join("sc.toml").to_str().unwrap(),
+        "--out",
+        csv.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = std::fs::read_to_string(&csv).unwrap();
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let col = header.iter().position(|h| *h == "t_m[Nm]").unwrap();
-    let tm_at = |row: usize| -> f64 { text.lines().nth(row + 1).unwrap().split(',').nth(col).unwrap().parse().unwrap() };
+    let tm_at = |row: usize| -> f64 {
+        text.lines()
+            .nth(row + 1)
+            .unwrap()
+            .split(',')
+            .nth(col)
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
     assert_eq!(tm_at(500), 100.0);
     assert!((tm_at(1250) - 150.0).abs() < 1e-9, "{}", tm_at(1250));
     assert_eq!(tm_at(2500), 200.0);
 
     // A missing column is an error naming the file and the column.
-    std::fs::write(dir.join("sc.toml"), "duration = 3.0\n[torque]\nkind = \"csv\"\nfile = \"torque.csv\"\ncolumn = \"nope\"\n").unwrap();
+    std::fs::write(
+        dir.join("sc.toml"),
+        "duration = 3.0\n[torque]\nkind = \"csv\"\nfile = \"torque.csv\"\ncolumn = \"nope\"\n",
+    )
+    .unwrap();
     let out = sandvib(&[
-        "simulate", "--vehicle", EV, "--sand", SAND,
-        "--scenario", dir.join("sc.toml").to_str().unwrap(), "--out", csv.to_str().unwrap(),
+        "simulate",
+        "--vehicle",
+        EV,
+        "--sand",
+        SAND,
+        "--scenario",
+        dir.join("sc.toml").to_str().unwrap(),
+        "--out",
+        csv.to_str().unwrap(),
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("torque.csv") && err.contains("`t`"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("torque.csv") && err.contains("`t`"),
+        "{err}"
+    );
 }

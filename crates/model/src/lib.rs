@@ -8,6 +8,7 @@
 //! It reads no files and knows nothing of data frames: callers pass text and numbers in and
 //! get numbers out, so the same code serves the CLI, identification and the tests.
 
+pub mod data;
 pub mod error;
 pub mod linear;
 pub mod params;
@@ -17,6 +18,7 @@ pub mod signal;
 pub mod sim;
 pub mod surface;
 
+pub use data::RunData;
 pub use error::{ModelError, Result};
 pub use linear::{Factored, Gp, Mode, Region};
 pub use params::{ParamId, Params, Sand, Vehicle};

@@ -113,3 +113,56 @@ pub fn fit_percent(measured: &[f64], simulated: &[f64]) -> Option<f64> {
     }
     Some(100.0 * (1.0 - (err / spread).sqrt()))
 }
+
+/// A second-order section in direct form II transposed, `a_0 = 1`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Biquad {
+    pub b: [f64; 3],
+    pub a: [f64; 2],
+}
+
+impl Biquad {
+    /// Butterworth low-pass at `fc` Hz for sample rate `fs` Hz (bilinear transform with
+    /// pre-warping, Q = 1/√2).
+    pub fn butterworth_lowpass(fc: f64, fs: f64) -> Biquad {
+        let k = (std::f64::consts::PI * fc / fs).tan();
+        let q = std::f64::consts::FRAC_1_SQRT_2;
+        let norm = 1.0 / (1.0 + k / q + k * k);
+        let b0 = k * k * norm;
+        Biquad {
+            b: [b0, 2.0 * b0, b0],
+            a: [2.0 * (k * k - 1.0) * norm, (1.0 - k / q + k * k) * norm],
+        }
+    }
+
+    /// Filters `x` in place, starting from the steady state for a constant input `x[0]`
+    /// (so that a signal that starts away from zero has no start-up transient).
+    pub fn filter_in_place(&self, x: &mut [f64]) {
+        let Some(&x0) = x.first() else { return };
+        let [b0, b1, b2] = self.b;
+        let [a1, a2] = self.a;
+        let dc = (b0 + b1 + b2) / (1.0 + a1 + a2);
+        let y0 = dc * x0;
+        let mut z2 = b2 * x0 - a2 * y0;
+        let mut z1 = b1 * x0 - a1 * y0 + z2;
+        for v in x.iter_mut() {
+            let input = *v;
+            let y = b0 * input + z1;
+            z1 = b1 * input - a1 * y + z2;
+            z2 = b2 * input - a2 * y;
+            *v = y;
+        }
+    }
+}
+
+/// Zero-phase filtering: the sections forward, then backward (`filtfilt`).
+pub fn filtfilt(sections: &[Biquad], x: &mut [f64]) {
+    for s in sections {
+        s.filter_in_place(x);
+    }
+    x.reverse();
+    for s in sections {
+        s.filter_in_place(x);
+    }
+    x.reverse();
+}

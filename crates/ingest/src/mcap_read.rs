@@ -1,0 +1,465 @@
+//! MCAP logs: mapped topics into raw series, plus metadata records and attachments.
+//!
+//! With a summary section that has chunk indexes the reader visits only the chunks that hold
+//! a mapped channel, so unmapped topics are never decompressed; without one it streams the
+//! whole file. The file is memory-mapped, so resident memory follows the chunks read, not
+//! the file size. Messages are decoded as JSON (schema encoding `jsonschema` or none) or
+//! protobuf (the schema's FileDescriptorSet, decoded with prost-reflect).
+
+use crate::config::{Canonical, ChannelMap};
+use crate::error::{IngestError, Result};
+use crate::raw::RawSeries;
+use prost_reflect::{
+    DescriptorPool, DynamicMessage, MessageDescriptor, ReflectMessage, Value as PValue,
+};
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+use std::sync::Arc;
+
+/// An attachment of a log (for example the calibration an on-run was driven with).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Attachment {
+    pub name: String,
+    pub media_type: String,
+    pub data: Vec<u8>,
+}
+
+/// What a log says about itself besides its messages.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LogMeta {
+    /// MCAP metadata records by name.
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    pub attachments: Vec<Attachment>,
+}
+
+/// The file, memory-mapped.
+pub struct Mapped {
+    map: memmap2::Mmap,
+}
+
+impl std::fmt::Debug for Mapped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Mapped({} bytes)", self.map.len())
+    }
+}
+
+impl Mapped {
+    pub fn open(path: &Path) -> Result<Mapped> {
+        let file = std::fs::File::open(path).map_err(|source| IngestError::Io {
+            file: path.display().to_string(),
+            source,
+        })?;
+        // SAFETY: the map is read-only and lives no longer than this value. A log that another
+        // process truncates while we read it is outside what a post-test-day tool guards against.
+        #[allow(unsafe_code)]
+        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|source| IngestError::Io {
+            file: path.display().to_string(),
+            source,
+        })?;
+        Ok(Mapped { map })
+    }
+
+    pub fn bytes(&self) -> &[u8] {
+        &self.map
+    }
+}
+
+/// Runs a parse of untrusted bytes, turning a panic inside the mcap crate (known to happen on
+/// inconsistent chunk sizes, upstream #1814) into an error.
+fn guarded<T>(file: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
+        let what = p
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "unknown panic".into());
+        Err(IngestError::Mcap {
+            file: file.to_string(),
+            message: format!("the MCAP parser failed on this file ({what})"),
+        })
+    })
+}
+
+fn mcap_err(file: &str, e: mcap::McapError) -> IngestError {
+    IngestError::Mcap {
+        file: file.to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// How one channel's messages are decoded.
+enum Decoder {
+    Json,
+    Protobuf(MessageDescriptor),
+}
+
+impl Decoder {
+    fn for_channel(file: &str, signal: Canonical, ch: &mcap::Channel) -> Result<Decoder> {
+        let bad = |message: String| IngestError::Decode {
+            file: file.to_string(),
+            channel: signal.name().to_string(),
+            topic: ch.topic.clone(),
+            encoding: ch.message_encoding.clone(),
+            message,
+        };
+        match ch.message_encoding.as_str() {
+            "json" => match &ch.schema {
+                Some(s) if !(s.encoding == "jsonschema" || s.encoding.is_empty()) => Err(bad(
+                    format!("JSON messages with schema encoding `{}`", s.encoding),
+                )),
+                _ => Ok(Decoder::Json),
+            },
+            "protobuf" => {
+                let schema = ch
+                    .schema
+                    .as_ref()
+                    .ok_or_else(|| bad("protobuf channel without a schema".into()))?;
+                let pool = DescriptorPool::decode(schema.data.as_ref()).map_err(|e| {
+                    bad(format!(
+                        "schema `{}` is not a FileDescriptorSet: {e}",
+                        schema.name
+                    ))
+                })?;
+                let desc = pool
+                    .get_message_by_name(&schema.name)
+                    .ok_or_else(|| bad(format!("schema has no message `{}`", schema.name)))?;
+                Ok(Decoder::Protobuf(desc))
+            }
+            other => Err(bad(format!(
+                "unsupported message encoding `{other}` (json, protobuf)"
+            ))),
+        }
+    }
+
+    /// Decodes one message and returns the mean of the numeric values at `paths`.
+    fn extract(&self, data: &[u8], paths: &[Vec<String>]) -> std::result::Result<f64, String> {
+        let mut sum = 0.0;
+        match self {
+            Decoder::Json => {
+                let v: serde_json::Value =
+                    serde_json::from_slice(data).map_err(|e| format!("invalid JSON: {e}"))?;
+                for path in paths {
+                    sum += json_number(&v, path)?;
+                }
+            }
+            Decoder::Protobuf(desc) => {
+                let m = DynamicMessage::decode(desc.clone(), data)
+                    .map_err(|e| format!("invalid protobuf `{}`: {e}", desc.full_name()))?;
+                for path in paths {
+                    sum += proto_number(&m, path)?;
+                }
+            }
+        }
+        Ok(sum / paths.len() as f64)
+    }
+}
+
+fn json_number(v: &serde_json::Value, path: &[String]) -> std::result::Result<f64, String> {
+    let mut cur = v;
+    for seg in path {
+        cur = match cur {
+            serde_json::Value::Object(o) => o.get(seg),
+            serde_json::Value::Array(a) => seg.parse::<usize>().ok().and_then(|i| a.get(i)),
+            _ => None,
+        }
+        .ok_or_else(|| format!("no field `{}`", path.join(".")))?;
+    }
+    match cur {
+        serde_json::Value::Number(n) => n
+            .as_f64()
+            .ok_or_else(|| format!("field `{}` is not a finite number", path.join("."))),
+        serde_json::Value::Bool(b) => Ok(f64::from(u8::from(*b))),
+        other => Err(format!(
+            "field `{}` is {other}, not a number",
+            path.join(".")
+        )),
+    }
+}
+
+fn proto_number(m: &DynamicMessage, path: &[String]) -> std::result::Result<f64, String> {
+    let missing = || format!("no field `{}`", path.join("."));
+    let (first, rest) = path.split_first().ok_or_else(missing)?;
+    if m.descriptor().get_field_by_name(first).is_none() {
+        return Err(missing());
+    }
+    let mut cur: PValue = m.get_field_by_name(first).ok_or_else(missing)?.into_owned();
+    for seg in rest {
+        cur = match cur {
+            PValue::Message(inner) => {
+                if inner.descriptor().get_field_by_name(seg).is_none() {
+                    return Err(missing());
+                }
+                inner
+                    .get_field_by_name(seg)
+                    .ok_or_else(missing)?
+                    .into_owned()
+            }
+            PValue::List(list) => seg
+                .parse::<usize>()
+                .ok()
+                .and_then(|i| list.into_iter().nth(i))
+                .ok_or_else(missing)?,
+            _ => return Err(missing()),
+        };
+    }
+    Ok(match cur {
+        PValue::F64(x) => x,
+        PValue::F32(x) => f64::from(x),
+        PValue::I32(x) => f64::from(x),
+        PValue::U32(x) => f64::from(x),
+        PValue::I64(x) => x as f64,
+        PValue::U64(x) => x as f64,
+        PValue::Bool(b) => f64::from(u8::from(b)),
+        PValue::EnumNumber(x) => f64::from(x),
+        other => {
+            return Err(format!(
+                "field `{}` is {other:?}, not a number",
+                path.join(".")
+            ));
+        }
+    })
+}
+
+/// What to extract from one topic: for each signal on it, its field paths.
+type Targets = HashMap<String, Vec<(Canonical, Vec<Vec<String>>)>>;
+
+fn targets(map: &ChannelMap) -> Targets {
+    let mut t: Targets = HashMap::new();
+    for (c, spec) in &map.signals {
+        let paths = spec
+            .mcap_fields()
+            .iter()
+            .map(|f| f.split('.').map(str::to_string).collect())
+            .collect();
+        t.entry(spec.topic.clone().unwrap_or_default())
+            .or_default()
+            .push((*c, paths));
+    }
+    t
+}
+
+/// Reads the mapped signals of an MCAP log, in file order (sorting is the checks' job).
+pub fn read(path: &Path, map: &ChannelMap) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
+    let file = path.display().to_string();
+    let mapped = Mapped::open(path)?;
+    let buf = mapped.bytes();
+    guarded(&file, || read_bytes(&file, buf, map))
+}
+
+fn read_bytes(
+    file: &str,
+    buf: &[u8],
+    map: &ChannelMap,
+) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
+    // The summary reader looks only at the end of the file; check both magics ourselves.
+    if !buf.starts_with(mcap::MAGIC) || !buf.ends_with(mcap::MAGIC) {
+        return Err(IngestError::Mcap {
+            file: file.to_string(),
+            message: format!(
+                "wrong magic: an MCAP file starts and ends with {:?} (is it truncated, or another format?)",
+                String::from_utf8_lossy(mcap::MAGIC)
+            ),
+        });
+    }
+    let targets = targets(map);
+    let mut out: BTreeMap<Canonical, RawSeries> = map
+        .signals
+        .keys()
+        .map(|c| (*c, RawSeries::default()))
+        .collect();
+    let mut decoders: HashMap<u16, Arc<Decoder>> = HashMap::new();
+    let mut seen_topics: BTreeMap<String, ()> = BTreeMap::new();
+    let mut handle =
+        |msg: &mcap::Message, decoders: &mut HashMap<u16, Arc<Decoder>>| -> Result<()> {
+            let Some(sigs) = targets.get(&msg.channel.topic) else {
+                return Ok(());
+            };
+            for (signal, paths) in sigs {
+                let dec = match decoders.get(&msg.channel.id) {
+                    Some(d) => d.clone(),
+                    None => {
+                        let d = Arc::new(Decoder::for_channel(file, *signal, &msg.channel)?);
+                        decoders.insert(msg.channel.id, d.clone());
+                        d
+                    }
+                };
+                let value =
+                    dec.extract(&msg.data, paths)
+                        .map_err(|message| IngestError::Decode {
+                            file: file.to_string(),
+                            channel: signal.name().to_string(),
+                            topic: msg.channel.topic.clone(),
+                            encoding: msg.channel.message_encoding.clone(),
+                            message: format!(
+                                "message {} at log time {} ns: {message}",
+                                msg.sequence, msg.log_time
+                            ),
+                        })?;
+                let series = out
+                    .get_mut(signal)
+                    .expect("every mapped signal has a series");
+                series
+                    .time_ns
+                    .push(i64::try_from(msg.log_time).unwrap_or(i64::MAX));
+                series.values.push(value);
+            }
+            Ok(())
+        };
+
+    let summary = mcap::Summary::read(buf).map_err(|e| mcap_err(file, e))?;
+    let mut meta = LogMeta::default();
+    match summary {
+        Some(s) if !s.chunk_indexes.is_empty() => {
+            for ch in s.channels.values() {
+                seen_topics.insert(ch.topic.clone(), ());
+            }
+            let wanted: Vec<u16> = s
+                .channels
+                .values()
+                .filter(|c| targets.contains_key(&c.topic))
+                .map(|c| c.id)
+                .collect();
+            for idx in &s.chunk_indexes {
+                // The chunk index lists the channels a chunk holds: skip the others unread.
+                if !idx.message_index_offsets.is_empty()
+                    && !idx
+                        .message_index_offsets
+                        .keys()
+                        .any(|id| wanted.contains(id))
+                {
+                    continue;
+                }
+                for msg in s.stream_chunk(buf, idx).map_err(|e| mcap_err(file, e))? {
+                    let msg = msg.map_err(|e| mcap_err(file, e))?;
+                    handle(&msg, &mut decoders)?;
+                }
+            }
+            for idx in &s.metadata_indexes {
+                let m = mcap::read::metadata(buf, idx).map_err(|e| mcap_err(file, e))?;
+                meta.metadata.insert(m.name, m.metadata);
+            }
+            for idx in &s.attachment_indexes {
+                let a = mcap::read::attachment(buf, idx).map_err(|e| mcap_err(file, e))?;
+                meta.attachments.push(Attachment {
+                    name: a.name,
+                    media_type: a.media_type,
+                    data: a.data.into_owned(),
+                });
+            }
+        }
+        _ => {
+            for msg in mcap::MessageStream::new(buf).map_err(|e| mcap_err(file, e))? {
+                let msg = msg.map_err(|e| mcap_err(file, e))?;
+                seen_topics.insert(msg.channel.topic.clone(), ());
+                handle(&msg, &mut decoders)?;
+            }
+            // Metadata and attachments are top-level records: one more pass without decompressing.
+            for rec in mcap::read::LinearReader::new(buf).map_err(|e| mcap_err(file, e))? {
+                match rec.map_err(|e| mcap_err(file, e))? {
+                    mcap::records::Record::Metadata(m) => {
+                        meta.metadata.insert(m.name, m.metadata);
+                    }
+                    mcap::records::Record::Attachment { header, data, .. } => {
+                        meta.attachments.push(Attachment {
+                            name: header.name,
+                            media_type: header.media_type,
+                            data: data.into_owned(),
+                        })
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    for (c, spec) in &map.signals {
+        let topic = spec.topic.clone().unwrap_or_default();
+        if !seen_topics.contains_key(&topic) {
+            let known: Vec<&str> = seen_topics.keys().map(String::as_str).collect();
+            return Err(IngestError::Channel {
+                file: file.to_string(),
+                channel: c.name().to_string(),
+                message: format!(
+                    "topic `{topic}` is not in the log (topics: {})",
+                    known.join(", ")
+                ),
+            });
+        }
+    }
+    Ok((out, meta))
+}
+
+/// One channel of a log as `inspect` lists it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TopicInfo {
+    pub topic: String,
+    pub schema: String,
+    pub schema_encoding: String,
+    pub message_encoding: String,
+    pub messages: u64,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub rate_hz: f64,
+}
+
+/// Lists every channel with its message count, span and rate (streams the whole file).
+pub fn inspect(path: &Path) -> Result<(Vec<TopicInfo>, LogMeta)> {
+    let file = path.display().to_string();
+    let mapped = Mapped::open(path)?;
+    let buf = mapped.bytes();
+    guarded(&file, || {
+        let mut by_id: BTreeMap<u16, (TopicInfo, u64, u64)> = BTreeMap::new();
+        for msg in mcap::MessageStream::new(buf).map_err(|e| mcap_err(&file, e))? {
+            let msg = msg.map_err(|e| mcap_err(&file, e))?;
+            let e = by_id.entry(msg.channel.id).or_insert_with(|| {
+                let (schema, enc) = msg
+                    .channel
+                    .schema
+                    .as_ref()
+                    .map_or((String::new(), String::new()), |s| {
+                        (s.name.clone(), s.encoding.clone())
+                    });
+                (
+                    TopicInfo {
+                        topic: msg.channel.topic.clone(),
+                        schema,
+                        schema_encoding: enc,
+                        message_encoding: msg.channel.message_encoding.clone(),
+                        messages: 0,
+                        start_s: 0.0,
+                        end_s: 0.0,
+                        rate_hz: 0.0,
+                    },
+                    u64::MAX,
+                    0,
+                )
+            });
+            e.0.messages += 1;
+            e.1 = e.1.min(msg.log_time);
+            e.2 = e.2.max(msg.log_time);
+        }
+        let t0 = by_id.values().map(|e| e.1).min().unwrap_or(0);
+        let infos = by_id
+            .into_values()
+            .map(|(mut info, lo, hi)| {
+                info.start_s = (lo - t0) as f64 * 1e-9;
+                info.end_s = (hi - t0) as f64 * 1e-9;
+                let span = info.end_s - info.start_s;
+                info.rate_hz = if span > 0.0 {
+                    (info.messages - 1) as f64 / span
+                } else {
+                    0.0
+                };
+                info
+            })
+            .collect();
+        let (_, meta) = read_bytes(
+            &file,
+            buf,
+            &ChannelMap {
+                csv: Default::default(),
+                signals: BTreeMap::new(),
+            },
+        )?;
+        Ok((infos, meta))
+    })
+}

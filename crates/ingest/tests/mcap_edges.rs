@@ -1,0 +1,160 @@
+//! MCAP edge cases: no summary (streaming), messages out of log-time order, unmapped topics
+//! that are never decompressed, several channels sharing one schema.
+
+mod common;
+
+use common::{json_mcap, simple_map, simple_topics};
+use sandvib_ingest::ingest;
+
+#[test]
+fn streaming_path_reads_a_file_without_summary() {
+    let dir = common::tempdir("stream");
+    let (indexed, streamed) = (dir.join("indexed.mcap"), dir.join("streamed.mcap"));
+    json_mcap(&indexed, &simple_topics(), true);
+    json_mcap(&streamed, &simple_topics(), false);
+    assert!(
+        mcap::Summary::read(&std::fs::read(&streamed).unwrap())
+            .unwrap()
+            .is_none_or(|s| s.chunk_indexes.is_empty())
+    );
+    let a = ingest("a", &indexed, "t", &simple_map(), &common::opts()).unwrap();
+    let b = ingest("b", &streamed, "t", &simple_map(), &common::opts()).unwrap();
+    assert_eq!(a.run.signals, b.run.signals);
+}
+
+#[test]
+fn messages_out_of_log_time_order_are_sorted() {
+    let dir = common::tempdir("order");
+    let path = dir.join("order.mcap");
+    let mut topics = simple_topics();
+    // Swap pairs of neighbouring messages: file order is no longer log-time order.
+    for k in (0..398).step_by(7) {
+        topics[0].1.swap(k, k + 1);
+    }
+    json_mcap(&path, &topics, true);
+    let ing = ingest("o", &path, "t", &simple_map(), &common::opts()).unwrap();
+    let clean = dir.join("clean.mcap");
+    json_mcap(&clean, &simple_topics(), true);
+    let reference = ingest("c", &clean, "t", &simple_map(), &common::opts()).unwrap();
+    assert_eq!(ing.run.signals, reference.run.signals);
+    assert!(ing.warnings.iter().any(|w| w.contains("sorted")));
+}
+
+#[test]
+fn unmapped_chunks_are_not_decompressed() {
+    let dir = common::tempdir("skip");
+    let path = dir.join("skip.mcap");
+    // The unmapped topic first, then the mapped ones: small chunks hold one topic each.
+    let mut topics = vec![(
+        "/camera",
+        (0..400)
+            .map(|k| {
+                (
+                    k as u64 * 10_000_000,
+                    format!("{{\"blob\": \"{}\"}}", "x".repeat(200)),
+                )
+            })
+            .collect(),
+    )];
+    topics.extend(simple_topics());
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Lz4))
+        .chunk_size(Some(2048))
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(&path).unwrap(),
+        ))
+        .unwrap();
+    let mut ids = Vec::new();
+    for (t, _) in &topics {
+        let s = w.add_schema("m", "jsonschema", b"{}").unwrap();
+        ids.push(w.add_channel(s, t, "json", &Default::default()).unwrap());
+    }
+    for (i, (_, msgs)) in topics.iter().enumerate() {
+        for (k, (t, d)) in msgs.iter().enumerate() {
+            let h = mcap::records::MessageHeader {
+                channel_id: ids[i],
+                sequence: k as u32,
+                log_time: *t,
+                publish_time: *t,
+            };
+            w.write_to_known_channel(&h, d.as_bytes()).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    drop(w);
+    // Corrupt the compressed body of every chunk that holds only the camera channel.
+    let mut bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let mut corrupted = 0;
+    for idx in &summary.chunk_indexes {
+        if idx.message_index_offsets.keys().all(|id| *id == ids[0]) {
+            let start = (idx.chunk_start_offset + idx.chunk_length - idx.compressed_size) as usize;
+            for b in &mut bytes[start..start + idx.compressed_size as usize] {
+                *b = 0xff;
+            }
+            corrupted += 1;
+        }
+    }
+    assert!(corrupted >= 2, "test setup: {corrupted} camera-only chunks");
+    std::fs::write(&path, &bytes).unwrap();
+    // Indexed reading never touches them ...
+    let ing = ingest("s", &path, "t", &simple_map(), &common::opts()).unwrap();
+    assert_eq!(
+        ing.run.signal("vehicle_speed").unwrap().len(),
+        ing.run.t.len()
+    );
+    // ... while mapping the camera topic hits the corruption.
+    let mut map = simple_map();
+    let table: toml::Table = "topic = \"/camera\"\nfield = \"n\"\nunit = \"m/s^2\"\n"
+        .parse()
+        .unwrap();
+    map.signals.insert(
+        sandvib_ingest::Canonical::AccelBody,
+        table.try_into().unwrap(),
+    );
+    assert!(ingest("s", &path, "t", &map, &common::opts()).is_err());
+}
+
+#[test]
+fn several_channels_on_one_schema() {
+    let dir = common::tempdir("schema");
+    let path = dir.join("shared.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&path).unwrap(),
+    ))
+    .unwrap();
+    let schema = w.add_schema("testrig.Sample", "jsonschema", b"{}").unwrap();
+    let topics = simple_topics();
+    let ids: Vec<u16> = topics
+        .iter()
+        .map(|(t, _)| {
+            w.add_channel(schema, t, "json", &Default::default())
+                .unwrap()
+        })
+        .collect();
+    for k in 0..400 {
+        for (i, (_, msgs)) in topics.iter().enumerate() {
+            let (t, d) = &msgs[k];
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: ids[i],
+                    sequence: k as u32,
+                    log_time: *t,
+                    publish_time: *t,
+                },
+                d.as_bytes(),
+            )
+            .unwrap();
+        }
+    }
+    w.finish().unwrap();
+    drop(w);
+    let ing = ingest("s", &path, "t", &simple_map(), &common::opts()).unwrap();
+    let v = ing.run.signal("vehicle_speed").unwrap();
+    assert!(
+        (v[0] - 3.0).abs() < 1e-9 && (v[v.len() - 1] - 6.99).abs() < 1e-9,
+        "{} {}",
+        v[0],
+        v[v.len() - 1]
+    );
+}

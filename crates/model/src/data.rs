@@ -1,0 +1,32 @@
+//! Measured runs as plain vectors: what ingest produces and identification consumes.
+//!
+//! A run is a table on a uniform time grid, one column per canonical signal, SI units.
+//! It is defined here, with no data-frame type, so that identification can use runs
+//! without depending on the ingest crate's polars.
+
+use std::collections::BTreeMap;
+
+/// One aligned run.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RunData {
+    /// The run's name in the pipeline file.
+    pub name: String,
+    /// Time of the first grid point, ns since the epoch (or the log's own zero).
+    pub t0_ns: i64,
+    /// Grid rate, Hz.
+    pub rate: f64,
+    /// Time since the first grid point, s.
+    pub t: Vec<f64>,
+    /// Signals by canonical name (`motor_speed`, …), SI units, same length as `t`.
+    pub signals: BTreeMap<String, Vec<f64>>,
+}
+
+impl RunData {
+    pub fn signal(&self, name: &str) -> Option<&[f64]> {
+        self.signals.get(name).map(Vec::as_slice)
+    }
+
+    pub fn duration(&self) -> f64 {
+        self.t.last().copied().unwrap_or(0.0)
+    }
+}
