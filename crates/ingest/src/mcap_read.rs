@@ -62,6 +62,26 @@ impl Mapped {
     pub fn bytes(&self) -> &[u8] {
         &self.map
     }
+
+    /// Tells the kernel that a range already read is not needed again, so that resident
+    /// memory stays bounded by what is being decoded rather than growing to the file size.
+    fn release(&self, offset: usize, len: usize) {
+        let end = (offset + len).min(self.map.len());
+        if offset >= end {
+            return;
+        }
+        // SAFETY: the map is a private read-only file mapping; after MADV_DONTNEED a later
+        // read of the range reloads it from the file, so no data is lost. Nothing decoded
+        // from the range borrows it any more: values are copied out message by message.
+        #[allow(unsafe_code)]
+        let _ = unsafe {
+            self.map.unchecked_advise_range(
+                memmap2::UncheckedAdvice::DontNeed,
+                offset,
+                end - offset,
+            )
+        };
+    }
 }
 
 /// Runs a parse of untrusted bytes, turning a panic inside the mcap crate (known to happen on
@@ -242,14 +262,16 @@ fn targets(map: &ChannelMap) -> Targets {
 pub fn read(path: &Path, map: &ChannelMap) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
     let file = path.display().to_string();
     let mapped = Mapped::open(path)?;
-    let buf = mapped.bytes();
-    guarded(&file, || read_bytes(&file, buf, map))
+    guarded(&file, || {
+        read_bytes(&file, mapped.bytes(), map, &|o, l| mapped.release(o, l))
+    })
 }
 
 fn read_bytes(
     file: &str,
     buf: &[u8],
     map: &ChannelMap,
+    release: &dyn Fn(usize, usize),
 ) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
     // The summary reader looks only at the end of the file; check both magics ourselves.
     if !buf.starts_with(mcap::MAGIC) || !buf.ends_with(mcap::MAGIC) {
@@ -333,6 +355,7 @@ fn read_bytes(
                     let msg = msg.map_err(|e| mcap_err(file, e))?;
                     handle(&msg, &mut decoders)?;
                 }
+                release(idx.chunk_start_offset as usize, idx.chunk_length as usize);
             }
             for idx in &s.metadata_indexes {
                 let m = mcap::read::metadata(buf, idx).map_err(|e| mcap_err(file, e))?;
@@ -452,14 +475,11 @@ pub fn inspect(path: &Path) -> Result<(Vec<TopicInfo>, LogMeta)> {
                 info
             })
             .collect();
-        let (_, meta) = read_bytes(
-            &file,
-            buf,
-            &ChannelMap {
-                csv: Default::default(),
-                signals: BTreeMap::new(),
-            },
-        )?;
+        let empty = ChannelMap {
+            csv: Default::default(),
+            signals: BTreeMap::new(),
+        };
+        let (_, meta) = read_bytes(&file, buf, &empty, &|_, _| {})?;
         Ok((infos, meta))
     })
 }

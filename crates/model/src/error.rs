@@ -54,6 +54,14 @@ pub enum ModelError {
     #[error("eigenvalue computation failed for {what}: {message}")]
     Eigen { what: String, message: String },
 
+    /// A synthesized filter failed a check before it could be written.
+    #[error("filter `{filter}` fails the {check} check: {detail}")]
+    CheckFailed {
+        filter: String,
+        check: String,
+        detail: String,
+    },
+
     /// A transfer function cannot be factored into the second-order form of eq (12).
     #[error("cannot factor {what} into second-order factors: {reason}")]
     Degenerate { what: String, reason: String },

@@ -8,6 +8,7 @@
 //! It reads no files and knows nothing of data frames: callers pass text and numbers in and
 //! get numbers out, so the same code serves the CLI, identification and the tests.
 
+pub mod control;
 pub mod data;
 pub mod error;
 pub mod linear;

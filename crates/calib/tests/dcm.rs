@@ -1,0 +1,141 @@
+//! DCM and JSON calibration files: the written file is pinned, round trips are exact, the
+//! usual hand-written variants read, and malformed files fail with a line number.
+
+use sandvib_calib::{
+    Calibration, Provenance, diff, from_dcm, from_json, parse_dcm, to_dcm, to_json,
+};
+use sandvib_model::control::Design;
+use sandvib_model::{Gp, Params, Region, Sand, Vehicle};
+use std::collections::BTreeMap;
+
+fn read(rel: &str) -> String {
+    std::fs::read_to_string(format!("{}/{rel}", env!("CARGO_MANIFEST_DIR"))).unwrap()
+}
+
+/// The calibration of the shipped EV in the non-linear region, with a fixed provenance.
+fn shipped() -> Calibration {
+    let (v, _) =
+        Vehicle::from_toml(&read("../../data-samples/vehicles/ev-csuv.toml"), "ev").unwrap();
+    let (s, _) = Sand::from_toml(&read("../../data-samples/sand/dry-sand.toml"), "sand").unwrap();
+    let f = Gp::new(&Params::new(v, s), Region::NonLinear)
+        .unwrap()
+        .factor()
+        .unwrap();
+    let d = Design::new(&f, 1.0, 1e-3).unwrap();
+    d.check().unwrap();
+    Calibration::from_design(
+        &d,
+        Provenance {
+            tool: "sandvib test".into(),
+            source: "data-samples/vehicles/ev-csuv.toml + data-samples/sand/dry-sand.toml".into(),
+            logs: BTreeMap::from([("ev-off-150".to_string(), "00ff".to_string())]),
+            fit_quality: BTreeMap::from([("motor_speed".to_string(), 97.5)]),
+        },
+    )
+}
+
+#[test]
+fn dcm_output_is_pinned() {
+    insta::assert_snapshot!(to_dcm(&shipped()));
+}
+
+#[test]
+fn write_read_write_is_the_identity() {
+    let c = shipped();
+    let text = to_dcm(&c);
+    let back = from_dcm(&text, "roundtrip.dcm").unwrap();
+    assert_eq!(back, c);
+    assert_eq!(to_dcm(&back), text);
+    let json = to_json(&c);
+    assert_eq!(from_json(&json, "roundtrip.json").unwrap(), c);
+}
+
+#[test]
+fn hand_written_dcm_reads() {
+    let c = from_dcm(&read("tests/fixtures/hand-written.dcm"), "hand-written.dcm").unwrap();
+    assert_eq!(c.omega_p1, 17.874389);
+    assert_eq!(c.k, 1.0);
+    assert_eq!(
+        c.coefficients.feedforward.b,
+        [0.9882685f32, -1.964567, 0.9766123]
+    );
+    assert_eq!(
+        c.coefficients.band_pass.b,
+        [0.01755959f32, 0.0, -0.01755959]
+    );
+    assert_eq!(c.provenance.tool, "INCA export");
+}
+
+/// Checks that `text` fails to parse at `line` with a message containing `needle`.
+fn check_malformed(text: &str, line: usize, needle: &str) {
+    let msg = match parse_dcm(text, "bad.dcm") {
+        Ok(_) => panic!("accepted: {text}"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        msg.starts_with(&format!("bad.dcm:{line}:")),
+        "wrong line in: {msg}"
+    );
+    assert!(msg.contains(needle), "`{needle}` not in: {msg}");
+}
+
+#[test]
+fn malformed_dcm_files_give_line_numbers() {
+    let head = "KONSERVIERUNG_FORMAT 2.0\n";
+    check_malformed(
+        &format!("{head}FESTWERTEBLOCK X 3\n WERT 1 2\nEND\n"),
+        2,
+        "declares 3 value(s) but has 2",
+    );
+    check_malformed(
+        &format!("{head}FESTWERT X\n WERT one\nEND\n"),
+        3,
+        "not a number",
+    );
+    check_malformed(&format!("{head}FESTWERT X\n WERT 1\n"), 2, "no END");
+    check_malformed(&format!("{head}WERT 1\n"), 2, "outside an entry");
+    check_malformed(
+        &format!("{head}KENNLINIE X 3\nEND\n"),
+        2,
+        "outside an entry",
+    );
+    check_malformed(
+        &format!("{head}FESTWERT X\n WERT 1\nFESTWERT Y\n"),
+        4,
+        "missing END",
+    );
+    check_malformed("FESTWERT X\n WERT 1\nEND\n", 1, "not a DCM file");
+    check_malformed(
+        &format!("{head}FESTWERT X\n WERT 1\nEND\nFESTWERT X\n WERT 2\nEND\n"),
+        5,
+        "twice",
+    );
+    // A well-formed file that lacks an entry names it.
+    let msg = from_dcm(
+        &format!("{head}FESTWERT VIBCTL_K\n WERT 1\nEND\n"),
+        "partial.dcm",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        msg.contains("partial.dcm") && msg.contains("VIBCTL_OMEGA_P1"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn diff_lists_changed_values() {
+    let a = shipped();
+    let mut b = a.clone();
+    b.k = 0.8;
+    b.coefficients.band_pass.b[0] *= 0.8;
+    let (da, db) = (
+        parse_dcm(&to_dcm(&a), "a").unwrap(),
+        parse_dcm(&to_dcm(&b), "b").unwrap(),
+    );
+    let changes = diff(&da, &db);
+    let names: Vec<(&str, Option<usize>)> =
+        changes.iter().map(|c| (c.name.as_str(), c.index)).collect();
+    assert_eq!(names, vec![("VIBCTL_BP_B", Some(0)), ("VIBCTL_K", None)]);
+    assert!(diff(&da, &da).is_empty());
+}
