@@ -139,3 +139,34 @@ fn diff_lists_changed_values() {
     assert_eq!(names, vec![("VIBCTL_BP_B", Some(0)), ("VIBCTL_K", None)]);
     assert!(diff(&da, &da).is_empty());
 }
+
+#[test]
+fn closed_loop_from_the_dcm_file_equals_the_in_memory_calibration() {
+    use sandvib_model::control::{Controller, closed_loop};
+    use sandvib_model::{Plant, Simulator, Surface, SurfaceSpec};
+    let (v, _) =
+        Vehicle::from_toml(&read("../../data-samples/vehicles/ev-csuv.toml"), "ev").unwrap();
+    let (s, _) = Sand::from_toml(&read("../../data-samples/sand/dry-sand.toml"), "sand").unwrap();
+    let p = Params::new(v, s);
+    let in_memory = shipped();
+    let from_file = from_dcm(&to_dcm(&in_memory), "calibration.dcm").unwrap();
+    let plant = Plant::new(&p);
+    let surface = Surface::new(&SurfaceSpec {
+        rms: 0.005,
+        wavelength_min: 0.2,
+        wavelength_max: 1.0,
+        seed: 2,
+        length: 1000.0,
+    })
+    .unwrap();
+    let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();
+    let x0 = plant.initial_state(80.0, 8.8, 3.0, 200.0, surface.eval(0.0).0);
+    let run = |c: &Calibration| {
+        let mut ctl = Controller::new(c.coefficients, 200.0, x0[0]);
+        closed_loop(&sim, &|_t: f64| 200.0, Some(&mut ctl), x0, 0.0, c.ts, 3001).unwrap()
+    };
+    let (a, b) = (run(&in_memory), run(&from_file));
+    assert_eq!(a.0, b.0);
+    // And the controller acts: the torque differs from the constant request.
+    assert!(a.0.aux.iter().any(|x| (x.t_m - 200.0).abs() > 1.0));
+}

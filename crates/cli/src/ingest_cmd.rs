@@ -123,26 +123,45 @@ pub fn synth(plan_path: &Path, out: &Path, force: bool, truth_csv: bool) -> Resu
         )?;
         let sc_path = relative_to(plan_path, &r.scenario);
         let sc = load_scenario(&sc_path)?;
-        let truth = crate::simulate::simulate(&p, &sc, &sc_path)?;
-        let torque_request: Vec<f64> = truth.aux.iter().map(|a| a.t_m).collect();
+        let cal_path = r.calibration.as_ref().map(|c| relative_to(plan_path, c));
+        let cal = cal_path
+            .as_deref()
+            .map(crate::calib_cmd::load_calibration)
+            .transpose()?;
+        let (truth, torque_request) =
+            crate::simulate::simulate_with(&p, &sc, &sc_path, cal.as_ref())?;
+        let mut metadata = BTreeMap::from([
+            ("run".to_string(), r.name.clone()),
+            ("vehicle".to_string(), r.vehicle.clone()),
+            ("sand".to_string(), r.sand.clone()),
+            ("scenario".to_string(), r.scenario.clone()),
+            ("seed".to_string(), r.seed.to_string()),
+            (
+                "generator".to_string(),
+                format!("sandvib {}", env!("CARGO_PKG_VERSION")),
+            ),
+            (
+                "vib_control".to_string(),
+                if cal.is_some() { "on" } else { "off" }.to_string(),
+            ),
+        ]);
+        let mut attachments = Vec::new();
+        if let (Some(path), Some(c)) = (&r.calibration, &cal) {
+            metadata.insert("calibration".to_string(), path.clone());
+            attachments.push((
+                "calibration.dcm".to_string(),
+                "text/x-dcm".to_string(),
+                sandvib_calib::to_dcm(c).into_bytes(),
+            ));
+        }
         let rec = Recording {
             truth: &truth,
             torque_request: &torque_request,
-            vib_control: false,
+            vib_control: cal.is_some(),
             tire_radius: p.vehicle.tire_radius,
             seed: r.seed,
-            metadata: BTreeMap::from([
-                ("run".to_string(), r.name.clone()),
-                ("vehicle".to_string(), r.vehicle.clone()),
-                ("sand".to_string(), r.sand.clone()),
-                ("scenario".to_string(), r.scenario.clone()),
-                ("seed".to_string(), r.seed.to_string()),
-                (
-                    "generator".to_string(),
-                    format!("sandvib {}", env!("CARGO_PKG_VERSION")),
-                ),
-            ]),
-            attachments: Vec::new(),
+            metadata,
+            attachments,
         };
         let mut mcap_written = 0;
         for f in &r.formats {

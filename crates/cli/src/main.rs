@@ -1,6 +1,7 @@
 //! `sandvib`: the command-line tool. Every subcommand reads its files here, hands text and
 //! numbers to the library crates, and writes its outputs atomically.
 
+mod calib_cmd;
 mod files;
 mod ingest_cmd;
 mod linearize;
@@ -58,6 +59,10 @@ enum Command {
         #[arg(long)]
         truth: bool,
     },
+    /// Design the vibration controller (SPEC §5), check it, and write calibration.dcm and .json.
+    Synthesize(calib_cmd::SynthArgs),
+    /// List the values that differ between two DCM files (exit status 1 when any differ).
+    DiffCal { a: PathBuf, b: PathBuf },
     /// Run a pipeline file and write its outputs into a directory.
     Run {
         /// The pipeline file (TOML).
@@ -93,6 +98,11 @@ fn main() -> ExitCode {
             force,
             truth,
         } => ingest_cmd::synth(&plan, &out, force, truth),
+        Command::Synthesize(args) => calib_cmd::run_synthesize(&args),
+        Command::DiffCal { a, b } => match calib_cmd::run_diff(&a, &b) {
+            Ok(true) => return ExitCode::FAILURE,
+            other => other.map(|_| ()),
+        },
         Command::Run {
             pipeline,
             out,

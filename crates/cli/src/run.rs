@@ -221,9 +221,9 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
         })?;
         let sc_path = relative_to(pipeline_path, &entry.scenario);
         let sc = load_scenario(&sc_path)?;
-        let tr = simulate::simulate(p, &sc, &sc_path)?;
+        let (tr, req) = simulate::simulate_with(p, &sc, &sc_path, None)?;
         let file = format!("{}.csv", entry.name);
-        write_atomic(&out.join(&file), simulate::to_csv(&tr).as_bytes())?;
+        write_atomic(&out.join(&file), simulate::to_csv(&tr, &req).as_bytes())?;
         // Body-acceleration spectrum after a 2 s start-up, as SPEC §7 measures it.
         let skip = (2.0 * sc.output_rate) as usize;
         let body: Vec<f64> = tr.aux.iter().skip(skip).map(|a| a.a_body).collect();

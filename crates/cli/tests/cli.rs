@@ -223,3 +223,126 @@ fn simulate_reads_a_csv_torque_column() {
         "{err}"
     );
 }
+
+#[test]
+fn synthesize_writes_a_checked_calibration_and_diff_cal_compares() {
+    let dir = tempdir("synth");
+    let out = sandvib(&[
+        "synthesize",
+        "--vehicle",
+        EV,
+        "--sand",
+        SAND,
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let dcm = std::fs::read_to_string(dir.join("calibration.dcm")).unwrap();
+    assert!(
+        dcm.contains("KONSERVIERUNG_FORMAT 2.0") && dcm.contains("FESTWERTEBLOCK VIBCTL_FF_B 3")
+    );
+    assert!(dir.join("calibration.json").exists());
+    // Against itself: no difference, exit 0. Against a changed k: exit 1, the entry listed.
+    let same = sandvib(&[
+        "diff-cal",
+        dir.join("calibration.dcm").to_str().unwrap(),
+        dir.join("calibration.dcm").to_str().unwrap(),
+    ]);
+    assert!(same.status.success());
+    let other = dir.join("k08");
+    let out = sandvib(&[
+        "synthesize",
+        "--vehicle",
+        EV,
+        "--sand",
+        SAND,
+        "--k",
+        "0.8",
+        "--out",
+        other.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let diff = sandvib(&[
+        "diff-cal",
+        dir.join("calibration.dcm").to_str().unwrap(),
+        other.join("calibration.dcm").to_str().unwrap(),
+    ]);
+    assert_eq!(diff.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&diff.stdout);
+    assert!(
+        text.contains("VIBCTL_K") && text.contains("VIBCTL_BP_B") && !text.contains("VIBCTL_FF_B"),
+        "{text}"
+    );
+    // A failing check writes nothing.
+    let bad = dir.join("bad");
+    let out = sandvib(&[
+        "synthesize",
+        "--vehicle",
+        EV,
+        "--sand",
+        SAND,
+        "--ts",
+        "0.01",
+        "--out",
+        bad.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("check"));
+    assert!(!bad.join("calibration.dcm").exists());
+}
+
+#[test]
+fn simulate_closes_the_loop_with_a_calibration() {
+    let dir = tempdir("closed");
+    let (off, on) = (dir.join("off.csv"), dir.join("on.csv"));
+    let sc = "data-samples/scenarios/fig10-2000nm.toml";
+    let cal = "data-samples/calibration/calibration.dcm";
+    for (csv, extra) in [(&off, None), (&on, Some(cal))] {
+        let mut args = vec![
+            "simulate",
+            "--vehicle",
+            EV,
+            "--sand",
+            SAND,
+            "--scenario",
+            sc,
+            "--out",
+            csv.to_str().unwrap(),
+        ];
+        if let Some(c) = extra {
+            args.extend(["--calibration", c]);
+        }
+        let out = sandvib(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // After the start-up, the body acceleration around f_p1 (2.84 Hz) is at least halved.
+    let band = |p: &PathBuf| {
+        let text = std::fs::read_to_string(p).unwrap();
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        let col = header.iter().position(|h| *h == "a_body[m/s^2]").unwrap();
+        let v: Vec<f64> = text
+            .lines()
+            .skip(2001)
+            .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+            .collect();
+        sandvib_model::signal::welch(&v, 1000.0, 4096).band_rms(2.0, 4.0)
+    };
+    assert!(
+        band(&on) < 0.5 * band(&off),
+        "on {} vs off {}",
+        band(&on),
+        band(&off)
+    );
+}

@@ -314,6 +314,10 @@ pub struct PlanRun {
     pub formats: Vec<LogFormat>,
     /// Seed of sensor noise and jitter.
     pub seed: u64,
+    /// A calibration (DCM): the run is simulated with the vibration controller on, and the
+    /// file is attached to the run's MCAP log as `calibration.dcm`.
+    #[serde(default)]
+    pub calibration: Option<String>,
 }
 
 /// Writes a recording as an MCAP file (zstd chunks, with summary and indexes).

@@ -30,15 +30,8 @@ fn ev_15s_1khz(bencher: divan::Bencher) {
     })
     .unwrap();
     let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();
-    let v = params.vehicle;
-    let t_m = 2000.0 / v.gear_ratio;
-    let x0 = plant.initial_state(
-        3.0 / v.tire_radius * v.gear_ratio,
-        3.0 / v.tire_radius,
-        3.0,
-        t_m,
-        0.0,
-    );
+    let t_m = 2000.0 / params.vehicle.gear_ratio;
+    let x0 = plant.rolling_state(3.0, t_m, 0.0);
     let torque = move |_t: f64| t_m;
     bencher.bench_local(|| sim.simulate(&torque, x0, 0.0, 1e-3, 15_001).unwrap());
 }

@@ -325,6 +325,16 @@ impl Plant {
     }
 }
 
+impl Plant {
+    /// [`Plant::initial_state`] for a vehicle rolling at `v` m/s without slip: the wheel at
+    /// `v / r` and the motor at `N v / r`. Scenarios and tests start from this.
+    pub fn rolling_state(&self, v: f64, t_m: f64, h0: f64) -> State {
+        let p = &self.params.vehicle;
+        let omega_w = v / p.tire_radius;
+        self.initial_state(omega_w * p.gear_ratio, omega_w, v, t_m, h0)
+    }
+}
+
 /// A motor-torque signal, Nm, as a function of time, s.
 pub trait TorqueInput {
     fn torque(&self, t: f64) -> f64;

@@ -143,10 +143,8 @@ fn fig13(on: bool) -> Trajectory {
     })
     .unwrap();
     let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();
-    let v = &p.vehicle;
-    let req = 2000.0 / v.gear_ratio;
-    let w0 = 3.0 / v.tire_radius;
-    let x0 = plant.initial_state(w0 * v.gear_ratio, w0, 3.0, req, surface.eval(0.0).0);
+    let req = 2000.0 / p.vehicle.gear_ratio;
+    let x0 = plant.rolling_state(3.0, req, surface.eval(0.0).0);
     let d = design(&p, Region::NonLinear);
     let mut ctl = Controller::new(d.coefficients(), req, x0[0]);
     let (tr, _) = closed_loop(

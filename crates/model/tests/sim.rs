@@ -28,16 +28,8 @@ fn constant_wheel_torque(
     step: f64,
 ) -> Trajectory {
     let plant = Plant::new(p);
-    let v = &p.vehicle;
-    let t_m = wheel_torque / v.gear_ratio;
-    let v0 = 3.0;
-    let x0 = plant.initial_state(
-        v0 / v.tire_radius * v.gear_ratio,
-        v0 / v.tire_radius,
-        v0,
-        t_m,
-        surface.eval(0.0).0,
-    );
+    let t_m = wheel_torque / p.vehicle.gear_ratio;
+    let x0 = plant.rolling_state(3.0, t_m, surface.eval(0.0).0);
     let sim = Simulator::new(&plant, surface, step).unwrap();
     sim.simulate(
         &|_t: f64| t_m,

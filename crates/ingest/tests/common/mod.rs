@@ -49,14 +49,7 @@ pub fn ev_truth() -> Trajectory {
     .unwrap();
     let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();
     let torque = |t: f64| if t < 1.0 { 60.0 } else { 180.0 };
-    let v = &p.vehicle;
-    let x0 = plant.initial_state(
-        3.0 / v.tire_radius * v.gear_ratio,
-        3.0 / v.tire_radius,
-        3.0,
-        60.0,
-        surface.eval(0.0).0,
-    );
+    let x0 = plant.rolling_state(3.0, 60.0, surface.eval(0.0).0);
     sim.simulate(&torque, x0, 0.0, 1e-3, 6001).unwrap()
 }
 

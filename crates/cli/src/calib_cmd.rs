@@ -1,0 +1,144 @@
+//! `sandvib synthesize` and `sandvib diff-cal`: the vibration controller's calibration.
+
+use crate::files::{ModelFiles, read_text, write_atomic};
+use crate::linearize::region_of;
+use anyhow::{Context, Result};
+use sandvib_calib::{
+    Calibration, Provenance, diff, from_dcm, from_json, parse_dcm, to_dcm, to_json,
+};
+use sandvib_model::control::{Design, FILTER_NAMES};
+use sandvib_model::{Gp, Params, Region};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, clap::Args)]
+pub struct SynthArgs {
+    #[command(flatten)]
+    model: ModelFiles,
+    /// Output directory for calibration.dcm and calibration.json.
+    #[arg(long)]
+    out: PathBuf,
+    /// Region of the plant the controller is designed on.
+    #[arg(long, value_parser = ["linear", "nonlinear", "operating"], default_value = "nonlinear")]
+    region: String,
+    /// Slip speed of the operating point, m/s (with --region operating).
+    #[arg(long)]
+    slip: Option<f64>,
+    /// Band-pass gain k of eq (16); 1 is perfect zeroing.
+    #[arg(long, default_value_t = 1.0)]
+    k: f64,
+    /// Control period, s.
+    #[arg(long, default_value_t = 1e-3)]
+    ts: f64,
+}
+
+/// Designs and checks the controller; nothing is returned that failed a check.
+pub fn synthesize(
+    p: &Params,
+    region: Region,
+    k: f64,
+    ts: f64,
+    provenance: Provenance,
+) -> Result<(Calibration, sandvib_model::control::Checks)> {
+    let f = Gp::new(p, region)?
+        .factor()
+        .context("factoring G_p for the controller")?;
+    let d = Design::new(&f, k, ts)?;
+    let checks = d
+        .check()
+        .context("the synthesized controller failed a check; no calibration is written")?;
+    Ok((Calibration::from_design(&d, provenance), checks))
+}
+
+/// Writes calibration.dcm and calibration.json into `out`.
+pub fn write_calibration(out: &Path, c: &Calibration) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    write_atomic(&out.join("calibration.dcm"), to_dcm(c).as_bytes())?;
+    write_atomic(&out.join("calibration.json"), to_json(c).as_bytes())
+}
+
+pub fn run_synthesize(args: &SynthArgs) -> Result<()> {
+    let p = args.model.load()?;
+    let region = region_of(&args.region, args.slip)?;
+    let provenance = Provenance {
+        tool: format!("sandvib {}", env!("CARGO_PKG_VERSION")),
+        source: format!(
+            "{} + {} ({} region)",
+            args.model.vehicle.display(),
+            args.model.sand.display(),
+            region.label()
+        ),
+        logs: BTreeMap::new(),
+        fit_quality: BTreeMap::new(),
+    };
+    let (c, checks) = synthesize(&p, region, args.k, args.ts, provenance)?;
+    println!(
+        "G_p1: omega_p1 = {:.6} rad/s ({:.4} Hz), zeta_p1 = {:.6}, omega_z1 = {:.6} rad/s, zeta_z1 = {:.6}, M_p1 = {:.6}",
+        c.omega_p1,
+        c.omega_p1 / std::f64::consts::TAU,
+        c.zeta_p1,
+        c.omega_z1,
+        c.zeta_z1,
+        c.m_p1
+    );
+    println!("checks (T_s = {} s, k = {}):", c.ts, c.k);
+    for (i, name) in FILTER_NAMES.iter().enumerate() {
+        println!(
+            "  {name:<12} pole radius {:.6}   response error {:.4} % of peak",
+            checks.pole_radius[i],
+            100.0 * checks.response_error[i]
+        );
+    }
+    println!("  |1 - H(e^(j omega_p1 T_s))| = {:.3e}", checks.zeroing);
+    write_calibration(&args.out, &c)?;
+    eprintln!(
+        "wrote {0}/calibration.dcm and {0}/calibration.json",
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Reads a calibration from a `.dcm` or `.json` file.
+pub fn load_calibration(path: &Path) -> Result<Calibration> {
+    let text = read_text(path)?;
+    let origin = path.display().to_string();
+    Ok(match path.extension().and_then(|e| e.to_str()) {
+        Some("json") => from_json(&text, &origin)?,
+        _ => from_dcm(&text, &origin)?,
+    })
+}
+
+pub fn run_diff(a: &Path, b: &Path) -> Result<bool> {
+    let da = parse_dcm(&read_text(a)?, &a.display().to_string())?;
+    let db = parse_dcm(&read_text(b)?, &b.display().to_string())?;
+    let changes = diff(&da, &db);
+    if changes.is_empty() {
+        println!("no values differ");
+        return Ok(false);
+    }
+    println!(
+        "{:<20} {:>5} {:>24} {:>24} {:>10}",
+        "entry",
+        "index",
+        a.display(),
+        b.display(),
+        "change"
+    );
+    for c in &changes {
+        let fmt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:e}"));
+        let rel = match (c.old, c.new) {
+            (Some(x), Some(y)) if x != 0.0 => format!("{:+.3} %", 100.0 * (y - x) / x.abs()),
+            _ => "-".into(),
+        };
+        let idx = c.index.map_or(String::new(), |i| i.to_string());
+        println!(
+            "{:<20} {:>5} {:>24} {:>24} {:>10}",
+            c.name,
+            idx,
+            fmt(c.old),
+            fmt(c.new),
+            rel
+        );
+    }
+    Ok(true)
+}
