@@ -346,3 +346,55 @@ fn simulate_closes_the_loop_with_a_calibration() {
         band(&off)
     );
 }
+
+#[test]
+fn inspect_and_ingest_the_sample_logs() {
+    let out = sandvib(&["inspect", "data-samples/logs/ev-on-220.mcap", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let topics = v["topics"].as_array().unwrap();
+    assert_eq!(topics.len(), 5);
+    let imu = topics.iter().find(|t| t["topic"] == "/imu/body").unwrap();
+    assert_eq!(imu["messages"], 5001);
+    assert!((imu["rate_hz"].as_f64().unwrap() - 500.0).abs() < 1.0);
+    assert_eq!(v["attachments"][0]["name"], "calibration.dcm");
+    let out = sandvib(&[
+        "inspect",
+        "data-samples/logs/ev-off-180.csv",
+        "--separator",
+        ";",
+        "--decimal-comma",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["columns"].as_array().unwrap().len(), 14);
+
+    let dir = tempdir("ingest");
+    let out = sandvib(&[
+        "ingest",
+        "pipelines/sample.toml",
+        "--out",
+        dir.to_str().unwrap(),
+        "--force",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("ingest.json")).unwrap()).unwrap();
+    assert_eq!(summary["runs"].as_array().unwrap().len(), 8);
+    let csv = std::fs::read_to_string(dir.join("ev-off-150.csv")).unwrap();
+    assert!(csv.starts_with("t,"));
+    assert_eq!(csv.lines().count(), 9901 + 1);
+}

@@ -158,3 +158,47 @@ fn several_channels_on_one_schema() {
         v[v.len() - 1]
     );
 }
+
+#[test]
+fn a_fast_channel_is_low_passed_before_decimation() {
+    // A 5 kHz accelerometer with a 3 Hz body motion and a 2 kHz vibration on top. Sampled
+    // onto a 1 kHz grid without an anti-alias filter, the 2 kHz tone would alias to DC and
+    // shift every sample by up to its amplitude; with the filter only the 3 Hz motion stays.
+    let dir = common::tempdir("alias");
+    let path = dir.join("alias.mcap");
+    let mut topics = simple_topics();
+    let imu = (0..20_000u64)
+        .map(|k| {
+            let t = k as f64 / 5000.0;
+            let z = 0.1 * (std::f64::consts::TAU * 3.0 * t).sin()
+                + 0.5 * (std::f64::consts::TAU * 2000.0 * t + 0.3).sin();
+            (k * 200_000, format!("{{\"z\": {z}}}"))
+        })
+        .collect();
+    topics.push(("/imu", imu));
+    json_mcap(&path, &topics, true);
+    let mut map = simple_map();
+    let table: toml::Table = "topic = \"/imu\"\nfield = \"z\"\nunit = \"m/s^2\"\n"
+        .parse()
+        .unwrap();
+    map.signals.insert(
+        sandvib_ingest::Canonical::AccelBody,
+        table.try_into().unwrap(),
+    );
+    let ing = ingest("a", &path, "t", &map, &common::opts()).unwrap();
+    let got = ing.run.signal("accel_body").unwrap();
+    let t0 = (ing.run.t0_ns as f64) * 1e-9;
+    let worst = ing
+        .run
+        .t
+        .iter()
+        .zip(got)
+        .skip(100)
+        .take(3000)
+        .map(|(t, z)| (z - 0.1 * (std::f64::consts::TAU * 3.0 * (t + t0)).sin()).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 0.02,
+        "residual of the 2 kHz tone after alignment: {worst}"
+    );
+}
