@@ -1,4 +1,7 @@
-//! Identification, controller synthesis and validation (placeholder until those issues land).
+//! Identification of the sand and traction parameters against the full nonlinear model.
 //!
-//! This crate will fit the sand and traction parameters against the full nonlinear model
-//! with argmin, report their uncertainty, synthesize the vibration controller and validate it.
+//! So far: [`lm`], the bounded Levenberg–Marquardt least-squares solver that runs under
+//! argmin's `Executor`, and the parallel finite-difference Jacobian. The fit of the sample
+//! runs, uncertainty and validation build on it (see ARCHITECTURE.md).
+
+pub mod lm;
