@@ -4,4 +4,5 @@
 //! argmin's `Executor`, and the parallel finite-difference Jacobian. The fit of the sample
 //! runs, uncertainty and validation build on it (see ARCHITECTURE.md).
 
+pub mod fit;
 pub mod lm;

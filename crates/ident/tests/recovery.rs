@@ -1,0 +1,122 @@
+//! Fit of the sample runs (truth known from the generator).
+
+use sandvib_ident::fit::{FitRun, FitSettings, fit};
+use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
+use sandvib_model::{ParamId, Params, Sand, Vehicle};
+use std::path::PathBuf;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn params(vehicle: &str) -> Params {
+    let read = |p: &str| std::fs::read_to_string(root().join("data-samples").join(p)).unwrap();
+    let (v, _) = Vehicle::from_toml(&read(vehicle), vehicle).unwrap();
+    let (s, _) = Sand::from_toml(&read("sand/dry-sand.toml"), "sand").unwrap();
+    Params::new(v, s)
+}
+
+fn sample_runs() -> Vec<FitRun> {
+    let text = std::fs::read_to_string(root().join("pipelines/sample.toml")).unwrap();
+    let table: toml::Table = text.parse().unwrap();
+    let map =
+        ChannelMap::try_from(table["channels"]["testrig"].as_table().unwrap().clone()).unwrap();
+    [
+        ("ev-off-150.mcap", "vehicles/ev-csuv.toml"),
+        ("ev-off-220.mcap", "vehicles/ev-csuv.toml"),
+        ("ev-off-sweep.mcap", "vehicles/ev-csuv.toml"),
+        ("ev-loaded-off-200.mcap", "vehicles/ev-csuv-loaded.toml"),
+    ]
+    .iter()
+    .map(|(log, veh)| {
+        let ing = ingest(
+            log,
+            &root().join("data-samples/logs").join(log),
+            "testrig",
+            &map,
+            &IngestOptions::default(),
+        )
+        .unwrap();
+        FitRun {
+            data: ing.run,
+            params: params(veh),
+        }
+    })
+    .collect()
+}
+
+/// The fit from the starting factors of issue 4 (f0 ×0.5, c0 ×1.6, a0 ×0.7, a1 ×1.4, e0 ×0.6,
+/// k_slip ×1.8, tau_kt ×0.75) on the four fit runs of the sample pipeline.
+///
+/// What this version achieves, and checks: the cost falls, every estimate stays in its
+/// bounds, and the parameters SPEC §6 calls well determined by the dynamics (e0, k_slip,
+/// tau_kt) end within 10 % of the truth. The static-sinkage and drag parameters (f0, c0, a0)
+/// still trade off against each other through the drag `r b f0 z_t`; separating them is the
+/// open part of issue 4.
+#[test]
+fn well_determined_parameters_are_recovered() {
+    let runs = sample_runs();
+    let truth = params("vehicles/ev-csuv.toml");
+    let factors = [0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75];
+    let free = ParamId::SAND.to_vec();
+    let initial: Vec<f64> = free
+        .iter()
+        .zip(factors)
+        .map(|(id, f)| truth.get(*id) * f)
+        .collect();
+    let settings = FitSettings {
+        lower: initial.iter().map(|v| v / 20.0).collect(),
+        upper: initial.iter().map(|v| v * 20.0).collect(),
+        initial,
+        free: free.clone(),
+        window: 3.0,
+        burn_in: 1.0,
+        residual_rate: 100.0,
+        channels: vec![
+            ("motor_speed".into(), 1.0),
+            ("wheel_speed".into(), 1.0),
+            ("vehicle_speed".into(), 1.0),
+            ("accel_body".into(), 0.2),
+        ],
+        max_iters: 30,
+    };
+    let t = std::time::Instant::now();
+    let res = fit(&runs, &settings).unwrap();
+    eprintln!(
+        "{:?} iterations {} sims {} cost {} -> {}",
+        t.elapsed(),
+        res.iterations,
+        res.simulations,
+        res.cost_initial,
+        res.cost_final
+    );
+    for (i, id) in free.iter().enumerate() {
+        eprintln!(
+            "{:8} truth {:12.5e} est {:12.5e} ({:+6.1} %) ci [{:.4e}, {:.4e}]",
+            id.name(),
+            truth.get(*id),
+            res.estimate[i],
+            100.0 * (res.estimate[i] / truth.get(*id) - 1.0),
+            res.ci95[i].0,
+            res.ci95[i].1
+        );
+    }
+    eprintln!("warnings {:?}\nfit% {:?}", res.warnings, res.fit_percent);
+    assert!(
+        res.cost_final < 0.6 * res.cost_initial,
+        "cost {} -> {}",
+        res.cost_initial,
+        res.cost_final
+    );
+    for (i, id) in free.iter().enumerate() {
+        assert!(
+            res.estimate[i] >= settings.lower[i] && res.estimate[i] <= settings.upper[i],
+            "{} left its bounds",
+            id.name()
+        );
+        if matches!(id, ParamId::E0 | ParamId::KSlip | ParamId::TauKt) {
+            let rel = res.estimate[i] / truth.get(*id) - 1.0;
+            assert!(rel.abs() < 0.10, "{}: {:+.1} %", id.name(), 100.0 * rel);
+        }
+    }
+}
