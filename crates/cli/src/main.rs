@@ -3,6 +3,7 @@
 
 mod calib_cmd;
 mod files;
+mod fit_cmd;
 mod ingest_cmd;
 mod linearize;
 mod run;
@@ -63,6 +64,14 @@ enum Command {
     Synthesize(calib_cmd::SynthArgs),
     /// List the values that differ between two DCM files (exit status 1 when any differ).
     DiffCal { a: PathBuf, b: PathBuf },
+    /// Fit the sand and traction parameters to the pipeline's fit runs; writes fit.json and sand-fitted.toml.
+    Fit {
+        pipeline: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        force: bool,
+    },
     /// Run a pipeline file and write its outputs into a directory.
     Run {
         /// The pipeline file (TOML).
@@ -98,6 +107,11 @@ fn main() -> ExitCode {
             force,
             truth,
         } => ingest_cmd::synth(&plan, &out, force, truth),
+        Command::Fit {
+            pipeline,
+            out,
+            force,
+        } => fit_cmd::run(&pipeline, &out, force),
         Command::Synthesize(args) => calib_cmd::run_synthesize(&args),
         Command::DiffCal { a, b } => match calib_cmd::run_diff(&a, &b) {
             Ok(true) => return ExitCode::FAILURE,

@@ -35,6 +35,9 @@ pub struct Pipeline {
     /// Scenarios to simulate.
     #[serde(default)]
     pub simulate: Vec<SimulateEntry>,
+    /// Identification settings.
+    #[serde(default)]
+    pub fit: Option<crate::fit_cmd::FitConfig>,
 }
 
 /// What a run is used for.

@@ -398,3 +398,53 @@ fn inspect_and_ingest_the_sample_logs() {
     assert!(csv.starts_with("t,"));
     assert_eq!(csv.lines().count(), 9901 + 1);
 }
+
+#[test]
+fn fit_writes_fit_json_and_a_sand_file_that_loads() {
+    let dir = tempdir("fit");
+    let out = sandvib(&[
+        "fit",
+        "pipelines/sample.toml",
+        "--out",
+        dir.to_str().unwrap(),
+        "--force",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("fit.json")).unwrap()).unwrap();
+    for name in ["f0", "c0", "a0", "a1", "e0", "k_slip", "tau_kt"] {
+        let p = &v["parameters"][name];
+        assert!(p["estimate"].as_f64().unwrap() > 0.0, "{name}");
+        assert_eq!(p["free"], true);
+        assert_eq!(p["ci95"].as_array().unwrap().len(), 2);
+        assert!(p["unit"].is_string());
+    }
+    assert_eq!(v["correlation"]["names"].as_array().unwrap().len(), 7);
+    assert!(v["cost"]["final"].as_f64().unwrap() < v["cost"]["initial"].as_f64().unwrap());
+    assert!(v["simulations"].as_u64().unwrap() > 0 && v["iterations"].as_u64().unwrap() > 0);
+    assert!(
+        v["fit_percent"]["ev-off-150"]["motor_speed"]
+            .as_f64()
+            .unwrap()
+            > 90.0
+    );
+    // The fitted sand file is a sand file that linearize reads.
+    let sand = dir.join("sand-fitted.toml");
+    let out = sandvib(&[
+        "linearize",
+        "--vehicle",
+        EV,
+        "--sand",
+        sand.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

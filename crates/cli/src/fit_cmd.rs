@@ -1,0 +1,234 @@
+//! `sandvib fit`: the sand and traction parameters from a pipeline's fit runs.
+
+use crate::files::{load_params, relative_to, write_atomic};
+use crate::run::{Role, ingest_runs, load, prepare_out_dir};
+use anyhow::{Context, Result, bail};
+use sandvib_ident::fit::{FitRun, FitSettings, fit};
+use sandvib_model::{ParamId, Params};
+use serde::Deserialize;
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The pipeline's `[fit]` table.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitConfig {
+    /// Free parameters (SPEC §2 names); default: the seven sand and traction parameters.
+    #[serde(default = "default_free")]
+    pub free: Vec<String>,
+    /// Starting values by name; default: the pipeline's sand file and the vehicle files.
+    #[serde(default)]
+    pub initial: BTreeMap<String, f64>,
+    /// Bounds by name, `[low, high]`; default: a factor of 20 either side of the start,
+    /// within the parameter's plausible range.
+    #[serde(default)]
+    pub bounds: BTreeMap<String, [f64; 2]>,
+    /// Window length and burn-in, s.
+    #[serde(default = "default_window")]
+    pub window: f64,
+    #[serde(default = "default_burn_in")]
+    pub burn_in: f64,
+    /// Rate at which residuals are taken, Hz.
+    #[serde(default = "default_residual_rate")]
+    pub residual_rate: f64,
+    /// Compared channels and their weights.
+    #[serde(default = "default_channels")]
+    pub channels: BTreeMap<String, f64>,
+    #[serde(default = "default_iters")]
+    pub max_iterations: u64,
+}
+
+fn default_free() -> Vec<String> {
+    ParamId::SAND.iter().map(|p| p.name().to_string()).collect()
+}
+fn default_window() -> f64 {
+    3.0
+}
+fn default_burn_in() -> f64 {
+    1.0
+}
+fn default_residual_rate() -> f64 {
+    100.0
+}
+fn default_channels() -> BTreeMap<String, f64> {
+    BTreeMap::from([
+        ("motor_speed".into(), 1.0),
+        ("wheel_speed".into(), 1.0),
+        ("vehicle_speed".into(), 1.0),
+        // The body acceleration is mostly the response to the unmeasured surface: a low
+        // weight keeps it from dominating (SPEC §6).
+        ("accel_body".into(), 0.2),
+    ])
+}
+fn default_iters() -> u64 {
+    30
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("every key has a default")
+    }
+}
+
+/// Builds the solver settings from the `[fit]` table and the starting parameters.
+pub fn settings(cfg: &FitConfig, start: &Params, origin: &str) -> Result<FitSettings> {
+    let mut free = Vec::new();
+    let (mut initial, mut lower, mut upper) = (Vec::new(), Vec::new(), Vec::new());
+    for name in &cfg.free {
+        let id = ParamId::from_name(name)
+            .with_context(|| format!("{origin}: [fit] free: unknown parameter `{name}`"))?;
+        let info = id.info();
+        let x0 = cfg.initial.get(name).copied().unwrap_or(start.get(id));
+        let [lo, hi] = cfg
+            .bounds
+            .get(name)
+            .copied()
+            .unwrap_or([(x0 / 20.0).max(info.min), (x0 * 20.0).min(info.max)]);
+        if !(lo.is_finite() && hi.is_finite() && lo < hi && (lo..=hi).contains(&x0)) {
+            bail!("{origin}: [fit] `{name}`: start {x0} must lie in bounds [{lo}, {hi}]");
+        }
+        if info.positive && lo <= 0.0 {
+            bail!("{origin}: [fit] `{name}`: bounds must be positive (it is fitted in log space)");
+        }
+        free.push(id);
+        initial.push(x0);
+        lower.push(lo);
+        upper.push(hi);
+    }
+    if !(cfg.burn_in >= 0.0 && cfg.window > cfg.burn_in) {
+        bail!(
+            "{origin}: [fit] window ({} s) must be longer than burn_in ({} s)",
+            cfg.window,
+            cfg.burn_in
+        );
+    }
+    Ok(FitSettings {
+        free,
+        initial,
+        lower,
+        upper,
+        window: cfg.window,
+        burn_in: cfg.burn_in,
+        residual_rate: cfg.residual_rate,
+        channels: cfg.channels.iter().map(|(k, v)| (k.clone(), *v)).collect(),
+        max_iters: cfg.max_iterations,
+    })
+}
+
+pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
+    let p = load(pipeline_path)?;
+    prepare_out_dir(out, force)?;
+    let origin = pipeline_path.display().to_string();
+    eprintln!("[1/2] ingesting {} run(s)", p.runs.len());
+    let ingested = ingest_runs(pipeline_path, &p)?;
+    let sand = relative_to(pipeline_path, &p.sand);
+    let mut runs = Vec::new();
+    for (entry, (_, ing)) in p.runs.iter().zip(ingested) {
+        if entry.role != Role::Fit || entry.control != crate::run::Control::Off {
+            continue;
+        }
+        let params = load_params(
+            &relative_to(pipeline_path, &p.vehicles[&entry.vehicle]),
+            &sand,
+        )?;
+        runs.push(FitRun {
+            data: ing.run,
+            params,
+        });
+    }
+    if runs.is_empty() {
+        bail!("{origin}: no run has role = \"fit\" and control = \"off\"");
+    }
+    let cfg = p.fit.clone().unwrap_or_default();
+    let settings = settings(&cfg, &runs[0].params, &origin)?;
+    eprintln!(
+        "[2/2] fitting {} parameter(s) on {} run(s)",
+        settings.free.len(),
+        runs.len()
+    );
+    let t = std::time::Instant::now();
+    let res = fit(&runs, &settings)
+        .map_err(|e| anyhow::anyhow!("{e:#}"))
+        .context("the fit failed")?;
+    let wall = t.elapsed().as_secs_f64();
+
+    let mut params = serde_json::Map::new();
+    println!(
+        "{:<10} {:>14} {:>12} {:>28}  unit",
+        "parameter", "estimate", "std error", "95 % interval"
+    );
+    for (i, id) in settings.free.iter().enumerate() {
+        let info = id.info();
+        println!(
+            "{:<10} {:>14.6e} {:>12.4e} [{:>12.5e}, {:>12.5e}]  {}",
+            info.name, res.estimate[i], res.std_error[i], res.ci95[i].0, res.ci95[i].1, info.unit
+        );
+        params.insert(
+            info.name.into(),
+            json!({"estimate": res.estimate[i], "std_error": res.std_error[i], "ci95": [res.ci95[i].0, res.ci95[i].1], "free": true, "unit": info.unit}),
+        );
+    }
+    let fitted_sand = {
+        let mut s = runs[0].params;
+        for (id, v) in settings.free.iter().zip(&res.estimate) {
+            s.set(*id, *v);
+        }
+        s.sand
+    };
+    for id in ParamId::SAND {
+        if !settings.free.contains(&id) {
+            params.insert(id.name().into(), json!({"estimate": runs[0].params.get(id), "std_error": null, "ci95": null, "free": false, "unit": id.info().unit}));
+        }
+    }
+    let channels: Vec<&String> = settings.channels.iter().map(|(c, _)| c).collect();
+    let fit_percent: serde_json::Map<String, serde_json::Value> = runs
+        .iter()
+        .zip(&res.fit_percent)
+        .map(|(r, per)| {
+            (
+                r.data.name.clone(),
+                json!(
+                    channels
+                        .iter()
+                        .zip(per)
+                        .map(|(c, v)| ((*c).clone(), json!(v)))
+                        .collect::<serde_json::Map<_, _>>()
+                ),
+            )
+        })
+        .collect();
+    let doc = json!({
+        "tool": format!("sandvib {}", env!("CARGO_PKG_VERSION")),
+        "pipeline": origin,
+        "parameters": params,
+        "correlation": {"names": res.names, "matrix": res.correlation},
+        "cost": {"initial": res.cost_initial, "final": res.cost_final},
+        "iterations": res.iterations,
+        "simulations": res.simulations,
+        "wall_time_s": wall,
+        "fit_percent": fit_percent,
+        "warnings": res.warnings,
+    });
+    println!(
+        "cost {:.6e} -> {:.6e} in {} iterations, {} simulations, {:.2} s",
+        res.cost_initial, res.cost_final, res.iterations, res.simulations, wall
+    );
+    for w in &res.warnings {
+        println!("warning: {w}");
+    }
+    write_atomic(
+        &out.join("fit.json"),
+        (serde_json::to_string_pretty(&doc)? + "\n").as_bytes(),
+    )?;
+    let header = vec![format!(
+        "fitted by sandvib {} from {origin}",
+        env!("CARGO_PKG_VERSION")
+    )];
+    write_atomic(
+        &out.join("sand-fitted.toml"),
+        fitted_sand.to_toml("fitted sand", &header).as_bytes(),
+    )?;
+    eprintln!("wrote {0}/fit.json and {0}/sand-fitted.toml", out.display());
+    Ok(())
+}
