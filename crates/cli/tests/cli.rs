@@ -15,6 +15,28 @@ fn sandvib(args: &[&str]) -> Output {
         .expect("run sandvib")
 }
 
+/// Asserts that a command succeeded, showing its stderr when not.
+fn ok(out: &Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Runs a pipeline command (`ingest`, `fit`, …) on the sample pipeline into a fresh directory.
+fn on_sample_pipeline(command: &str) -> PathBuf {
+    let dir = tempdir(command);
+    ok(&sandvib(&[
+        command,
+        "pipelines/sample.toml",
+        "--out",
+        dir.to_str().unwrap(),
+        "--force",
+    ]));
+    dir
+}
+
 const EV: &str = "data-samples/vehicles/ev-csuv.toml";
 const SAND: &str = "data-samples/sand/dry-sand.toml";
 
@@ -30,11 +52,7 @@ fn check_linearize_json(region: &str, lo: f64, hi: f64) {
         region,
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let poles = v["poles"].as_array().unwrap();
     assert_eq!(poles.len(), 2);
@@ -99,11 +117,7 @@ fn simulate_writes_every_state_and_output() {
         "--out",
         csv.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
@@ -178,11 +192,7 @@ fn simulate_reads_a_csv_torque_column() {
         "--out",
         csv.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let text = std::fs::read_to_string(&csv).unwrap();
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let col = header.iter().position(|h| *h == "t_m[Nm]").unwrap();
@@ -236,11 +246,7 @@ fn synthesize_writes_a_checked_calibration_and_diff_cal_compares() {
         "--out",
         dir.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let dcm = std::fs::read_to_string(dir.join("calibration.dcm")).unwrap();
     assert!(
         dcm.contains("KONSERVIERUNG_FORMAT 2.0") && dcm.contains("FESTWERTEBLOCK VIBCTL_FF_B 3")
@@ -265,11 +271,7 @@ fn synthesize_writes_a_checked_calibration_and_diff_cal_compares() {
         "--out",
         other.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let diff = sandvib(&[
         "diff-cal",
         dir.join("calibration.dcm").to_str().unwrap(),
@@ -321,11 +323,7 @@ fn simulate_closes_the_loop_with_a_calibration() {
             args.extend(["--calibration", c]);
         }
         let out = sandvib(&args);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        ok(&out);
     }
     // After the start-up, the body acceleration around f_p1 (2.84 Hz) is at least halved.
     let band = |p: &PathBuf| {
@@ -350,11 +348,7 @@ fn simulate_closes_the_loop_with_a_calibration() {
 #[test]
 fn inspect_and_ingest_the_sample_logs() {
     let out = sandvib(&["inspect", "data-samples/logs/ev-on-220.mcap", "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let topics = v["topics"].as_array().unwrap();
     assert_eq!(topics.len(), 5);
@@ -370,27 +364,11 @@ fn inspect_and_ingest_the_sample_logs() {
         "--decimal-comma",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["columns"].as_array().unwrap().len(), 14);
 
-    let dir = tempdir("ingest");
-    let out = sandvib(&[
-        "ingest",
-        "pipelines/sample.toml",
-        "--out",
-        dir.to_str().unwrap(),
-        "--force",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let dir = on_sample_pipeline("ingest");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("ingest.json")).unwrap()).unwrap();
     assert_eq!(summary["runs"].as_array().unwrap().len(), 8);
@@ -401,19 +379,7 @@ fn inspect_and_ingest_the_sample_logs() {
 
 #[test]
 fn fit_writes_fit_json_and_a_sand_file_that_loads() {
-    let dir = tempdir("fit");
-    let out = sandvib(&[
-        "fit",
-        "pipelines/sample.toml",
-        "--out",
-        dir.to_str().unwrap(),
-        "--force",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let dir = on_sample_pipeline("fit");
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("fit.json")).unwrap()).unwrap();
     for name in ["f0", "c0", "a0", "a1", "e0", "k_slip", "tau_kt"] {
@@ -442,9 +408,5 @@ fn fit_writes_fit_json_and_a_sand_file_that_loads() {
         sand.to_str().unwrap(),
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
 }
