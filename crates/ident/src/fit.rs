@@ -4,10 +4,12 @@
 //! measured, so one free-run simulation of a whole run drifts out of phase with the
 //! measurement and its residuals say little about the parameters. Each run is cut into
 //! windows; every window starts from the measured motor, wheel and vehicle speeds and the
-//! quasi-static values of the unmeasured states, and its first `burn_in` seconds are left
-//! out of the residuals so that the reset of the unmeasured states has died out before a
-//! residual is counted (SPEC §6 names this choice: windows long enough that the reset does
-//! not matter).
+//! quasi-static values of the unmeasured states *for the measured slip*
+//! ([`Plant::window_state`]: traction at `F_ss(s)`, sinkage with its slip part `c_0 s`), and
+//! its first `burn_in` seconds are left out of the residuals so that what remains of the
+//! reset has died out (SPEC §6: windows long enough that the reset does not matter). The
+//! first version reset sinkage to the static value without `c_0 s`; on the sample runs
+//! that biased f0, c0 and a0 by 27–41 %, the slip-consistent start removed most of it.
 
 use crate::lm::{LevenbergMarquardt, fd_jacobian};
 use argmin::core::{Error, Executor, Jacobian, Operator, State};
@@ -163,7 +165,7 @@ impl<'a> FitProblem<'a> {
             let mut pairs: Vec<(Vec<f64>, Vec<f64>)> =
                 vec![(Vec::new(), Vec::new()); s.channels.len()];
             for start in self.windows(d) {
-                let x0 = plant.initial_state(wm[start], ww[start], v[start], tq[start], 0.0);
+                let x0 = plant.window_state(wm[start], ww[start], v[start]);
                 let n_out = ((s.window * s.residual_rate) as usize).max(2);
                 let skip = (s.burn_in * s.residual_rate) as usize;
                 let t0 = d.t[start];

@@ -49,10 +49,9 @@ fn sample_runs() -> Vec<FitRun> {
 /// k_slip ×1.8, tau_kt ×0.75) on the four fit runs of the sample pipeline.
 ///
 /// What this version achieves, and checks: the cost falls, every estimate stays in its
-/// bounds, and the parameters SPEC §6 calls well determined by the dynamics (e0, k_slip,
-/// tau_kt) end within 10 % of the truth. The static-sinkage and drag parameters (f0, c0, a0)
-/// still trade off against each other through the drag `r b f0 z_t`; separating them is the
-/// open part of issue 4.
+/// bounds, six of the seven end within 10 % of the truth, and a1 within 20 % with the truth
+/// inside its 95 % interval. Still open in issue 4: a1 within 10 %, and intervals that cover
+/// the truth for e0, k_slip and tau_kt (they come out 2–8 % off with intervals of 3–7 %).
 #[test]
 fn well_determined_parameters_are_recovered() {
     let runs = sample_runs();
@@ -114,8 +113,15 @@ fn well_determined_parameters_are_recovered() {
             "{} left its bounds",
             id.name()
         );
-        if matches!(id, ParamId::E0 | ParamId::KSlip | ParamId::TauKt) {
-            let rel = res.estimate[i] / truth.get(*id) - 1.0;
+        let rel = res.estimate[i] / truth.get(*id) - 1.0;
+        if *id == ParamId::A1 {
+            assert!(rel.abs() < 0.20, "a1: {:+.1} %", 100.0 * rel);
+            assert!(
+                res.ci95[i].0 <= truth.get(*id) && truth.get(*id) <= res.ci95[i].1,
+                "a1 interval {:?}",
+                res.ci95[i]
+            );
+        } else {
             assert!(rel.abs() < 0.10, "{}: {:+.1} %", id.name(), 100.0 * rel);
         }
     }

@@ -326,6 +326,27 @@ impl Plant {
 }
 
 impl Plant {
+    /// The quasi-static state that belongs to measured speeds mid-run: the traction at its
+    /// steady-state value for the measured slip, the shaft carrying it, sinkage and body at
+    /// the steady sinkage `c_0 s + a_0 F_z + a_1` (static load), body at rest. Unlike
+    /// [`Plant::initial_state`], which assumes the start of a run, this keeps the slip
+    /// sinkage, so that a window started while the wheel slips does not begin with a jump of
+    /// the body.
+    pub fn window_state(&self, omega_m: f64, omega_w: f64, v: f64) -> State {
+        let slip = self.r * omega_w - v;
+        let (f, _) = self.traction(slip, self.static_load);
+        let z = self.c0 * slip + self.a0 * self.static_load + self.a1;
+        let mut x = [0.0; NSTATE];
+        x[idx::OMEGA_M] = omega_m;
+        x[idx::OMEGA_W] = omega_w;
+        x[idx::V] = v;
+        x[idx::THETA_D] = self.r * f / self.kd;
+        x[idx::F] = f;
+        x[idx::Z_T] = z;
+        x[idx::Z_M2] = z;
+        x
+    }
+
     /// [`Plant::initial_state`] for a vehicle rolling at `v` m/s without slip: the wheel at
     /// `v / r` and the motor at `N v / r`. Scenarios and tests start from this.
     pub fn rolling_state(&self, v: f64, t_m: f64, h0: f64) -> State {
