@@ -133,8 +133,14 @@ where
             .map(|k| (0..n).map(|i| j[(k, i)] * step[i]).sum())
             .collect();
         let predicted = cost - cost_of(&r.iter().zip(&jd).map(|(a, b)| a + b).collect::<Vec<_>>());
-        let r_new = problem.apply(&x_new)?;
-        let cost_new = cost_of(&r_new);
+        // A trial point whose simulation fails (diverges) is a rejected step, not the end of
+        // the fit: the damping grows and the step shrinks back towards where it worked.
+        let r_new = problem.apply(&x_new).unwrap_or_default();
+        let cost_new = if r_new.len() == r.len() {
+            cost_of(&r_new)
+        } else {
+            f64::INFINITY
+        };
         let rho = if predicted > 0.0 {
             (cost - cost_new) / predicted
         } else {

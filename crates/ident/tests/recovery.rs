@@ -126,3 +126,66 @@ fn well_determined_parameters_are_recovered() {
         }
     }
 }
+
+fn quick_settings(truth: &Params) -> FitSettings {
+    let free = ParamId::SAND.to_vec();
+    let initial: Vec<f64> = free.iter().map(|id| truth.get(*id) * 1.3).collect();
+    FitSettings {
+        lower: initial.iter().map(|v| v / 20.0).collect(),
+        upper: initial.iter().map(|v| v * 20.0).collect(),
+        initial,
+        free,
+        window: 3.0,
+        burn_in: 1.0,
+        residual_rate: 100.0,
+        channels: vec![
+            ("motor_speed".into(), 1.0),
+            ("wheel_speed".into(), 1.0),
+            ("vehicle_speed".into(), 1.0),
+            ("accel_body".into(), 0.2),
+        ],
+        max_iters: 5,
+    }
+}
+
+#[test]
+fn estimates_do_not_depend_on_the_thread_count() {
+    let runs = sample_runs();
+    let settings = quick_settings(&params("vehicles/ev-csuv.toml"));
+    let with = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| fit(&runs, &settings).unwrap())
+    };
+    let (a, b) = (with(1), with(2));
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a.estimate), bits(&b.estimate));
+    assert_eq!(bits(&a.std_error), bits(&b.std_error));
+}
+
+#[test]
+fn fixed_parameters_stay_and_divergence_names_the_values() {
+    let runs = sample_runs();
+    let truth = params("vehicles/ev-csuv.toml");
+    let mut s = quick_settings(&truth);
+    // Fit two parameters only: the others keep the run's values.
+    s.free = vec![ParamId::KSlip, ParamId::TauKt];
+    s.initial = vec![1800.0, 0.1];
+    s.lower = vec![100.0, 0.01];
+    s.upper = vec![20000.0, 1.0];
+    let res = fit(&runs, &s).unwrap();
+    assert_eq!(res.names, vec!["k_slip", "tau_kt"]);
+    // A starting point whose simulation blows up is reported with its values, not as NaN.
+    let mut bad = quick_settings(&truth);
+    bad.free = vec![ParamId::TauKt];
+    bad.initial = vec![1e-7];
+    bad.lower = vec![1e-9];
+    bad.upper = vec![1.0];
+    let msg = format!("{:#}", fit(&runs, &bad).unwrap_err());
+    assert!(
+        msg.contains("non-finite") && msg.contains("tau_kt = 9.99999"),
+        "{msg}"
+    );
+}
