@@ -189,3 +189,78 @@ fn fixed_parameters_stay_and_divergence_names_the_values() {
         "{msg}"
     );
 }
+
+#[test]
+fn validation_run_is_reproduced() {
+    use sandvib_ident::fit::FitProblem;
+    use sandvib_model::signal::welch;
+    use sandvib_model::sim::Sampled;
+    use sandvib_model::{Plant, Simulator, Surface};
+    let runs = sample_runs();
+    let truth = params("vehicles/ev-csuv.toml");
+    let mut settings = quick_settings(&truth);
+    settings.max_iters = 30;
+    let res = fit(&runs, &settings).unwrap();
+    // The held-out CSV run, never seen by the fit.
+    let text = std::fs::read_to_string(root().join("pipelines/sample.toml")).unwrap();
+    let table: toml::Table = text.parse().unwrap();
+    let map =
+        ChannelMap::try_from(table["channels"]["testrig_csv"].as_table().unwrap().clone()).unwrap();
+    let ing = ingest(
+        "ev-off-180",
+        &root().join("data-samples/logs/ev-off-180.csv"),
+        "testrig_csv",
+        &map,
+        &IngestOptions::default(),
+    )
+    .unwrap();
+    let mut fitted = truth;
+    for (id, v) in settings.free.iter().zip(&res.estimate) {
+        fitted.set(*id, *v);
+    }
+    let validate = [FitRun {
+        data: ing.run.clone(),
+        params: fitted,
+    }];
+    let problem = FitProblem::new(&validate, &settings).unwrap();
+    let mut rec = Vec::new();
+    let values: Vec<f64> = settings.free.iter().map(|id| fitted.get(*id)).collect();
+    problem.evaluate(&values, Some(&mut rec)).unwrap();
+    for (c, (name, _)) in settings.channels.iter().enumerate().take(3) {
+        let fp = sandvib_model::signal::fit_percent(&rec[0][c].0, &rec[0][c].1).unwrap();
+        eprintln!("{name}: fit {fp:.1} %");
+        assert!(fp >= 90.0, "{name}: fit {fp:.1} % on the validation run");
+    }
+    // The vibration frequency: a free run of the fitted model driven by the measured torque,
+    // against the measured body acceleration, after a 2 s start-up.
+    let d = &ing.run;
+    let plant = Plant::new(&fitted);
+    let surface = Surface::flat();
+    let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();
+    let tq = d.signal("motor_torque").unwrap();
+    let input = Sampled::new(0.0, 1.0 / d.rate, tq.to_vec()).unwrap();
+    let (wm, ww, v) = (
+        d.signal("motor_speed").unwrap(),
+        d.signal("wheel_speed").unwrap(),
+        d.signal("vehicle_speed").unwrap(),
+    );
+    let x0 = plant.window_state(wm[0], ww[0], v[0]);
+    let tr = sim.simulate(&input, x0, 0.0, 1e-3, d.t.len()).unwrap();
+    let sim_body: Vec<f64> = tr.aux.iter().skip(2000).map(|a| a.a_body).collect();
+    let meas_body: Vec<f64> = d
+        .signal("accel_body")
+        .unwrap()
+        .iter()
+        .skip(2000)
+        .copied()
+        .collect();
+    let (fs, fm) = (
+        welch(&sim_body, 1000.0, 4096).peak(1.0, 6.0).unwrap(),
+        welch(&meas_body, 1000.0, 4096).peak(1.0, 6.0).unwrap(),
+    );
+    eprintln!("body-acceleration peak: simulated {fs:.2} Hz, measured {fm:.2} Hz");
+    assert!(
+        (fs - fm).abs() <= 0.2,
+        "simulated {fs:.2} Hz vs measured {fm:.2} Hz"
+    );
+}
