@@ -26,6 +26,7 @@ fn sample_runs() -> Vec<FitRun> {
         ("ev-off-220.mcap", "vehicles/ev-csuv.toml"),
         ("ev-off-sweep.mcap", "vehicles/ev-csuv.toml"),
         ("ev-loaded-off-200.mcap", "vehicles/ev-csuv-loaded.toml"),
+        ("ev-heavy-off-200.mcap", "vehicles/ev-csuv-heavy.toml"),
     ]
     .iter()
     .map(|(log, veh)| {
@@ -49,9 +50,9 @@ fn sample_runs() -> Vec<FitRun> {
 /// k_slip ×1.8, tau_kt ×0.75) on the four fit runs of the sample pipeline.
 ///
 /// What this version achieves, and checks: the cost falls, every estimate stays in its
-/// bounds, six of the seven end within 10 % of the truth, and a1 within 20 % with the truth
-/// inside its 95 % interval. Still open in issue 4: a1 within 10 %, and intervals that cover
-/// the truth for e0, k_slip and tau_kt (they come out 2–8 % off with intervals of 3–7 %).
+/// bounds, every truth lies inside its 95 % interval, six of the seven estimates end within
+/// 10 % of the truth and a1 within 20 %. Still open in issue 4: a1 within 10 % (it comes out
+/// about 12 % low even with three static loads).
 #[test]
 fn well_determined_parameters_are_recovered() {
     let runs = sample_runs();
@@ -68,8 +69,8 @@ fn well_determined_parameters_are_recovered() {
         upper: initial.iter().map(|v| v * 20.0).collect(),
         initial,
         free: free.clone(),
-        window: 3.0,
-        burn_in: 1.0,
+        window: 4.0,
+        burn_in: 1.5,
         residual_rate: 100.0,
         channels: vec![
             ("motor_speed".into(), 1.0),
@@ -135,8 +136,8 @@ fn quick_settings(truth: &Params) -> FitSettings {
         upper: initial.iter().map(|v| v * 20.0).collect(),
         initial,
         free,
-        window: 3.0,
-        burn_in: 1.0,
+        window: 4.0,
+        burn_in: 1.5,
         residual_rate: 100.0,
         channels: vec![
             ("motor_speed".into(), 1.0),
