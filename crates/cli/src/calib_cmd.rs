@@ -30,6 +30,52 @@ pub struct SynthArgs {
     /// Control period, s.
     #[arg(long, default_value_t = 1e-3)]
     ts: f64,
+    /// The fit.json the sand file came from: its fit quality and input-log hashes go into the
+    /// calibration's provenance.
+    #[arg(long)]
+    fit: Option<PathBuf>,
+    /// Refuse to write a calibration when any speed channel of any fit run has a lower fit
+    /// percent than this (needs --fit).
+    #[arg(long, requires = "fit")]
+    min_fit_percent: Option<f64>,
+}
+
+/// The provenance a fit.json gives: its log hashes, and the fit percent of every run and
+/// channel (`run/channel`). With `min_fit_percent`, a speed channel below it is an error.
+pub fn fit_provenance(
+    fit: &Path,
+    min_fit_percent: Option<f64>,
+) -> Result<(BTreeMap<String, String>, BTreeMap<String, f64>)> {
+    let v: serde_json::Value = serde_json::from_str(&read_text(fit)?)
+        .with_context(|| format!("{}: not valid JSON", fit.display()))?;
+    let logs = v["logs"]
+        .as_object()
+        .map(|o| {
+            o.iter()
+                .filter_map(|(k, h)| h.as_str().map(|h| (k.clone(), h.to_string())))
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut quality = BTreeMap::new();
+    let runs = v["fit_percent"]
+        .as_object()
+        .with_context(|| format!("{}: no `fit_percent`", fit.display()))?;
+    for (run, chans) in runs {
+        for (ch, fp) in chans.as_object().into_iter().flatten() {
+            let Some(fp) = fp.as_f64() else { continue };
+            if let Some(min) = min_fit_percent
+                && ch.ends_with("_speed")
+                && fp < min
+            {
+                anyhow::bail!(
+                    "{}: run `{run}` channel `{ch}` has fit {fp:.2} %, below the required {min} %; no calibration is written",
+                    fit.display()
+                );
+            }
+            quality.insert(format!("{run}/{ch}"), fp);
+        }
+    }
+    Ok((logs, quality))
 }
 
 /// Designs and checks the controller; nothing is returned that failed a check.
@@ -60,6 +106,10 @@ pub fn write_calibration(out: &Path, c: &Calibration) -> Result<()> {
 pub fn run_synthesize(args: &SynthArgs) -> Result<()> {
     let p = args.model.load()?;
     let region = region_of(&args.region, args.slip)?;
+    let (logs, fit_quality) = match &args.fit {
+        Some(f) => fit_provenance(f, args.min_fit_percent)?,
+        None => Default::default(),
+    };
     let provenance = Provenance {
         tool: format!("sandvib {}", env!("CARGO_PKG_VERSION")),
         source: format!(
@@ -68,8 +118,8 @@ pub fn run_synthesize(args: &SynthArgs) -> Result<()> {
             args.model.sand.display(),
             region.label()
         ),
-        logs: BTreeMap::new(),
-        fit_quality: BTreeMap::new(),
+        logs,
+        fit_quality,
     };
     let (c, checks) = synthesize(&p, region, args.k, args.ts, provenance)?;
     println!(

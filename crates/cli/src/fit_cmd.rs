@@ -126,10 +126,18 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
     let ingested = ingest_runs(pipeline_path, &p)?;
     let sand = relative_to(pipeline_path, &p.sand);
     let mut runs = Vec::new();
+    let mut logs = serde_json::Map::new();
     for (entry, (_, ing)) in p.runs.iter().zip(ingested) {
         if entry.role != Role::Fit || entry.control != crate::run::Control::Off {
             continue;
         }
+        logs.insert(
+            entry.name.clone(),
+            json!(crate::files::sha256_file(&relative_to(
+                pipeline_path,
+                &entry.log
+            ))?),
+        );
         let params = load_params(
             &relative_to(pipeline_path, &p.vehicles[&entry.vehicle]),
             &sand,
@@ -203,6 +211,7 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
     let doc = json!({
         "tool": format!("sandvib {}", env!("CARGO_PKG_VERSION")),
         "pipeline": origin,
+        "logs": logs,
         "parameters": params,
         "correlation": {"names": res.names, "matrix": res.correlation},
         "cost": {"initial": res.cost_initial, "final": res.cost_final},

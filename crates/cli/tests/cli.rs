@@ -410,3 +410,42 @@ fn fit_writes_fit_json_and_a_sand_file_that_loads() {
     ]);
     ok(&out);
 }
+
+#[test]
+fn synthesize_from_a_fit_carries_provenance_and_refuses_a_poor_fit() {
+    let fit = on_sample_pipeline("fit");
+    let sand = fit.join("sand-fitted.toml");
+    let json = fit.join("fit.json");
+    let out_dir = fit.join("cal");
+    let args = |min: &str, out: &PathBuf| -> Vec<String> {
+        [
+            "synthesize",
+            "--vehicle",
+            EV,
+            "--sand",
+            sand.to_str().unwrap(),
+            "--fit",
+            json.to_str().unwrap(),
+            "--min-fit-percent",
+            min,
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let run = |a: Vec<String>| sandvib(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    ok(&run(args("90", &out_dir)));
+    let dcm = std::fs::read_to_string(out_dir.join("calibration.dcm")).unwrap();
+    assert!(
+        dcm.contains("* log: ev-off-150 sha256=")
+            && dcm.contains("* fit: ev-off-150/motor_speed = "),
+        "{dcm}"
+    );
+    let refused = fit.join("refused");
+    let out = run(args("99.99", &refused));
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("below the required 99.99 %"));
+    assert!(!refused.join("calibration.dcm").exists());
+}
