@@ -57,29 +57,8 @@ fn sample_runs() -> Vec<FitRun> {
 fn well_determined_parameters_are_recovered() {
     let runs = sample_runs();
     let truth = params("vehicles/ev-csuv.toml");
-    let factors = [0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75];
     let free = ParamId::SAND.to_vec();
-    let initial: Vec<f64> = free
-        .iter()
-        .zip(factors)
-        .map(|(id, f)| truth.get(*id) * f)
-        .collect();
-    let settings = FitSettings {
-        lower: initial.iter().map(|v| v / 20.0).collect(),
-        upper: initial.iter().map(|v| v * 20.0).collect(),
-        initial,
-        free: free.clone(),
-        window: 4.0,
-        burn_in: 1.5,
-        residual_rate: 100.0,
-        channels: vec![
-            ("motor_speed".into(), 1.0),
-            ("wheel_speed".into(), 1.0),
-            ("vehicle_speed".into(), 1.0),
-            ("accel_body".into(), 0.2),
-        ],
-        max_iters: 30,
-    };
+    let settings = settings_from(&truth, &[0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75], 30);
     let t = std::time::Instant::now();
     let res = fit(&runs, &settings).unwrap();
     eprintln!(
@@ -128,9 +107,15 @@ fn well_determined_parameters_are_recovered() {
     }
 }
 
-fn quick_settings(truth: &Params) -> FitSettings {
+/// Settings with the seven sand parameters free, starting at the truth times `factors`,
+/// bounds a factor 20 either side, the defaults of `sandvib fit`.
+fn settings_from(truth: &Params, factors: &[f64; 7], max_iters: u64) -> FitSettings {
     let free = ParamId::SAND.to_vec();
-    let initial: Vec<f64> = free.iter().map(|id| truth.get(*id) * 1.3).collect();
+    let initial: Vec<f64> = free
+        .iter()
+        .zip(factors)
+        .map(|(id, f)| truth.get(*id) * f)
+        .collect();
     FitSettings {
         lower: initial.iter().map(|v| v / 20.0).collect(),
         upper: initial.iter().map(|v| v * 20.0).collect(),
@@ -145,8 +130,12 @@ fn quick_settings(truth: &Params) -> FitSettings {
             ("vehicle_speed".into(), 1.0),
             ("accel_body".into(), 0.2),
         ],
-        max_iters: 5,
+        max_iters,
     }
+}
+
+fn quick_settings(truth: &Params) -> FitSettings {
+    settings_from(truth, &[1.3; 7], 5)
 }
 
 #[test]
