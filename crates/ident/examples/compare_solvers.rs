@@ -5,24 +5,14 @@
 //! Both start from the identification issue's factors (0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75)
 //! in the same optimizer coordinates (log space) and minimize the same scaled cost.
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use argmin::core::{CostFunction, Executor, Operator, State};
 use argmin::solver::neldermead::NelderMead;
-use sandvib_ident::fit::{FitProblem, FitRun, FitSettings, fit};
-use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
-use sandvib_model::{ParamId, Params, Sand, Vehicle};
-use std::path::PathBuf;
+use sandvib_ident::fit::{FitProblem, fit};
+use sandvib_model::ParamId;
 use std::time::Instant;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn params(vehicle: &str) -> Params {
-    let read = |p: &str| std::fs::read_to_string(root().join("data-samples").join(p)).unwrap();
-    let (v, _) = Vehicle::from_toml(&read(vehicle), vehicle).unwrap();
-    let (s, _) = Sand::from_toml(&read("sand/dry-sand.toml"), "sand").unwrap();
-    Params::new(v, s)
-}
 
 /// ½‖r‖² of the fit problem, for a derivative-free solver.
 struct Cost<'a>(FitProblem<'a>);
@@ -41,55 +31,11 @@ impl CostFunction for Cost<'_> {
 }
 
 fn main() {
-    let text = std::fs::read_to_string(root().join("pipelines/sample.toml")).unwrap();
-    let table: toml::Table = text.parse().unwrap();
-    let map =
-        ChannelMap::try_from(table["channels"]["testrig"].as_table().unwrap().clone()).unwrap();
-    let runs: Vec<FitRun> = [
-        ("ev-off-150.mcap", "vehicles/ev-csuv.toml"),
-        ("ev-off-220.mcap", "vehicles/ev-csuv.toml"),
-        ("ev-off-sweep.mcap", "vehicles/ev-csuv.toml"),
-        ("ev-loaded-off-200.mcap", "vehicles/ev-csuv-loaded.toml"),
-        ("ev-heavy-off-200.mcap", "vehicles/ev-csuv-heavy.toml"),
-    ]
-    .iter()
-    .map(|(log, veh)| FitRun {
-        data: ingest(
-            log,
-            &root().join("data-samples/logs").join(log),
-            "testrig",
-            &map,
-            &IngestOptions::default(),
-        )
-        .unwrap()
-        .run,
-        params: params(veh),
-    })
-    .collect();
-    let truth = params("vehicles/ev-csuv.toml");
+    let runs = common::sample_runs();
+    let truth = common::params("vehicles/ev-csuv.toml");
     let free = ParamId::SAND.to_vec();
-    let factors = [0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75];
-    let initial: Vec<f64> = free
-        .iter()
-        .zip(factors)
-        .map(|(id, f)| truth.get(*id) * f)
-        .collect();
-    let settings = FitSettings {
-        lower: initial.iter().map(|v| v / 20.0).collect(),
-        upper: initial.iter().map(|v| v * 20.0).collect(),
-        initial: initial.clone(),
-        free: free.clone(),
-        window: 4.0,
-        burn_in: 1.5,
-        residual_rate: 100.0,
-        channels: vec![
-            ("motor_speed".into(), 1.0),
-            ("wheel_speed".into(), 1.0),
-            ("vehicle_speed".into(), 1.0),
-            ("accel_body".into(), 0.2),
-        ],
-        max_iters: 30,
-    };
+    let settings = common::settings_from(&truth, &[0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75], 30);
+    let initial = settings.initial.clone();
     let worst = |est: &[f64]| {
         free.iter()
             .zip(est)

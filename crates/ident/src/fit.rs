@@ -17,6 +17,7 @@ use faer::Mat;
 use sandvib_model::sim::Sampled;
 use sandvib_model::sim::idx;
 use sandvib_model::{ParamId, Params, Plant, RunData, Simulator, Surface};
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Per run, per channel: the measured and the simulated samples behind the residuals.
@@ -57,6 +58,10 @@ pub struct FitProblem<'a> {
     scales: Vec<f64>,
     log: Vec<bool>,
     pub simulations: AtomicUsize,
+    /// The last point the solver evaluated and its residuals: the solver asks for the
+    /// Jacobian right after the residuals at the same point, and the forward differences
+    /// need exactly those as their base.
+    last: Mutex<Option<(Vec<f64>, Vec<f64>)>>,
 }
 
 impl std::fmt::Debug for FitProblem<'_> {
@@ -99,6 +104,7 @@ impl<'a> FitProblem<'a> {
             scales,
             log,
             simulations: AtomicUsize::new(0),
+            last: Mutex::new(None),
         })
     }
 
@@ -209,7 +215,9 @@ impl Operator for FitProblem<'_> {
     type Param = Vec<f64>;
     type Output = Vec<f64>;
     fn apply(&self, z: &Vec<f64>) -> Result<Vec<f64>, Error> {
-        self.evaluate(&self.from_opt(z), None)
+        let r = self.evaluate(&self.from_opt(z), None)?;
+        *self.last.lock().expect("no panic holds this lock") = Some((z.clone(), r.clone()));
+        Ok(r)
     }
 }
 
@@ -217,9 +225,20 @@ impl Jacobian for FitProblem<'_> {
     type Param = Vec<f64>;
     type Jacobian = Mat<f64>;
     fn jacobian(&self, z: &Vec<f64>) -> Result<Mat<f64>, Error> {
-        let r0 = self.apply(z)?;
+        let cached = self.last.lock().expect("no panic holds this lock").clone();
+        let r0 = match cached {
+            Some((zc, r)) if zc == *z => r,
+            _ => self.apply(z)?,
+        };
         let upper = self.to_opt(&self.settings.upper);
-        fd_jacobian(&|x: &[f64]| self.apply(&x.to_vec()), z, &r0, &upper, 1e-5)
+        // The perturbed columns go straight to `evaluate`, so they do not replace the cache.
+        fd_jacobian(
+            &|x: &[f64]| self.evaluate(&self.from_opt(x), None),
+            z,
+            &r0,
+            &upper,
+            1e-5,
+        )
     }
 }
 

@@ -8,8 +8,7 @@
 //! argmin's `Executor`, so observers, iteration limits and timeouts apply as to any solver.
 
 use argmin::core::{
-    CostFunction, Error, IterState, Jacobian, KV, Operator, Problem, Solver, TerminationReason,
-    TerminationStatus,
+    Error, IterState, Jacobian, KV, Operator, Problem, Solver, TerminationReason, TerminationStatus,
 };
 use faer::Mat;
 use faer::linalg::solvers::Solve;
@@ -211,16 +210,4 @@ where
         })
         .collect::<Result<_, Error>>()?;
     Ok(Mat::from_fn(r0.len(), x.len(), |k, i| cols[i][k]))
-}
-
-/// `½‖r‖²` as an argmin cost, for comparing against argmin's own solvers.
-#[derive(Debug)]
-pub struct SumOfSquares<O>(pub O);
-
-impl<O: Operator<Param = Vec<f64>, Output = Vec<f64>>> CostFunction for SumOfSquares<O> {
-    type Param = Vec<f64>;
-    type Output = f64;
-    fn cost(&self, p: &Vec<f64>) -> Result<f64, Error> {
-        Ok(cost_of(&self.0.apply(p)?))
-    }
 }

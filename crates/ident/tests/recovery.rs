@@ -1,53 +1,14 @@
 //! Fit of the sample runs (truth known from the generator).
 
+mod common;
+
+use common::{params, root, sample_runs, settings_from};
 use sandvib_ident::fit::{FitRun, FitSettings, fit};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
-use sandvib_model::{ParamId, Params, Sand, Vehicle};
-use std::path::PathBuf;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn params(vehicle: &str) -> Params {
-    let read = |p: &str| std::fs::read_to_string(root().join("data-samples").join(p)).unwrap();
-    let (v, _) = Vehicle::from_toml(&read(vehicle), vehicle).unwrap();
-    let (s, _) = Sand::from_toml(&read("sand/dry-sand.toml"), "sand").unwrap();
-    Params::new(v, s)
-}
-
-fn sample_runs() -> Vec<FitRun> {
-    let text = std::fs::read_to_string(root().join("pipelines/sample.toml")).unwrap();
-    let table: toml::Table = text.parse().unwrap();
-    let map =
-        ChannelMap::try_from(table["channels"]["testrig"].as_table().unwrap().clone()).unwrap();
-    [
-        ("ev-off-150.mcap", "vehicles/ev-csuv.toml"),
-        ("ev-off-220.mcap", "vehicles/ev-csuv.toml"),
-        ("ev-off-sweep.mcap", "vehicles/ev-csuv.toml"),
-        ("ev-loaded-off-200.mcap", "vehicles/ev-csuv-loaded.toml"),
-        ("ev-heavy-off-200.mcap", "vehicles/ev-csuv-heavy.toml"),
-    ]
-    .iter()
-    .map(|(log, veh)| {
-        let ing = ingest(
-            log,
-            &root().join("data-samples/logs").join(log),
-            "testrig",
-            &map,
-            &IngestOptions::default(),
-        )
-        .unwrap();
-        FitRun {
-            data: ing.run,
-            params: params(veh),
-        }
-    })
-    .collect()
-}
+use sandvib_model::{ParamId, Params};
 
 /// The fit from the starting factors of issue 4 (f0 ×0.5, c0 ×1.6, a0 ×0.7, a1 ×1.4, e0 ×0.6,
-/// k_slip ×1.8, tau_kt ×0.75) on the four fit runs of the sample pipeline.
+/// k_slip ×1.8, tau_kt ×0.75) on the five fit runs of the sample pipeline.
 ///
 /// What this version achieves, and checks: the cost falls, every estimate stays in its
 /// bounds, every truth lies inside its 95 % interval, six of the seven estimates end within
@@ -104,33 +65,6 @@ fn well_determined_parameters_are_recovered() {
         } else {
             assert!(rel.abs() < 0.10, "{}: {:+.1} %", id.name(), 100.0 * rel);
         }
-    }
-}
-
-/// Settings with the seven sand parameters free, starting at the truth times `factors`,
-/// bounds a factor 20 either side, the defaults of `sandvib fit`.
-fn settings_from(truth: &Params, factors: &[f64; 7], max_iters: u64) -> FitSettings {
-    let free = ParamId::SAND.to_vec();
-    let initial: Vec<f64> = free
-        .iter()
-        .zip(factors)
-        .map(|(id, f)| truth.get(*id) * f)
-        .collect();
-    FitSettings {
-        lower: initial.iter().map(|v| v / 20.0).collect(),
-        upper: initial.iter().map(|v| v * 20.0).collect(),
-        initial,
-        free,
-        window: 4.0,
-        burn_in: 1.5,
-        residual_rate: 100.0,
-        channels: vec![
-            ("motor_speed".into(), 1.0),
-            ("wheel_speed".into(), 1.0),
-            ("vehicle_speed".into(), 1.0),
-            ("accel_body".into(), 0.2),
-        ],
-        max_iters,
     }
 }
 

@@ -11,16 +11,6 @@ pub enum Dimension {
 }
 
 impl Dimension {
-    pub fn si_unit(self) -> &'static str {
-        match self {
-            Dimension::Torque => "Nm",
-            Dimension::AngularSpeed => "rad/s",
-            Dimension::Speed => "m/s",
-            Dimension::Acceleration => "m/s^2",
-            Dimension::Flag => "1",
-        }
-    }
-
     pub fn label(self) -> &'static str {
         match self {
             Dimension::Torque => "a torque",

@@ -78,16 +78,7 @@ fn missing_file_topic_field_and_column() {
     );
     let csv = dir.join("cols.csv");
     std::fs::write(&csv, "time,tq,wm,ww\n0,1,2,3\n1,1,2,3\n").unwrap();
-    let mut csv_map = simple_map();
-    for (c, spec) in csv_map.signals.iter_mut() {
-        spec.topic = None;
-        spec.field = None;
-        spec.column = Some(if c.name() == "vehicle_speed" {
-            "v".into()
-        } else {
-            spec_col(c.name()).into()
-        });
-    }
+    let csv_map = csv_simple_map();
     check_err(
         &csv,
         &csv_map,

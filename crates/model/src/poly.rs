@@ -56,14 +56,3 @@ pub fn from_roots(roots: &[Complex64]) -> Vec<f64> {
     }
     p.into_iter().map(|c| c.re).collect()
 }
-
-/// The product of two polynomials.
-pub fn mul(a: &[f64], b: &[f64]) -> Vec<f64> {
-    let mut out = vec![0.0; a.len() + b.len() - 1];
-    for (i, &x) in a.iter().enumerate() {
-        for (j, &y) in b.iter().enumerate() {
-            out[i + j] += x * y;
-        }
-    }
-    out
-}
