@@ -3,7 +3,7 @@
 use crate::files::{load_params, relative_to, write_atomic};
 use crate::run::{Role, ingest_runs, load, prepare_out_dir};
 use anyhow::{Context, Result, bail};
-use sandvib_ident::fit::{FitRun, FitSettings, fit};
+use sandvib_ident::fit::{FitRun, FitSettings, Loss, Progress, fit_with_progress};
 use sandvib_model::{ParamId, Params};
 use serde::Deserialize;
 use serde_json::json;
@@ -37,6 +37,34 @@ pub struct FitConfig {
     pub channels: BTreeMap<String, f64>,
     #[serde(default = "default_iters")]
     pub max_iterations: u64,
+    /// `"linear"` (least squares), `"huber"` or `"soft_l1"`.
+    #[serde(default)]
+    pub loss: LossKind,
+    /// Scaled residual at which a robust loss turns linear, in units of the channel's scale
+    /// (its standard deviation over the fit runs): the default 0.1 treats a sample more than
+    /// a tenth of the channel's spread off the model as an outlier; the sample fit's typical
+    /// residual is about 0.01.
+    #[serde(default = "default_loss_scale")]
+    pub loss_scale: f64,
+    /// Starting points of the multi-start fit; the first is `initial`.
+    #[serde(default = "default_starts")]
+    pub starts: usize,
+}
+
+#[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq)]
+#[serde(rename_all = "snake_case")]
+pub enum LossKind {
+    #[default]
+    Linear,
+    Huber,
+    SoftL1,
+}
+
+fn default_loss_scale() -> f64 {
+    0.1
+}
+fn default_starts() -> usize {
+    1
 }
 
 fn default_free() -> Vec<String> {
@@ -63,8 +91,10 @@ fn default_channels() -> BTreeMap<String, f64> {
         ("accel_body".into(), 0.2),
     ])
 }
+// From the recovery test's starting point (factors 0.5–1.8 off the truth) the sample fit
+// converges in about 45 iterations.
 fn default_iters() -> u64 {
-    30
+    60
 }
 
 impl Default for FitConfig {
@@ -105,7 +135,26 @@ pub fn settings(cfg: &FitConfig, start: &Params, origin: &str) -> Result<FitSett
             cfg.burn_in
         );
     }
+    if !(cfg.loss_scale.is_finite() && cfg.loss_scale > 0.0) {
+        bail!(
+            "{origin}: [fit] loss_scale must be positive, not {}",
+            cfg.loss_scale
+        );
+    }
+    if !(1..=64).contains(&cfg.starts) {
+        bail!(
+            "{origin}: [fit] starts must be between 1 and 64, not {}",
+            cfg.starts
+        );
+    }
+    let loss = match cfg.loss {
+        LossKind::Linear => Loss::Linear,
+        LossKind::Huber => Loss::Huber(cfg.loss_scale),
+        LossKind::SoftL1 => Loss::SoftL1(cfg.loss_scale),
+    };
     Ok(FitSettings {
+        loss,
+        starts: cfg.starts,
         free,
         initial,
         lower,
@@ -116,6 +165,30 @@ pub fn settings(cfg: &FitConfig, start: &Params, origin: &str) -> Result<FitSett
         channels: cfg.channels.iter().map(|(k, v)| (k.clone(), *v)).collect(),
         max_iters: cfg.max_iterations,
     })
+}
+
+/// Values of the free parameters as an object keyed by name.
+fn names_to(settings: &FitSettings, values: &[f64]) -> serde_json::Value {
+    settings
+        .free
+        .iter()
+        .zip(values)
+        .map(|(id, v)| (id.name().to_string(), json!(v)))
+        .collect::<serde_json::Map<_, _>>()
+        .into()
+}
+
+/// One line per solver iteration on stderr, so a long fit shows that it moves.
+fn print_progress(p: &Progress) {
+    let start = if p.starts > 1 {
+        format!("start {}/{} ", p.start + 1, p.starts)
+    } else {
+        String::new()
+    };
+    eprintln!(
+        "  {start}iteration {:>3}  cost {:.6e}  step {:.3e}",
+        p.iteration, p.cost, p.step
+    );
 }
 
 pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
@@ -158,7 +231,7 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
         runs.len()
     );
     let t = std::time::Instant::now();
-    let res = fit(&runs, &settings)
+    let res = fit_with_progress(&runs, &settings, Some(std::sync::Arc::new(print_progress)))
         .map_err(|e| anyhow::anyhow!("{e:#}"))
         .context("the fit failed")?;
     let wall = t.elapsed().as_secs_f64();
@@ -220,6 +293,13 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
         "wall_time_s": wall,
         "fit_percent": fit_percent,
         "warnings": res.warnings,
+        "loss": format!("{:?}", settings.loss),
+        "starts": res.starts.iter().map(|st| st.as_ref().map(|st| json!({
+            "initial": names_to(&settings, &st.initial),
+            "estimate": names_to(&settings, &st.estimate),
+            "cost_final": st.cost_final,
+            "iterations": st.iterations,
+        }))).collect::<Vec<_>>(),
     });
     println!(
         "cost {:.6e} -> {:.6e} in {} iterations, {} simulations, {:.2} s",

@@ -371,7 +371,7 @@ fn inspect_and_ingest_the_sample_logs() {
     let dir = on_sample_pipeline("ingest");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("ingest.json")).unwrap()).unwrap();
-    assert_eq!(summary["runs"].as_array().unwrap().len(), 9);
+    assert_eq!(summary["runs"].as_array().unwrap().len(), 11);
     let csv = std::fs::read_to_string(dir.join("ev-off-150.csv")).unwrap();
     assert!(csv.starts_with("t,"));
     assert_eq!(csv.lines().count(), 9901 + 1);

@@ -11,14 +11,15 @@
 //! first version reset sinkage to the static value without `c_0 s`; on the sample runs
 //! that biased f0, c0 and a0 by 27–41 %, the slip-consistent start removed most of it.
 
-use crate::lm::{LevenbergMarquardt, fd_jacobian};
-use argmin::core::{Error, Executor, Jacobian, Operator, State};
+use crate::lm::{LevenbergMarquardt, LmState, fd_jacobian};
+use argmin::core::observers::{Observe, ObserverMode};
+use argmin::core::{Error, Executor, Jacobian, KV, Operator, State};
 use faer::Mat;
 use sandvib_model::sim::Sampled;
 use sandvib_model::sim::idx;
 use sandvib_model::{ParamId, Params, Plant, RunData, Simulator, Surface};
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 /// Per run, per channel: the measured and the simulated samples behind the residuals.
 pub type Compared = Vec<Vec<(Vec<f64>, Vec<f64>)>>;
@@ -47,6 +48,36 @@ pub struct FitSettings {
     /// Output channels compared, and their weights.
     pub channels: Vec<(String, f64)>,
     pub max_iters: u64,
+    /// Loss applied to every scaled residual.
+    pub loss: Loss,
+    /// Number of starting points (the first is `initial`); the best result is kept.
+    pub starts: usize,
+}
+
+/// The loss on each scaled residual `r`: least squares, or a robust loss that grows only
+/// linearly for large residuals so that outliers (a dropped GNSS sample, a spike) do not
+/// pull the fit. Each is applied as the residual `r̃` with `r̃²/2 = ρ(r)`, so the same
+/// least-squares solver minimizes `Σ ρ(r)`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Loss {
+    #[default]
+    Linear,
+    /// `ρ = r²/2` for `|r| ≤ δ`, `δ (|r| − δ/2)` beyond.
+    Huber(f64),
+    /// `ρ = δ² (√(1 + (r/δ)²) − 1)`.
+    SoftL1(f64),
+}
+
+impl Loss {
+    pub fn apply(self, r: f64) -> f64 {
+        match self {
+            Loss::Linear => r,
+            Loss::Huber(d) if r.abs() <= d => r,
+            Loss::Huber(d) => r.signum() * (d * (2.0 * r.abs() - d)).sqrt(),
+            // Written without the difference `√(1 + x²) − 1`, which cancels for small r.
+            Loss::SoftL1(d) => r * (2.0 / ((1.0 + (r / d).powi(2)).sqrt() + 1.0)).sqrt(),
+        }
+    }
 }
 
 /// The least-squares problem: parameters in the optimizer's coordinates (log for positive
@@ -145,51 +176,108 @@ impl<'a> FitProblem<'a> {
     }
 
     /// The scaled residuals, and per run and channel the (measured, simulated) pairs behind them.
+    ///
+    /// Runs and their windows are simulated in parallel (rayon); the results are put together
+    /// in run and window order, so the residual vector does not depend on the thread count.
     pub fn evaluate(
         &self,
         values: &[f64],
-        mut record: Option<&mut Compared>,
+        record: Option<&mut Compared>,
     ) -> Result<Vec<f64>, Error> {
-        let s = self.settings;
+        use rayon::prelude::*;
+        let want_pairs = record.is_some();
+        let per_run: Vec<Result<RunResiduals, Error>> = self
+            .runs
+            .par_iter()
+            .map(|run| self.evaluate_run(run, values, want_pairs))
+            .collect();
         let mut out = Vec::new();
-        for (ri, run) in self.runs.iter().enumerate() {
-            let p = self.params_for(&run.params, values);
-            let plant = Plant::new(&p);
-            let surface = Surface::flat();
-            let sim = Simulator::new(&plant, &surface, sandvib_model::sim::DEFAULT_STEP)?;
-            let d = &run.data;
-            let tq = d
-                .signal("motor_torque")
-                .ok_or_else(|| Error::msg(format!("run `{}` has no motor_torque", d.name)))?;
-            let input = Sampled::new(0.0, 1.0 / d.rate, tq.to_vec())?;
-            let every = (d.rate / s.residual_rate).round().max(1.0) as usize;
-            let (wm, ww, v) = (
-                d.signal("motor_speed").unwrap_or(&[]),
-                d.signal("wheel_speed").unwrap_or(&[]),
-                d.signal("vehicle_speed").unwrap_or(&[]),
-            );
-            let mut pairs: Vec<(Vec<f64>, Vec<f64>)> =
-                vec![(Vec::new(), Vec::new()); s.channels.len()];
-            for start in self.windows(d) {
-                let x0 = plant.window_state(wm[start], ww[start], v[start]);
-                let n_out = ((s.window * s.residual_rate) as usize).max(2);
-                let skip = (s.burn_in * s.residual_rate) as usize;
-                let t0 = d.t[start];
+        let mut compared = Vec::with_capacity(self.runs.len());
+        for r in per_run {
+            let (res, pairs) = r?;
+            out.extend(res);
+            compared.push(pairs);
+        }
+        if let Some(rec) = record {
+            *rec = compared;
+        }
+        Ok(out)
+    }
+
+    fn evaluate_run(
+        &self,
+        run: &FitRun,
+        values: &[f64],
+        want_pairs: bool,
+    ) -> Result<RunResiduals, Error> {
+        use rayon::prelude::*;
+        let s = self.settings;
+        let p = self.params_for(&run.params, values);
+        let plant = Plant::new(&p);
+        let surface = Surface::flat();
+        let sim = Simulator::new(&plant, &surface, sandvib_model::sim::DEFAULT_STEP)?;
+        let d = &run.data;
+        let tq = d
+            .signal("motor_torque")
+            .ok_or_else(|| Error::msg(format!("run `{}` has no motor_torque", d.name)))?;
+        let input = Sampled::new(0.0, 1.0 / d.rate, tq.to_vec())?;
+        let every = (d.rate / s.residual_rate).round().max(1.0) as usize;
+        let speeds = ["motor_speed", "wheel_speed", "vehicle_speed"].map(|c| d.signal(c));
+        let [Some(wm), Some(ww), Some(v)] = speeds else {
+            return Err(Error::msg(format!(
+                "run `{}` needs motor_speed, wheel_speed and vehicle_speed for the window starts",
+                d.name
+            )));
+        };
+        let measured: Vec<Option<&[f64]>> = s.channels.iter().map(|(ch, _)| d.signal(ch)).collect();
+        let n_out = ((s.window * s.residual_rate) as usize).max(2);
+        let skip = (s.burn_in * s.residual_rate) as usize;
+        let per_window: Vec<Result<RunResiduals, Error>> = self
+            .windows(d)
+            .into_par_iter()
+            .map(|start| {
+                // The start is taken from the median of the speeds over ±25 ms: one noisy
+                // sample would put a wrong slip, and so a wrong sinkage and traction, into x0
+                // (on the sample runs that alone biased a1 by −12 %), and a median, unlike a
+                // mean, also ignores an outlier.
+                let half = ((0.025 * d.rate) as usize).max(1);
+                let (a, b) = (
+                    start.saturating_sub(half),
+                    (start + half + 1).min(d.t.len()),
+                );
+                let median = |x: &[f64]| {
+                    let mut w = x[a..b].to_vec();
+                    w.sort_by(f64::total_cmp);
+                    w[w.len() / 2]
+                };
+                let x0 = plant.window_state(median(wm), median(ww), median(v));
+                let mut res = Vec::with_capacity(n_out * s.channels.len());
+                let mut pairs: Vec<(Vec<f64>, Vec<f64>)> =
+                    vec![(Vec::new(), Vec::new()); if want_pairs { s.channels.len() } else { 0 }];
                 let mut k = 0usize;
                 self.simulations.fetch_add(1, Ordering::Relaxed);
-                sim.run(&input, x0, t0, 1.0 / s.residual_rate, n_out, |_, x, aux| {
-                    let i = start + k * every;
-                    if k >= skip && i < d.t.len() {
-                        for (c, (ch, w)) in s.channels.iter().enumerate() {
-                            let meas = d.signal(ch).map_or(f64::NAN, |m| m[i]);
-                            let simv = model_output(ch, x, aux);
-                            out.push(w * (meas - simv) / self.scales[c]);
-                            pairs[c].0.push(meas);
-                            pairs[c].1.push(simv);
+                sim.run(
+                    &input,
+                    x0,
+                    d.t[start],
+                    1.0 / s.residual_rate,
+                    n_out,
+                    |_, x, aux| {
+                        let i = start + k * every;
+                        if k >= skip && i < d.t.len() {
+                            for (c, (ch, w)) in s.channels.iter().enumerate() {
+                                let meas = measured[c].map_or(f64::NAN, |m| m[i]);
+                                let simv = model_output(ch, x, aux);
+                                res.push(s.loss.apply(w * (meas - simv) / self.scales[c]));
+                                if want_pairs {
+                                    pairs[c].0.push(meas);
+                                    pairs[c].1.push(simv);
+                                }
+                            }
                         }
-                    }
-                    k += 1;
-                })
+                        k += 1;
+                    },
+                )
                 .map_err(|e| {
                     let named: Vec<String> = s
                         .free
@@ -197,19 +285,34 @@ impl<'a> FitProblem<'a> {
                         .zip(values)
                         .map(|(id, v)| format!("{} = {v:e}", id.name()))
                         .collect();
-                    Error::msg(format!("run `{}`: {e} with {}", d.name, named.join(", ")))
+                    Error::msg(format!(
+                        "run `{}`, window at {:.2} s: {e} with {}",
+                        d.name,
+                        d.t[start],
+                        named.join(", ")
+                    ))
                 })?;
-            }
-            if let Some(rec) = record.as_deref_mut() {
-                if rec.len() <= ri {
-                    rec.resize(ri + 1, Vec::new());
-                }
-                rec[ri] = pairs;
+                Ok((res, pairs))
+            })
+            .collect();
+        let mut out = Vec::new();
+        let mut pairs: Vec<(Vec<f64>, Vec<f64>)> =
+            vec![(Vec::new(), Vec::new()); if want_pairs { s.channels.len() } else { 0 }];
+        // The first failing window in time order is reported, whatever thread found it first.
+        for w in per_window {
+            let (res, wp) = w?;
+            out.extend(res);
+            for (acc, (m, sm)) in pairs.iter_mut().zip(wp) {
+                acc.0.extend(m);
+                acc.1.extend(sm);
             }
         }
-        Ok(out)
+        Ok((out, pairs))
     }
 }
+
+/// One run's (or window's) scaled residuals and, when asked for, its compared samples.
+type RunResiduals = (Vec<f64>, Vec<(Vec<f64>, Vec<f64>)>);
 
 impl Operator for FitProblem<'_> {
     type Param = Vec<f64>;
@@ -257,35 +360,189 @@ pub struct FitResult {
     /// Per run, per channel: fit percent over the windows.
     pub fit_percent: Vec<Vec<Option<f64>>>,
     pub warnings: Vec<String>,
+    /// Every start of a multi-start fit, in order (`None`: that start failed).
+    pub starts: Vec<Option<StartResult>>,
 }
 
-/// Runs the fit from the settings' initial values.
-pub fn fit(runs: &[FitRun], settings: &FitSettings) -> Result<FitResult, Error> {
-    let problem = FitProblem::new(runs, settings)?;
+/// One line of progress: which start, which iteration, the cost and the relative step.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    pub start: usize,
+    pub starts: usize,
+    pub iteration: u64,
+    pub cost: f64,
+    pub step: f64,
+}
+
+/// Receives the progress of a fit; called from the solver threads.
+pub type ProgressFn = Arc<dyn Fn(&Progress) + Send + Sync>;
+
+/// Passes argmin's per-iteration state to a [`ProgressFn`].
+struct ProgressObserver {
+    start: usize,
+    starts: usize,
+    report: ProgressFn,
+}
+
+impl Observe<LmState> for ProgressObserver {
+    fn observe_iter(&mut self, state: &LmState, kv: &KV) -> Result<(), Error> {
+        (self.report)(&Progress {
+            start: self.start,
+            starts: self.starts,
+            iteration: state.get_iter(),
+            cost: state.get_cost(),
+            step: kv
+                .get("step")
+                .and_then(|v| v.get_float())
+                .unwrap_or(f64::NAN),
+        });
+        Ok(())
+    }
+}
+
+/// How one start of a multi-start fit ended.
+#[derive(Debug, Clone)]
+pub struct StartResult {
+    pub initial: Vec<f64>,
+    pub estimate: Vec<f64>,
+    pub cost_final: f64,
+    pub iterations: u64,
+}
+
+/// The starting points of a multi-start fit: the settings' initial values, then points
+/// spread over a factor of two either side of them (log coordinates; ±50 % of the value for
+/// parameters that may be negative), clamped to the bounds. The spread comes from a fixed
+/// sequence, so the starts, and the result, are the same on every run. Physical values.
+pub fn starting_points(problem: &FitProblem, settings: &FitSettings) -> Vec<Vec<f64>> {
     let z0 = problem.to_opt(&settings.initial);
     let (lo, hi) = (
         problem.to_opt(&settings.lower),
         problem.to_opt(&settings.upper),
     );
-    let cost_initial = 0.5 * problem.apply(&z0)?.iter().map(|r| r * r).sum::<f64>();
-    let res = Executor::new(problem, LevenbergMarquardt::new(lo, hi))
-        .configure(|s| s.param(z0).max_iters(settings.max_iters))
-        .run()?;
-    let state = &res.state;
-    let z = state
-        .get_best_param()
-        .ok_or_else(|| Error::msg("the fit produced no parameters"))?
-        .clone();
-    let iterations = state.get_iter();
-    let problem = res
-        .problem
-        .problem
-        .ok_or_else(|| Error::msg("problem lost"))?;
-    let estimate = problem.from_opt(&z);
+    let mut seed = 0x5EED_5A4D_u64;
+    let mut uniform = move || {
+        // splitmix64: a tiny, well-mixed generator; no need for a crate.
+        seed = seed.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = seed;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let mut points = vec![settings.initial.clone()];
+    for _ in 1..settings.starts.max(1) {
+        let z = (0..z0.len())
+            .map(|i| {
+                let spread = if problem.log[i] {
+                    std::f64::consts::LN_2
+                } else {
+                    0.5 * z0[i].abs().max(1e-12)
+                };
+                (z0[i] + spread * uniform()).clamp(lo[i], hi[i])
+            })
+            .collect::<Vec<f64>>();
+        points.push(problem.from_opt(&z));
+    }
+    points
+}
+
+/// Runs the fit from the settings' initial values (and further starts when asked).
+pub fn fit(runs: &[FitRun], settings: &FitSettings) -> Result<FitResult, Error> {
+    fit_with_progress(runs, settings, None)
+}
+
+/// [`fit`], reporting every iteration of every start.
+pub fn fit_with_progress(
+    runs: &[FitRun],
+    settings: &FitSettings,
+    progress: Option<ProgressFn>,
+) -> Result<FitResult, Error> {
+    use rayon::prelude::*;
+    let problem = FitProblem::new(runs, settings)?;
+    let (lo, hi) = (
+        problem.to_opt(&settings.lower),
+        problem.to_opt(&settings.upper),
+    );
+    let points = starting_points(&problem, settings);
+    let cost_initial = 0.5
+        * problem
+            .apply(&problem.to_opt(&points[0]))?
+            .iter()
+            .map(|r| r * r)
+            .sum::<f64>();
+    let n_starts = points.len();
+    // Starts run in parallel; each has its own problem (the solver owns it) and so its own
+    // residual cache. A start that fails is reported only when every start fails.
+    // Per start: the optimum in optimizer coordinates, its cost, iterations and simulations.
+    type Outcome = Result<(Vec<f64>, f64, u64, usize), Error>;
+    let outcomes: Vec<Outcome> = points
+        .par_iter()
+        .enumerate()
+        .map(|(k, x0)| {
+            let problem = FitProblem::new(runs, settings)?;
+            let z0 = problem.to_opt(x0);
+            let mut exec = Executor::new(problem, LevenbergMarquardt::new(lo.clone(), hi.clone()))
+                .configure(|s| s.param(z0).max_iters(settings.max_iters));
+            if let Some(report) = &progress {
+                exec = exec.add_observer(
+                    ProgressObserver {
+                        start: k,
+                        starts: n_starts,
+                        report: report.clone(),
+                    },
+                    ObserverMode::Always,
+                );
+            }
+            let res = exec.run()?;
+            let z = res
+                .state
+                .get_best_param()
+                .ok_or_else(|| Error::msg("the fit produced no parameters"))?
+                .clone();
+            let sims = res
+                .problem
+                .problem
+                .as_ref()
+                .map_or(0, |p| p.simulations.load(Ordering::Relaxed));
+            Ok((z, res.state.get_best_cost(), res.state.get_iter(), sims))
+        })
+        .collect();
+    let mut starts = Vec::new();
+    let mut best: Option<(usize, f64)> = None;
+    let mut first_error = None;
+    let mut simulations = problem.simulations.load(Ordering::Relaxed);
+    for (k, o) in outcomes.into_iter().enumerate() {
+        match o {
+            Ok((z, cost, iters, sims)) => {
+                simulations += sims;
+                // Ties go to the earlier start, so the choice is deterministic.
+                if best.is_none_or(|(_, c)| cost < c) {
+                    best = Some((k, cost));
+                }
+                starts.push(Some(StartResult {
+                    initial: points[k].clone(),
+                    estimate: problem.from_opt(&z),
+                    cost_final: cost,
+                    iterations: iters,
+                }));
+            }
+            Err(e) => {
+                first_error.get_or_insert(e);
+                starts.push(None);
+            }
+        }
+    }
+    let Some((best_k, _)) = best else {
+        return Err(first_error.unwrap_or_else(|| Error::msg("no start ran")));
+    };
+    let chosen = starts[best_k].clone().expect("the best start succeeded");
+    let estimate = chosen.estimate.clone();
+    let z = problem.to_opt(&estimate);
+    let iterations = chosen.iterations;
     let mut rec = Vec::new();
+    let before = problem.simulations.load(Ordering::Relaxed);
     let r = problem.evaluate(&estimate, Some(&mut rec))?;
     let j = problem.jacobian(&z)?;
-    let simulations = problem.simulations.load(Ordering::Relaxed);
+    let simulations = simulations + problem.simulations.load(Ordering::Relaxed) - before;
     let (n, m) = (z.len(), r.len());
     let cost_final = 0.5 * r.iter().map(|v| v * v).sum::<f64>();
     // Residuals of neighbouring samples are correlated; count effective samples from the
@@ -362,6 +619,7 @@ pub fn fit(runs: &[FitRun], settings: &FitSettings) -> Result<FitResult, Error> 
         simulations,
         fit_percent,
         warnings,
+        starts,
     })
 }
 
@@ -370,4 +628,30 @@ fn invert(a: &Mat<f64>) -> Option<Mat<f64>> {
     let n = a.nrows();
     let llt = a.llt(faer::Side::Lower).ok()?;
     Some(llt.solve(Mat::<f64>::identity(n, n)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Loss;
+
+    /// `r̃²/2` must equal the loss `ρ(r)` and keep the sign of `r`.
+    fn check(loss: Loss, r: f64, rho: f64) {
+        let t = loss.apply(r);
+        assert!(
+            (0.5 * t * t - rho).abs() <= 1e-12 * rho.max(1.0),
+            "{loss:?} at {r}: {t}"
+        );
+        assert_eq!(t.signum(), r.signum());
+    }
+
+    #[test]
+    fn robust_losses_match_their_definitions() {
+        check(Loss::Linear, -2.5, 3.125);
+        check(Loss::Huber(1.0), 0.5, 0.125);
+        check(Loss::Huber(1.0), -4.0, 3.5);
+        check(Loss::SoftL1(2.0), 3.0, 4.0 * ((1.0f64 + 2.25).sqrt() - 1.0));
+        // Small residuals behave as least squares, without cancellation.
+        check(Loss::SoftL1(2.0), 1e-9, 0.5e-18);
+        assert!((Loss::SoftL1(2.0).apply(1e-9) - 1e-9).abs() < 1e-20);
+    }
 }

@@ -8,18 +8,15 @@ use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{ParamId, Params};
 
 /// The fit from the starting factors of issue 4 (f0 ×0.5, c0 ×1.6, a0 ×0.7, a1 ×1.4, e0 ×0.6,
-/// k_slip ×1.8, tau_kt ×0.75) on the five fit runs of the sample pipeline.
-///
-/// What this version achieves, and checks: the cost falls, every estimate stays in its
-/// bounds, every truth lies inside its 95 % interval, six of the seven estimates end within
-/// 10 % of the truth and a1 within 20 %. Still open in issue 4: a1 within 10 % (it comes out
-/// about 12 % low even with three static loads).
+/// k_slip ×1.8, tau_kt ×0.75) on the seven fit runs of the sample pipeline: the cost falls,
+/// every estimate stays in its bounds and ends within 10 % of the truth, and every truth lies
+/// inside its 95 % interval.
 #[test]
-fn well_determined_parameters_are_recovered() {
+fn all_seven_parameters_are_recovered() {
     let runs = sample_runs();
     let truth = params("vehicles/ev-csuv.toml");
     let free = ParamId::SAND.to_vec();
-    let settings = settings_from(&truth, &[0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75], 30);
+    let settings = settings_from(&truth, &[0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75], 60);
     let t = std::time::Instant::now();
     let res = fit(&runs, &settings).unwrap();
     eprintln!(
@@ -55,16 +52,14 @@ fn well_determined_parameters_are_recovered() {
             id.name()
         );
         let rel = res.estimate[i] / truth.get(*id) - 1.0;
-        if *id == ParamId::A1 {
-            assert!(rel.abs() < 0.20, "a1: {:+.1} %", 100.0 * rel);
-            assert!(
-                res.ci95[i].0 <= truth.get(*id) && truth.get(*id) <= res.ci95[i].1,
-                "a1 interval {:?}",
-                res.ci95[i]
-            );
-        } else {
-            assert!(rel.abs() < 0.10, "{}: {:+.1} %", id.name(), 100.0 * rel);
-        }
+        assert!(rel.abs() < 0.10, "{}: {:+.1} %", id.name(), 100.0 * rel);
+        let (lo, hi) = res.ci95[i];
+        assert!(
+            lo <= truth.get(*id) && truth.get(*id) <= hi,
+            "{}: truth {} outside [{lo}, {hi}]",
+            id.name(),
+            truth.get(*id)
+        );
     }
 }
 
@@ -186,5 +181,93 @@ fn validation_run_is_reproduced() {
     assert!(
         (fs - fm).abs() <= 0.2,
         "simulated {fs:.2} Hz vs measured {fm:.2} Hz"
+    );
+}
+
+#[test]
+fn multi_start_keeps_the_best_start() {
+    let runs = sample_runs();
+    let truth = params("vehicles/ev-csuv.toml");
+    let mut s = settings_from(&truth, &[1.0; 7], 4);
+    s.free = vec![ParamId::KSlip, ParamId::TauKt];
+    s.initial = vec![3000.0, 0.2];
+    s.lower = vec![100.0, 0.01];
+    s.upper = vec![20000.0, 1.0];
+    s.starts = 3;
+    let res = fit(&runs, &s).unwrap();
+    assert_eq!(res.starts.len(), 3);
+    let starts: Vec<_> = res.starts.iter().map(|st| st.clone().unwrap()).collect();
+    // The first start is the configured one; the others differ from it and stay in bounds.
+    assert_eq!(starts[0].initial, s.initial);
+    for st in &starts[1..] {
+        assert_ne!(st.initial, s.initial);
+        for (i, v) in st.initial.iter().enumerate() {
+            assert!((s.lower[i]..=s.upper[i]).contains(v), "{v} out of bounds");
+        }
+    }
+    let best = starts
+        .iter()
+        .map(|st| st.cost_final)
+        .fold(f64::INFINITY, f64::min);
+    let chosen = starts
+        .iter()
+        .find(|st| st.estimate == res.estimate)
+        .unwrap();
+    assert_eq!(chosen.cost_final, best);
+    assert!(
+        res.simulations
+            > starts
+                .iter()
+                .map(|st| st.iterations as usize)
+                .sum::<usize>()
+    );
+}
+
+/// Outliers (spikes of 2 m/s in the vehicle speed, as from a GNSS dropout)
+/// pull a least-squares fit of f0 and e0 away from the fit of the clean data; a robust loss
+/// stays much closer to its clean fit.
+#[test]
+fn robust_loss_resists_outliers() {
+    use sandvib_ident::fit::Loss;
+    let clean = sample_runs();
+    let mut spiky = clean.clone();
+    for run in &mut spiky {
+        let n = run.data.t.len();
+        let v = run.data.signal_mut("vehicle_speed").unwrap();
+        // Every 200th sample of the 1 kHz grid: 5 % of the samples that the 100 Hz residuals use.
+        for i in (0..n).filter(|i| i % 200 == 0) {
+            v[i] += 2.0;
+        }
+    }
+    let truth = params("vehicles/ev-csuv.toml");
+    let mut s = settings_from(&truth, &[1.0; 7], 15);
+    s.free = vec![ParamId::F0, ParamId::E0];
+    s.initial = vec![1.3 * truth.get(ParamId::F0), 0.8 * truth.get(ParamId::E0)];
+    s.lower = vec![1e4, 0.1];
+    s.upper = vec![1e7, 100.0];
+    // Each loss against its own fit of the clean data: a robust loss also weighs the clean
+    // residuals differently (body acceleration has the largest), so it has its own optimum.
+    let distance = |s: &FitSettings| {
+        let reference = fit(&clean, s).unwrap().estimate;
+        let res = fit(&spiky, s).unwrap();
+        res.estimate
+            .iter()
+            .zip(&reference)
+            .map(|(e, r)| (e / r - 1.0).abs())
+            .sum::<f64>()
+    };
+    let plain = distance(&s);
+    s.loss = Loss::Huber(0.1);
+    let huber = distance(&s);
+    s.loss = Loss::SoftL1(0.1);
+    let soft = distance(&s);
+    eprintln!("off the clean fit: least squares {plain:.4}, Huber {huber:.4}, soft-L1 {soft:.4}");
+    assert!(
+        huber < 0.5 * plain,
+        "Huber {huber} vs least squares {plain}"
+    );
+    assert!(
+        soft < 0.5 * plain,
+        "soft-L1 {soft} vs least squares {plain}"
     );
 }

@@ -26,6 +26,11 @@ impl RunData {
         self.signals.get(name).map(Vec::as_slice)
     }
 
+    /// A channel to change in place, for example to inject a fault in a test.
+    pub fn signal_mut(&mut self, name: &str) -> Option<&mut [f64]> {
+        self.signals.get_mut(name).map(Vec::as_mut_slice)
+    }
+
     pub fn duration(&self) -> f64 {
         self.t.last().copied().unwrap_or(0.0)
     }

@@ -3,7 +3,7 @@
 
 #![allow(dead_code)]
 
-use sandvib_ident::fit::{FitRun, FitSettings};
+use sandvib_ident::fit::{FitRun, FitSettings, Loss};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{ParamId, Params, Sand, Vehicle};
 use std::path::PathBuf;
@@ -30,6 +30,8 @@ pub fn sample_runs() -> Vec<FitRun> {
         ("ev-off-sweep.mcap", "vehicles/ev-csuv.toml"),
         ("ev-loaded-off-200.mcap", "vehicles/ev-csuv-loaded.toml"),
         ("ev-heavy-off-200.mcap", "vehicles/ev-csuv-heavy.toml"),
+        ("ev-loaded-off-sweep.mcap", "vehicles/ev-csuv-loaded.toml"),
+        ("ev-heavy-off-sweep.mcap", "vehicles/ev-csuv-heavy.toml"),
     ]
     .iter()
     .map(|(log, veh)| {
@@ -73,5 +75,7 @@ pub fn settings_from(truth: &Params, factors: &[f64; 7], max_iters: u64) -> FitS
             ("accel_body".into(), 0.2),
         ],
         max_iters,
+        loss: Loss::Linear,
+        starts: 1,
     }
 }
