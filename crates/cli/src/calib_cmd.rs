@@ -40,6 +40,49 @@ pub struct SynthArgs {
     min_fit_percent: Option<f64>,
 }
 
+/// The pipeline's `[calibration]` table: how `sandvib run` synthesizes the controller.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationConfig {
+    /// The vehicle (a key of `[vehicles]`) the controller is for; default: the vehicle of the
+    /// first control-on run, else the first vehicle.
+    #[serde(default)]
+    pub vehicle: Option<String>,
+    /// `linear`, `nonlinear` or `operating`.
+    #[serde(default = "default_region")]
+    pub region: String,
+    /// Slip speed of the operating point, m/s (with region = "operating").
+    #[serde(default)]
+    pub slip: Option<f64>,
+    #[serde(default = "default_k")]
+    pub k: f64,
+    /// Control period, s.
+    #[serde(default = "default_ts")]
+    pub ts: f64,
+    /// No calibration is written when a speed channel of a fit run fits worse than this, %.
+    #[serde(default = "default_min_fit")]
+    pub min_fit_percent: f64,
+}
+
+fn default_region() -> String {
+    "nonlinear".into()
+}
+fn default_k() -> f64 {
+    1.0
+}
+fn default_ts() -> f64 {
+    1e-3
+}
+fn default_min_fit() -> f64 {
+    90.0
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("every key has a default")
+    }
+}
+
 /// The provenance a fit.json gives: its log hashes, and the fit percent of every run and
 /// channel (`run/channel`). With `min_fit_percent`, a speed channel below it is an error.
 pub fn fit_provenance(
@@ -48,6 +91,15 @@ pub fn fit_provenance(
 ) -> Result<(BTreeMap<String, String>, BTreeMap<String, f64>)> {
     let v: serde_json::Value = serde_json::from_str(&read_text(fit)?)
         .with_context(|| format!("{}: not valid JSON", fit.display()))?;
+    fit_provenance_of(&v, &fit.display().to_string(), min_fit_percent)
+}
+
+/// [`fit_provenance`] of a fit.json already in memory; `origin` names it in messages.
+pub fn fit_provenance_of(
+    v: &serde_json::Value,
+    origin: &str,
+    min_fit_percent: Option<f64>,
+) -> Result<(BTreeMap<String, String>, BTreeMap<String, f64>)> {
     let logs = v["logs"]
         .as_object()
         .map(|o| {
@@ -59,7 +111,7 @@ pub fn fit_provenance(
     let mut quality = BTreeMap::new();
     let runs = v["fit_percent"]
         .as_object()
-        .with_context(|| format!("{}: no `fit_percent`", fit.display()))?;
+        .with_context(|| format!("{origin}: no `fit_percent`"))?;
     for (run, chans) in runs {
         for (ch, fp) in chans.as_object().into_iter().flatten() {
             let Some(fp) = fp.as_f64() else { continue };
@@ -68,8 +120,7 @@ pub fn fit_provenance(
                 && fp < min
             {
                 anyhow::bail!(
-                    "{}: run `{run}` channel `{ch}` has fit {fp:.2} %, below the required {min} %; no calibration is written",
-                    fit.display()
+                    "{origin}: run `{run}` channel `{ch}` has fit {fp:.2} %, below the required {min} %; no calibration is written"
                 );
             }
             quality.insert(format!("{run}/{ch}"), fp);

@@ -1,9 +1,10 @@
 //! `sandvib fit`: the sand and traction parameters from a pipeline's fit runs.
 
 use crate::files::{load_params, relative_to, write_atomic};
-use crate::run::{Role, ingest_runs, load, prepare_out_dir};
+use crate::run::{Pipeline, Role, ingest_runs, load, prepare_out_dir};
 use anyhow::{Context, Result, bail};
-use sandvib_ident::fit::{FitRun, FitSettings, Loss, Progress, fit_with_progress};
+use sandvib_ident::fit::{FitResult, FitRun, FitSettings, Loss, Progress, fit_with_progress};
+use sandvib_ingest::Ingested;
 use sandvib_model::{ParamId, Params};
 use serde::Deserialize;
 use serde_json::json;
@@ -191,32 +192,61 @@ fn print_progress(p: &Progress) {
     );
 }
 
+/// What the fit stage hands on: the fitted values and everything `fit.json` says.
+#[derive(Debug)]
+pub struct FitStage {
+    pub settings: FitSettings,
+    pub result: FitResult,
+    pub runs: Vec<FitRun>,
+    pub doc: serde_json::Value,
+}
+
+impl FitStage {
+    /// `base` with the fitted values put in.
+    pub fn apply(&self, base: &Params) -> Params {
+        let mut p = *base;
+        for (id, v) in self.settings.free.iter().zip(&self.result.estimate) {
+            p.set(*id, *v);
+        }
+        p
+    }
+}
+
 pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
     let p = load(pipeline_path)?;
     prepare_out_dir(out, force)?;
-    let origin = pipeline_path.display().to_string();
     eprintln!("[1/2] ingesting {} run(s)", p.runs.len());
     let ingested = ingest_runs(pipeline_path, &p)?;
+    eprint!("[2/2] ");
+    fit_stage(pipeline_path, &p, &ingested, out)?;
+    Ok(())
+}
+
+/// Fits the pipeline's fit runs and writes `fit.json` and `sand-fitted.toml` into `out`.
+pub fn fit_stage(
+    pipeline_path: &Path,
+    p: &Pipeline,
+    ingested: &[(String, Ingested)],
+    out: &Path,
+) -> Result<FitStage> {
+    let origin = pipeline_path.display().to_string();
     let sand = relative_to(pipeline_path, &p.sand);
     let mut runs = Vec::new();
-    let mut logs = serde_json::Map::new();
+    let mut logs = BTreeMap::new();
     for (entry, (_, ing)) in p.runs.iter().zip(ingested) {
         if entry.role != Role::Fit || entry.control != crate::run::Control::Off {
             continue;
         }
         logs.insert(
             entry.name.clone(),
-            json!(crate::files::sha256_file(&relative_to(
-                pipeline_path,
-                &entry.log
-            ))?),
+            crate::files::sha256_file(&relative_to(pipeline_path, &entry.log))?,
         );
         let params = load_params(
             &relative_to(pipeline_path, &p.vehicles[&entry.vehicle]),
             &sand,
         )?;
         runs.push(FitRun {
-            data: ing.run,
+            data: ing.run.clone(),
             params,
         });
     }
@@ -226,7 +256,7 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
     let cfg = p.fit.clone().unwrap_or_default();
     let settings = settings(&cfg, &runs[0].params, &origin)?;
     eprintln!(
-        "[2/2] fitting {} parameter(s) on {} run(s)",
+        "fitting {} parameter(s) on {} run(s)",
         settings.free.len(),
         runs.len()
     );
@@ -284,7 +314,7 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
     let doc = json!({
         "tool": format!("sandvib {}", env!("CARGO_PKG_VERSION")),
         "pipeline": origin,
-        "logs": logs,
+        "logs": &logs,
         "parameters": params,
         "correlation": {"names": res.names, "matrix": res.correlation},
         "cost": {"initial": res.cost_initial, "final": res.cost_final},
@@ -321,5 +351,10 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
         fitted_sand.to_toml("fitted sand", &header).as_bytes(),
     )?;
     eprintln!("wrote {0}/fit.json and {0}/sand-fitted.toml", out.display());
-    Ok(())
+    Ok(FitStage {
+        settings,
+        result: res,
+        runs,
+        doc,
+    })
 }

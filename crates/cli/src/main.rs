@@ -2,12 +2,15 @@
 //! numbers to the library crates, and writes its outputs atomically.
 
 mod calib_cmd;
+mod check_cmd;
 mod files;
 mod fit_cmd;
 mod ingest_cmd;
 mod linearize;
+mod report_cmd;
 mod run;
 mod simulate;
+mod validate_cmd;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -72,7 +75,19 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
-    /// Run a pipeline file and write its outputs into a directory.
+    /// Compare a run's outputs with a committed baseline (the CI gate); writes DIR/junit.xml
+    /// and exits with status 1 when any check fails.
+    Check {
+        /// The run's output directory (from `sandvib run`).
+        dir: PathBuf,
+        /// The baseline file (TOML).
+        #[arg(long, required_unless_present = "write_baseline")]
+        baseline: Option<PathBuf>,
+        /// Instead of checking, write a baseline from DIR to this file.
+        #[arg(long, conflicts_with = "baseline")]
+        write_baseline: Option<PathBuf>,
+    },
+    /// Run a pipeline: ingest, fit, synthesize, validate and report, into a directory.
     Run {
         /// The pipeline file (TOML).
         pipeline: PathBuf,
@@ -122,6 +137,18 @@ fn main() -> ExitCode {
             out,
             force,
         } => run::run(&pipeline, &out, force),
+        Command::Check {
+            dir,
+            baseline,
+            write_baseline,
+        } => match (baseline, write_baseline) {
+            (_, Some(path)) => check_cmd::write_baseline(&dir, &path),
+            (Some(b), None) => match check_cmd::run(&b, &dir) {
+                Ok(false) => return ExitCode::FAILURE,
+                other => other.map(|_| ()),
+            },
+            (None, None) => unreachable!("clap requires one of them"),
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,8 +1,6 @@
-//! `sandvib run`: a pipeline file through every stage this version has, into one directory.
-//!
-//! Stages now: ingest of every measured run, the linear plant of every vehicle in both
-//! traction regions, and the simulation of every scenario the pipeline lists. Ingest, fit, synthesis and validation
-//! join as their crates land (see ARCHITECTURE.md).
+//! `sandvib run`: a pipeline file through every stage into one directory: ingest → fit →
+//! linear plant → synthesis → validation (and the `[[simulate]]` scenarios) → report.
+//! Every stage prints its progress and its wall time; `summary.json` keeps the times.
 
 use crate::files::{load_params, load_scenario, read_text, relative_to, write_atomic};
 use crate::{linearize, simulate};
@@ -38,6 +36,12 @@ pub struct Pipeline {
     /// Identification settings.
     #[serde(default)]
     pub fit: Option<crate::fit_cmd::FitConfig>,
+    /// Controller synthesis settings.
+    #[serde(default)]
+    pub calibration: Option<crate::calib_cmd::CalibrationConfig>,
+    /// Validation settings and thresholds.
+    #[serde(default)]
+    pub validation: Option<crate::validate_cmd::ValidationConfig>,
 }
 
 /// What a run is used for.
@@ -72,6 +76,9 @@ pub struct RunEntry {
     /// The calibration a control-on CSV run was driven with (MCAP runs carry it attached).
     #[serde(default)]
     pub calibration: Option<String>,
+    /// For a control-on run: the off-run of the same scenario, for the on/off comparison.
+    #[serde(default)]
+    pub off_run: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -170,7 +177,32 @@ pub fn prepare_out_dir(out: &Path, force: bool) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))
 }
 
+/// Wall time per stage, for the summary and BENCHMARKS.md.
+struct Stages {
+    start: std::time::Instant,
+    done: Vec<(&'static str, f64)>,
+}
+
+impl Stages {
+    fn new() -> Stages {
+        Stages {
+            start: std::time::Instant::now(),
+            done: Vec::new(),
+        }
+    }
+    fn begin(&mut self, k: usize, name: &'static str, what: String) {
+        eprintln!("[{k}/6] {name}: {what}");
+        self.start = std::time::Instant::now();
+    }
+    fn end(&mut self, name: &'static str) {
+        let s = self.start.elapsed().as_secs_f64();
+        eprintln!("      {name} took {s:.2} s");
+        self.done.push((name, s));
+    }
+}
+
 pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
+    let total = std::time::Instant::now();
     let pipeline = load(pipeline_path)?;
     prepare_out_dir(out, force)?;
     let sand_path = relative_to(pipeline_path, &pipeline.sand);
@@ -180,9 +212,11 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
             .with_context(|| format!("{}: vehicle `{name}`", pipeline_path.display()))?;
         params.insert(name.clone(), p);
     }
+    let mut st = Stages::new();
 
-    eprintln!("[1/3] ingesting {} run(s)", pipeline.runs.len());
+    st.begin(1, "ingest", format!("{} run(s)", pipeline.runs.len()));
     let runs = ingest_runs(pipeline_path, &pipeline)?;
+    st.end("ingest");
     let runs_json: Vec<_> = runs
         .iter()
         .zip(&pipeline.runs)
@@ -195,7 +229,19 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
         })
         .collect();
 
-    eprintln!("[2/3] linear plant G_p(s) of {} vehicle(s)", params.len());
+    st.begin(2, "fit", "sand and traction parameters".into());
+    let fit = crate::fit_cmd::fit_stage(pipeline_path, &pipeline, &runs, out)?;
+    // Every vehicle gets the fitted values (the sand is shared by all runs).
+    for p in params.values_mut() {
+        *p = fit.apply(p);
+    }
+    st.end("fit");
+
+    st.begin(
+        3,
+        "linearize",
+        format!("G_p(s) of {} vehicle(s)", params.len()),
+    );
     let mut modes = serde_json::Map::new();
     for (name, p) in &params {
         let mut per_region = serde_json::Map::new();
@@ -210,8 +256,164 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
         &out.join("modes.json"),
         serde_json::to_string_pretty(&modes)?.as_bytes(),
     )?;
+    st.end("linearize");
 
-    eprintln!("[3/3] simulating {} scenario(s)", pipeline.simulate.len());
+    let cal_cfg = pipeline.calibration.clone().unwrap_or_default();
+    let cal_vehicle = match &cal_cfg.vehicle {
+        Some(v) => v.clone(),
+        None => pipeline
+            .runs
+            .iter()
+            .find(|r| r.control == Control::On)
+            .map(|r| r.vehicle.clone())
+            .or_else(|| pipeline.vehicles.keys().next().cloned())
+            .context("the pipeline has no vehicles")?,
+    };
+    let cal_params = *params.get(&cal_vehicle).with_context(|| {
+        format!(
+            "{}: [calibration] vehicle `{cal_vehicle}` is not in [vehicles]",
+            pipeline_path.display()
+        )
+    })?;
+    st.begin(4, "synthesize", format!("controller for `{cal_vehicle}`"));
+    let origin = format!("{} (fit stage)", out.join("fit.json").display());
+    let (logs, fit_quality) =
+        crate::calib_cmd::fit_provenance_of(&fit.doc, &origin, Some(cal_cfg.min_fit_percent))
+            .context(
+                "the fit is not good enough for a calibration ([calibration] min_fit_percent)",
+            )?;
+    let region = linearize::region_of(&cal_cfg.region, cal_cfg.slip)?;
+    let provenance = sandvib_calib::Provenance {
+        tool: format!("sandvib {}", env!("CARGO_PKG_VERSION")),
+        source: format!(
+            "{} (vehicle `{cal_vehicle}`, fitted sand, {} region)",
+            pipeline_path.display(),
+            region.label()
+        ),
+        logs,
+        fit_quality,
+    };
+    let (cal, checks) =
+        crate::calib_cmd::synthesize(&cal_params, region, cal_cfg.k, cal_cfg.ts, provenance)?;
+    crate::calib_cmd::write_calibration(out, &cal)?;
+    eprintln!(
+        "      f_p1 = {:.4} Hz, |1 - H(e^(j omega_p1 T_s))| = {:.2e}; wrote calibration.dcm and calibration.json",
+        cal.omega_p1 / std::f64::consts::TAU,
+        checks.zeroing
+    );
+    st.end("synthesize");
+
+    st.begin(
+        5,
+        "validate",
+        format!(
+            "{} run(s), {} scenario(s)",
+            pipeline.runs.len(),
+            pipeline.simulate.len()
+        ),
+    );
+    let mut validation = crate::validate_cmd::validate(
+        pipeline_path,
+        &pipeline,
+        &runs,
+        &params,
+        &fit.settings,
+        &cal,
+    )?;
+    validation.verdicts.insert(
+        0,
+        sandvib_report::Verdict {
+            check: format!("calibration checks ({cal_vehicle})"),
+            passed: true,
+            value: format!(
+                "|1 - H| = {:.1e}, largest pole radius {:.6}",
+                checks.zeroing,
+                checks.pole_radius.iter().copied().fold(0.0, f64::max)
+            ),
+            threshold: "stable, response within 1 %, |1 - H| < 1e-3".into(),
+            reason: "every discrete filter passed the synthesis checks".into(),
+        },
+    );
+    let scenarios = simulate_scenarios(pipeline_path, &pipeline, &params, out)?;
+    write_atomic(
+        &out.join("validation.json"),
+        (serde_json::to_string_pretty(&validation.doc)? + "\n").as_bytes(),
+    )?;
+    st.end("validate");
+
+    st.begin(6, "report", "plots and report.html".into());
+    crate::report_cmd::write_report(
+        out,
+        pipeline_path,
+        &pipeline,
+        &runs,
+        &params,
+        &fit,
+        &cal_vehicle,
+        &cal,
+        &validation,
+        &scenarios,
+    )?;
+    st.end("report");
+
+    let summary = json!({
+        "tool": format!("sandvib {}", env!("CARGO_PKG_VERSION")),
+        "pipeline": pipeline_path.display().to_string(),
+        "runs": runs_json,
+        "simulations": scenarios.iter().map(|s| &s.json).collect::<Vec<_>>(),
+        "stages_s": st.done.iter().map(|(n, s)| ((*n).to_string(), json!(s))).collect::<serde_json::Map<_, _>>(),
+        "total_s": total.elapsed().as_secs_f64(),
+    });
+    write_atomic(
+        &out.join("summary.json"),
+        (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),
+    )?;
+    let failed: Vec<_> = validation.verdicts.iter().filter(|v| !v.passed).collect();
+    println!(
+        "{} of {} checks pass",
+        validation.verdicts.len() - failed.len(),
+        validation.verdicts.len()
+    );
+    for v in &failed {
+        println!(
+            "FAIL {}: {} (threshold {}): {}",
+            v.check, v.value, v.threshold, v.reason
+        );
+    }
+    eprintln!(
+        "outputs in {} ({:.1} s); open {}",
+        out.display(),
+        total.elapsed().as_secs_f64(),
+        out.join("report.html").display()
+    );
+    if !failed.is_empty() {
+        bail!(
+            "{} of {} validation checks fail; see {}",
+            failed.len(),
+            validation.verdicts.len(),
+            out.join("report.html").display()
+        );
+    }
+    Ok(())
+}
+
+/// One `[[simulate]]` scenario's result.
+#[derive(Debug)]
+pub struct ScenarioRun {
+    pub name: String,
+    pub t: Vec<f64>,
+    pub slip: Vec<f64>,
+    pub accel_body: Vec<f64>,
+    pub json: serde_json::Value,
+}
+
+/// Simulates every `[[simulate]]` scenario with the fitted parameters (paper Fig. 10).
+fn simulate_scenarios(
+    pipeline_path: &Path,
+    pipeline: &Pipeline,
+    params: &BTreeMap<String, sandvib_model::Params>,
+    out: &Path,
+) -> Result<Vec<ScenarioRun>> {
     let mut sims = Vec::new();
     for (i, entry) in pipeline.simulate.iter().enumerate() {
         let p = params.get(&entry.vehicle).with_context(|| {
@@ -238,31 +440,24 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
                 .map(|x| x[sandvib_model::sim::idx::V])
                 .unwrap_or(f64::NAN);
         eprintln!(
-            "  ({}/{}) {}: {} samples, final speed {:.2} m/s, body-acceleration peak {} Hz, band RMS {} m/s^2",
+            "  scenario ({}/{}) {}: final speed {:.2} m/s, body-acceleration peak {} Hz",
             i + 1,
             pipeline.simulate.len(),
             entry.name,
-            tr.t.len(),
             v_end,
             peak.map_or("-".into(), |f| format!("{f:.2}")),
-            band.map_or("-".into(), |b| format!("{b:.3}"))
         );
-        sims.push(json!({
-            "name": entry.name, "vehicle": entry.vehicle, "scenario": entry.scenario, "file": file,
-            "samples": tr.t.len(), "final_speed_m_s": v_end,
-            "body_accel_peak_hz": peak, "body_accel_band_rms_m_s2": band,
-        }));
+        sims.push(ScenarioRun {
+            name: entry.name.clone(),
+            t: tr.t.clone(),
+            slip: tr.aux.iter().map(|a| a.slip).collect(),
+            accel_body: tr.aux.iter().map(|a| a.a_body).collect(),
+            json: json!({
+                "name": entry.name, "vehicle": entry.vehicle, "scenario": entry.scenario, "file": file,
+                "samples": tr.t.len(), "final_speed_m_s": v_end,
+                "body_accel_peak_hz": peak, "body_accel_band_rms_m_s2": band,
+            }),
+        });
     }
-    let summary = json!({
-        "tool": format!("sandvib {}", env!("CARGO_PKG_VERSION")),
-        "pipeline": pipeline_path.display().to_string(),
-        "runs": runs_json,
-        "simulations": sims,
-    });
-    write_atomic(
-        &out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
-    eprintln!("outputs in {}", out.display());
-    Ok(())
+    Ok(sims)
 }

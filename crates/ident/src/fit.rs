@@ -223,7 +223,7 @@ impl<'a> FitProblem<'a> {
         let input = Sampled::new(0.0, 1.0 / d.rate, tq.to_vec())?;
         let every = (d.rate / s.residual_rate).round().max(1.0) as usize;
         let speeds = ["motor_speed", "wheel_speed", "vehicle_speed"].map(|c| d.signal(c));
-        let [Some(wm), Some(ww), Some(v)] = speeds else {
+        let [Some(_), Some(_), Some(_)] = speeds else {
             return Err(Error::msg(format!(
                 "run `{}` needs motor_speed, wheel_speed and vehicle_speed for the window starts",
                 d.name
@@ -236,21 +236,7 @@ impl<'a> FitProblem<'a> {
             .windows(d)
             .into_par_iter()
             .map(|start| {
-                // The start is taken from the median of the speeds over ±25 ms: one noisy
-                // sample would put a wrong slip, and so a wrong sinkage and traction, into x0
-                // (on the sample runs that alone biased a1 by −12 %), and a median, unlike a
-                // mean, also ignores an outlier.
-                let half = ((0.025 * d.rate) as usize).max(1);
-                let (a, b) = (
-                    start.saturating_sub(half),
-                    (start + half + 1).min(d.t.len()),
-                );
-                let median = |x: &[f64]| {
-                    let mut w = x[a..b].to_vec();
-                    w.sort_by(f64::total_cmp);
-                    w[w.len() / 2]
-                };
-                let x0 = plant.window_state(median(wm), median(ww), median(v));
+                let x0 = start_state(&plant, d, start).expect("speeds checked above");
                 let mut res = Vec::with_capacity(n_out * s.channels.len());
                 let mut pairs: Vec<(Vec<f64>, Vec<f64>)> =
                     vec![(Vec::new(), Vec::new()); if want_pairs { s.channels.len() } else { 0 }];
@@ -309,6 +295,30 @@ impl<'a> FitProblem<'a> {
         }
         Ok((out, pairs))
     }
+}
+
+/// The state a window (or a free run) starts from at grid index `start`: the median of the
+/// measured motor, wheel and vehicle speeds over ±25 ms, and the quasi-static unmeasured
+/// states for that slip ([`Plant::window_state`]). One noisy sample would put a wrong slip,
+/// and so a wrong sinkage and traction, into the start (on the sample runs that alone biased
+/// a1 by −12 %); a median, unlike a mean, also ignores an outlier. `None` when a speed is
+/// not measured.
+pub fn start_state(plant: &Plant, d: &RunData, start: usize) -> Option<sandvib_model::State> {
+    let half = ((0.025 * d.rate) as usize).max(1);
+    let (a, b) = (
+        start.saturating_sub(half),
+        (start + half + 1).min(d.t.len()),
+    );
+    let median = |ch: &str| {
+        let mut w = d.signal(ch)?.get(a..b)?.to_vec();
+        w.sort_by(f64::total_cmp);
+        w.get(w.len() / 2).copied()
+    };
+    Some(plant.window_state(
+        median("motor_speed")?,
+        median("wheel_speed")?,
+        median("vehicle_speed")?,
+    ))
 }
 
 /// One run's (or window's) scaled residuals and, when asked for, its compared samples.
@@ -419,15 +429,8 @@ pub fn starting_points(problem: &FitProblem, settings: &FitSettings) -> Vec<Vec<
         problem.to_opt(&settings.lower),
         problem.to_opt(&settings.upper),
     );
-    let mut seed = 0x5EED_5A4D_u64;
-    let mut uniform = move || {
-        // splitmix64: a tiny, well-mixed generator; no need for a crate.
-        seed = seed.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = seed;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
+    let mut rng = crate::validate::Gaussian::new(0x5EED_5A4D);
+    let mut uniform = move || 2.0 * rng.uniform() - 1.0;
     let mut points = vec![settings.initial.clone()];
     for _ in 1..settings.starts.max(1) {
         let z = (0..z0.len())

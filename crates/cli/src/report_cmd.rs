@@ -1,0 +1,602 @@
+//! The report stage of `sandvib run`: the figures a vehicle engineer would otherwise make by
+//! hand, as `plots/<name>.png` and `.svg`, and `report.html` (verdicts, parameters, figures).
+
+use crate::files::write_atomic;
+use crate::fit_cmd::FitStage;
+use crate::run::{Control, Pipeline, Role, ScenarioRun};
+use crate::validate_cmd::{RunOutcome, Validation};
+use anyhow::{Context, Result};
+use sandvib_calib::Calibration;
+use sandvib_ident::fit::FitProblem;
+use sandvib_ident::validate::{FreeRun, autocorrelation};
+use sandvib_ingest::Ingested;
+use sandvib_model::control::{Design, FILTER_NAMES};
+use sandvib_model::signal::welch;
+use sandvib_model::{Gp, Params, Region};
+use sandvib_report::{
+    Figure, HeatmapPanel, IntervalPanel, LinePanel, Panel, Section, Series, html_report,
+    render_png, render_svg,
+};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Time series are drawn at 250 Hz: enough for the 3 Hz vibration, and SVG files stay small.
+const PLOT_EVERY: usize = 4;
+
+fn every<T: Copy>(v: &[T]) -> Vec<T> {
+    v.iter().step_by(PLOT_EVERY).copied().collect()
+}
+
+fn lines(title: &str, x_label: &str, y_label: &str, series: Vec<Series>) -> Panel {
+    Panel::Lines(LinePanel {
+        title: title.into(),
+        x_label: x_label.into(),
+        y_label: y_label.into(),
+        series,
+        ..Default::default()
+    })
+}
+
+/// The compared channels of the time-series figures: name, axis label, scale to plot units.
+const TIME_CHANNELS: [(&str, &str, f64); 4] = [
+    ("motor_torque", "motor torque (Nm)", 1.0),
+    ("motor_speed", "motor speed (rad/s)", 1.0),
+    ("wheel_speed", "wheel speed (rad/s)", 1.0),
+    ("accel_body", "body acceleration (m/s²)", 1.0),
+];
+
+fn time_panels(
+    run: &RunOutcome,
+    d: &sandvib_model::RunData,
+    extra: Option<(&str, &FreeRun)>,
+) -> Vec<Panel> {
+    let t = every(&d.t);
+    TIME_CHANNELS
+        .iter()
+        .map(|(ch, label, k)| {
+            let mut series = Vec::new();
+            if let Some(m) = d.signal(ch) {
+                series.push(Series::new(
+                    "measured",
+                    t.clone(),
+                    every(m).iter().map(|v| v * k).collect(),
+                ));
+            }
+            if let Some(s) = run.free.channel(ch) {
+                series.push(Series::new(
+                    "simulated",
+                    every(&run.free.t),
+                    every(s).iter().map(|v| v * k).collect(),
+                ));
+            }
+            if let Some((name, fr)) = extra
+                && let Some(s) = fr.channel(ch)
+            {
+                series.push(
+                    Series::new(name, every(&fr.t), every(s).iter().map(|v| v * k).collect())
+                        .dashed(),
+                );
+            }
+            let state = match run.control {
+                Control::Off => "controller off",
+                Control::On => "controller on",
+            };
+            lines(
+                &format!("{} ({state})", run.name),
+                "time (s)",
+                label,
+                series,
+            )
+        })
+        .collect()
+}
+
+/// Interleaves two columns of panels row by row.
+fn side_by_side(left: Vec<Panel>, right: Vec<Panel>) -> Vec<Panel> {
+    left.into_iter()
+        .zip(right)
+        .flat_map(|(a, b)| [a, b])
+        .collect()
+}
+
+fn psd_db(x: &[f64], rate: f64, segment: usize) -> (Vec<f64>, Vec<f64>) {
+    let s = welch(x, rate, segment);
+    let keep: Vec<usize> = (0..s.freq.len()).filter(|&i| s.freq[i] <= 10.0).collect();
+    (
+        keep.iter().map(|&i| s.freq[i]).collect(),
+        keep.iter()
+            .map(|&i| 10.0 * s.psd[i].max(1e-30).log10())
+            .collect(),
+    )
+}
+
+fn log_freqs(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+    let (a, b) = (lo.log10(), hi.log10());
+    (0..n)
+        .map(|i| a + (b - a) * i as f64 / (n - 1) as f64)
+        .collect()
+}
+
+/// Phase of (re, im) pairs in degrees, unwrapped so that it does not jump by 360°.
+fn unwrap_phase_deg(z: &[(f64, f64)]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(z.len());
+    let mut prev = 0.0;
+    let mut offset = 0.0;
+    for (i, c) in z.iter().enumerate() {
+        let mut ph = c.1.atan2(c.0).to_degrees() + offset;
+        if i > 0 {
+            while ph - prev > 180.0 {
+                ph -= 360.0;
+                offset -= 360.0;
+            }
+            while ph - prev < -180.0 {
+                ph += 360.0;
+                offset += 360.0;
+            }
+        }
+        prev = ph;
+        out.push(ph);
+    }
+    out
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn write_report(
+    out: &Path,
+    pipeline_path: &Path,
+    pipeline: &Pipeline,
+    ingested: &[(String, Ingested)],
+    params: &BTreeMap<String, Params>,
+    fit: &FitStage,
+    cal_vehicle: &str,
+    cal: &Calibration,
+    validation: &Validation,
+    scenarios: &[ScenarioRun],
+) -> Result<()> {
+    let mut figures: Vec<Figure> = Vec::new();
+    let res = &fit.result;
+    let names: Vec<String> = res.names.iter().map(|s| s.to_string()).collect();
+
+    // Parameters with their intervals, and their correlations.
+    let est = &res.estimate;
+    let rel = |v: f64, i: usize| v / est[i];
+    figures.push(Figure {
+        name: "parameters".into(),
+        title: "Fitted parameters and their correlations".into(),
+        caption: "Left: each estimate with its 95 % interval, relative to the estimate (1 = the estimate), and the starting value. Right: correlations of the estimates; |r| > 0.95 means the data hardly separate the two.".into(),
+        columns: 2,
+        panel_size: (560, 420),
+        panels: vec![
+            Panel::Intervals(IntervalPanel {
+                title: "estimates, 95 % intervals".into(),
+                y_label: "value / estimate".into(),
+                names: names.clone(),
+                estimate: vec![1.0; est.len()],
+                low: res.ci95.iter().enumerate().map(|(i, c)| rel(c.0, i)).collect(),
+                high: res.ci95.iter().enumerate().map(|(i, c)| rel(c.1, i)).collect(),
+                other: Some((
+                    "start".into(),
+                    fit.settings
+                        .initial
+                        .iter()
+                        .enumerate()
+                        .map(|(i, v)| rel(*v, i))
+                        .collect(),
+                )),
+            }),
+            Panel::Heatmap(HeatmapPanel {
+                title: "correlation matrix".into(),
+                names: names.clone(),
+                matrix: res.correlation.clone(),
+            }),
+        ],
+    });
+
+    // Residuals of the fit and their autocorrelation.
+    let problem =
+        FitProblem::new(&fit.runs, &fit.settings).map_err(|e| anyhow::anyhow!("{e:#}"))?;
+    let mut rec = Vec::new();
+    problem
+        .evaluate(&res.estimate, Some(&mut rec))
+        .map_err(|e| anyhow::anyhow!("{e:#}"))?;
+    let rate = fit.settings.residual_rate;
+    let mut panels = Vec::new();
+    let mut acf_series = Vec::new();
+    for (c, (ch, _)) in fit.settings.channels.iter().enumerate() {
+        let mut series = Vec::new();
+        let mut all = Vec::new();
+        for (r, run) in rec.iter().zip(&fit.runs) {
+            let Some((m, s)) = r.get(c) else { continue };
+            let resid: Vec<f64> = m.iter().zip(s).map(|(a, b)| a - b).collect();
+            let x: Vec<f64> = (0..resid.len()).map(|k| k as f64 / rate).collect();
+            all.extend(&resid);
+            series.push(Series::new(run.data.name.clone(), x, resid));
+        }
+        let acf = autocorrelation(&all, rate as usize);
+        acf_series.push(Series::new(
+            ch.clone(),
+            (0..acf.len()).map(|k| k as f64 / rate).collect(),
+            acf,
+        ));
+        panels.push(lines(
+            &format!("residuals: {ch}"),
+            "time in the compared windows (s)",
+            &format!("measured − simulated ({})", unit_of(ch)),
+            series,
+        ));
+    }
+    panels.push(lines(
+        "autocorrelation of the residuals",
+        "lag (s)",
+        "autocorrelation",
+        acf_series,
+    ));
+    figures.push(Figure {
+        name: "residuals".into(),
+        title: "Fit residuals and their autocorrelation".into(),
+        caption: "Residuals over the compared part of every window, one line per fit run. The autocorrelation shows how long residuals stay correlated; the intervals account for it through an effective sample size.".into(),
+        columns: 3,
+        panel_size: (520, 340),
+        panels,
+    });
+
+    // Time series: each on-run beside its off-run (paper Fig. 13/14), then any other
+    // held-out run on its own.
+    let mut shown = vec![false; validation.runs.len()];
+    for pair in &validation.pairs {
+        let (off, on) = (&validation.runs[pair.off], &validation.runs[pair.on]);
+        let left = time_panels(off, &ingested[off.index].1.run, None);
+        let right = time_panels(
+            on,
+            &ingested[on.index].1.run,
+            Some(("simulated, new calibration", &pair.predicted)),
+        );
+        shown[pair.off] = true;
+        shown[pair.on] = true;
+        figures.push(Figure {
+            name: format!("timeseries-{}-{}", off.name, on.name),
+            title: format!("{} (off) and {} (on): measured and simulated", off.name, on.name),
+            caption: format!(
+                "Left: controller off, right: controller on with the calibration the run was recorded with (dashed: the new calibration on the same request). Measured body-acceleration reduction {:.1} dB, simulated {:.1} dB, predicted with the new calibration {:.1} dB.",
+                pair.measured_db.0, pair.simulated_db.0, pair.predicted_db.0
+            ),
+            columns: 2,
+            panel_size: (600, 260),
+            panels: side_by_side(left, right),
+        });
+    }
+    for (i, run) in validation.runs.iter().enumerate() {
+        if shown[i] || run.role != Role::Validate {
+            continue;
+        }
+        figures.push(Figure {
+            name: format!("timeseries-{}", run.name),
+            title: format!("{}: measured and simulated", run.name),
+            caption:
+                "A held-out run replayed with the fitted model, driven by the measured torque."
+                    .into(),
+            columns: 2,
+            panel_size: (600, 260),
+            panels: time_panels(run, &ingested[run.index].1.run, None),
+        });
+    }
+
+    // Body-acceleration spectra with f_p1.
+    let spectra: Vec<Panel> = validation
+        .runs
+        .iter()
+        .filter(|r| r.role == Role::Validate || r.control == Control::On || shown[r.index])
+        .map(|r| {
+            let d = &ingested[r.index].1.run;
+            let tail = |x: &[f64]| r.spectral.tail(x, d.rate).to_vec();
+            let seg = r.spectral.segment;
+            let (fm, pm) = psd_db(&tail(d.signal("accel_body").unwrap_or(&[])), d.rate, seg);
+            let (fs, ps) = psd_db(
+                &tail(r.free.channel("accel_body").unwrap_or(&[])),
+                d.rate,
+                seg,
+            );
+            Panel::Lines(LinePanel {
+                title: format!(
+                    "{} ({})",
+                    r.name,
+                    if r.control == Control::On {
+                        "on"
+                    } else {
+                        "off"
+                    }
+                ),
+                x_label: "frequency (Hz)".into(),
+                y_label: "PSD (dB re 1 (m/s²)²/Hz)".into(),
+                series: vec![
+                    Series::new("measured", fm, pm),
+                    Series::new("simulated", fs, ps),
+                ],
+                markers: vec![(r.spectral.f_p1, format!(" f_p1 {:.2} Hz", r.spectral.f_p1))],
+                log10_x: false,
+            })
+        })
+        .collect();
+    if !spectra.is_empty() {
+        figures.push(Figure {
+            name: "spectra".into(),
+            title: "Body-acceleration spectra (Welch)".into(),
+            caption: "Measured and simulated power spectral density of the body acceleration after the start-up; the dashed line marks f_p1, the centre of the band whose RMS the reductions compare.".into(),
+            columns: 3,
+            panel_size: (480, 320),
+            panels: spectra,
+        });
+    }
+
+    // Bode plots of G_p (paper Fig. 9) and of the controller filters.
+    let cal_cfg = pipeline.calibration.clone().unwrap_or_default();
+    let p = params[cal_vehicle];
+    let f = log_freqs(0.1, 100.0, 400);
+    let mut mag = Vec::new();
+    let mut phase = Vec::new();
+    for (label, region) in [
+        ("linear", Region::Linear),
+        ("non-linear", Region::NonLinear),
+    ] {
+        let gp = Gp::new(&p, region)?;
+        let hz: Vec<f64> = f.iter().map(|v| 10f64.powf(*v)).collect();
+        let z: Vec<(f64, f64)> = gp.response(&hz).iter().map(|c| (c.re, c.im)).collect();
+        mag.push(Series::new(
+            label,
+            f.clone(),
+            z.iter().map(|c| 20.0 * c.0.hypot(c.1).log10()).collect(),
+        ));
+        phase.push(Series::new(label, f.clone(), unwrap_phase_deg(&z)));
+    }
+    figures.push(Figure {
+        name: "bode-plant".into(),
+        title: format!("G_p(s), motor torque to motor speed, of `{cal_vehicle}` (paper Fig. 9)"),
+        caption: "In the non-linear traction region the low resonance moves down to f_p1 ≈ 3 Hz and is lightly damped: the vertical vibration the controller targets.".into(),
+        columns: 2,
+        panel_size: (560, 360),
+        panels: vec![
+            Panel::Lines(LinePanel {
+                title: "magnitude".into(),
+                x_label: "frequency (Hz)".into(),
+                y_label: "|G_p| (dB re 1 rad/s per Nm)".into(),
+                series: mag,
+                markers: vec![(
+                    (cal.omega_p1 / std::f64::consts::TAU).log10(),
+                    " f_p1".into(),
+                )],
+                log10_x: true,
+            }),
+            Panel::Lines(LinePanel {
+                title: "phase".into(),
+                x_label: "frequency (Hz)".into(),
+                y_label: "phase (deg)".into(),
+                series: phase,
+                markers: vec![],
+                log10_x: true,
+            }),
+        ],
+    });
+    let region = crate::linearize::region_of(&cal_cfg.region, cal_cfg.slip)?;
+    let design = Design::new(&Gp::new(&p, region)?.factor()?, cal.k, cal.ts)?;
+    let nyq = 0.5 / cal.ts;
+    let fz = log_freqs(0.1, 0.95 * nyq, 400);
+    let filter_panels: Vec<Panel> = design
+        .filters()
+        .iter()
+        .zip(FILTER_NAMES)
+        .map(|((analog, _), name)| {
+            let w = |v: f64| std::f64::consts::TAU * 10f64.powf(v);
+            let digital = match name {
+                "feedforward" => cal.coefficients.feedforward,
+                "band_pass" => cal.coefficients.band_pass,
+                "observer_1" => cal.coefficients.observer[0],
+                _ => cal.coefficients.observer[1],
+            };
+            Panel::Lines(LinePanel {
+                title: name.replace('_', " "),
+                x_label: "frequency (Hz)".into(),
+                y_label: "magnitude (dB)".into(),
+                series: vec![
+                    Series::new(
+                        "continuous",
+                        fz.clone(),
+                        fz.iter()
+                            .map(|v| 20.0 * analog.response(w(*v)).norm().log10())
+                            .collect(),
+                    ),
+                    Series::new(
+                        format!("discrete f32, T_s = {} ms", cal.ts * 1e3),
+                        fz.clone(),
+                        fz.iter()
+                            .map(|v| 20.0 * digital.response(w(*v), cal.ts).norm().log10())
+                            .collect(),
+                    )
+                    .dashed(),
+                ],
+                markers: vec![((0.25 / cal.ts).log10(), " fs/4".into())],
+                log10_x: true,
+            })
+        })
+        .collect();
+    figures.push(Figure {
+        name: "bode-controller".into(),
+        title: "Controller filters: continuous design and discrete ECU coefficients".into(),
+        caption: "Each filter of the calibration (Tustin with pre-warping at ω_p1, f32 coefficients) against its continuous form; the synthesis checks require them within 1 % of the peak gain up to fs/4.".into(),
+        columns: 2,
+        panel_size: (520, 320),
+        panels: filter_panels,
+    });
+
+    // EV versus conventional (paper Fig. 10), when the pipeline simulates both.
+    if scenarios.len() >= 2 {
+        let t_panel = |title: &str, label: &str, pick: fn(&ScenarioRun) -> &Vec<f64>| {
+            lines(
+                title,
+                "time (s)",
+                label,
+                scenarios
+                    .iter()
+                    .map(|s| Series::new(s.name.clone(), every(&s.t), every(pick(s))))
+                    .collect(),
+            )
+        };
+        figures.push(Figure {
+            name: "ev-vs-conventional".into(),
+            title: "The same wheel torque and surface, EV and conventional vehicle (paper Fig. 10)".into(),
+            caption: "The EV's slip speed and body acceleration oscillate near f_p1; the conventional vehicle's do not.".into(),
+            columns: 2,
+            panel_size: (600, 320),
+            panels: vec![
+                t_panel("slip speed", "slip speed (m/s)", |s| &s.slip),
+                t_panel("body acceleration", "body acceleration (m/s²)", |s| &s.accel_body),
+            ],
+        });
+    }
+
+    let plots = out.join("plots");
+    std::fs::create_dir_all(&plots)
+        .with_context(|| format!("cannot create {}", plots.display()))?;
+    let mut rendered = Vec::new();
+    for fig in &figures {
+        let png = render_png(fig)?;
+        let svg = render_svg(fig)?;
+        write_atomic(&plots.join(format!("{}.png", fig.name)), &png)?;
+        write_atomic(&plots.join(format!("{}.svg", fig.name)), svg.as_bytes())?;
+        rendered.push(png);
+    }
+    eprintln!("      {} figures in {}", figures.len(), plots.display());
+
+    let mut rows = Vec::new();
+    for (i, id) in fit.settings.free.iter().enumerate() {
+        let info = id.info();
+        rows.push(vec![
+            info.name.to_string(),
+            format!("{:.5e}", res.estimate[i]),
+            format!("{:.3e}", res.std_error[i]),
+            format!("[{:.5e}, {:.5e}]", res.ci95[i].0, res.ci95[i].1),
+            format!("{:.5e}", fit.settings.initial[i]),
+            info.unit.to_string(),
+        ]);
+    }
+    let mut fits = Vec::new();
+    for (run, per) in fit.runs.iter().zip(&res.fit_percent) {
+        let mut row = vec![run.data.name.clone()];
+        row.extend(
+            per.iter()
+                .map(|v| v.map_or("-".into(), |v| format!("{v:.2}"))),
+        );
+        fits.push(row);
+    }
+    let mut pair_rows = Vec::new();
+    for pr in &validation.pairs {
+        pair_rows.push(vec![
+            format!(
+                "{} vs {}",
+                validation.runs[pr.on].name, validation.runs[pr.off].name
+            ),
+            format!("{:.1}", pr.measured_db.0),
+            format!("{:.1}", pr.simulated_db.0),
+            format!("{:.1}", pr.simulated_noise_free_db.0),
+            format!("{:.1}", pr.predicted_db.0),
+            format!("{:.1}", pr.measured_db.1),
+            format!("{:.1}", pr.simulated_db.1),
+            format!("{:.1}", pr.simulated_noise_free_db.1),
+            format!("{:.1}", pr.predicted_db.1),
+        ]);
+    }
+    let mut header = vec!["run".to_string()];
+    header.extend(
+        fit.settings
+            .channels
+            .iter()
+            .map(|(c, _)| format!("{c} (%)")),
+    );
+    let sections = vec![
+        Section {
+            title: "Parameters".into(),
+            text: format!(
+                "Fitted to {} run(s) in {} iterations ({} simulations); cost {:.4e} → {:.4e}. {}",
+                fit.runs.len(),
+                res.iterations,
+                res.simulations,
+                res.cost_initial,
+                res.cost_final,
+                if res.warnings.is_empty() {
+                    "No identifiability warnings.".to_string()
+                } else {
+                    format!("Warnings: {}", res.warnings.join("; "))
+                }
+            ),
+            header: ["parameter", "estimate", "std error", "95 % interval", "start", "unit"]
+                .map(String::from)
+                .to_vec(),
+            rows,
+        },
+        Section {
+            title: "Fit quality of the fit runs".into(),
+            text: "Fit percent over the windows (SPEC §7): 100 is a perfect match, 0 no better than the mean.".into(),
+            header,
+            rows: fits,
+        },
+        Section {
+            title: "On/off reductions".into(),
+            text: "Band RMS reduction 20 log10(off/on) in [f_p1/√2, f_p1·√2], dB: measured; simulated with the recorded calibration through the virtual sensors (comparable with the measurement, whose on-run band is largely sensor noise) and noise-free; predicted with the new calibration (noise-free: the controller's physical effect).".into(),
+            header: [
+                "pair",
+                "body measured",
+                "body simulated",
+                "body sim. noise-free",
+                "body new cal.",
+                "slip measured",
+                "slip simulated",
+                "slip sim. noise-free",
+                "slip new cal.",
+            ]
+            .map(String::from)
+            .to_vec(),
+            rows: pair_rows,
+        },
+        Section {
+            title: "Calibration".into(),
+            text: format!(
+                "calibration.dcm and calibration.json: ω_p1 = {:.4} rad/s ({:.4} Hz), ζ_p1 = {:.4}, ω_z1 = {:.4} rad/s, ζ_z1 = {:.4}, M_p1 = {:.4}, k = {}, T_s = {} s.",
+                cal.omega_p1,
+                cal.omega_p1 / std::f64::consts::TAU,
+                cal.zeta_p1,
+                cal.omega_z1,
+                cal.zeta_z1,
+                cal.m_p1,
+                cal.k,
+                cal.ts
+            ),
+            ..Default::default()
+        },
+    ];
+    let pairs: Vec<(&Figure, &[u8])> = figures
+        .iter()
+        .zip(&rendered)
+        .map(|(f, p)| (f, p.as_slice()))
+        .collect();
+    let page = html_report(
+        "sandvib report",
+        &format!(
+            "Pipeline {}, sandvib {}.",
+            pipeline_path.display(),
+            env!("CARGO_PKG_VERSION")
+        ),
+        &validation.verdicts,
+        &sections,
+        &pairs,
+    );
+    write_atomic(&out.join("report.html"), page.as_bytes())
+}
+
+fn unit_of(ch: &str) -> &'static str {
+    match ch {
+        "motor_speed" | "wheel_speed" => "rad/s",
+        "vehicle_speed" => "m/s",
+        "accel_body" | "accel_tire" => "m/s²",
+        "motor_torque" => "Nm",
+        _ => "-",
+    }
+}

@@ -1,0 +1,372 @@
+//! Drawing a [`Figure`] with plotters, on a bitmap or into SVG.
+
+use crate::{Figure, HeatmapPanel, IntervalPanel, LinePanel, Panel, ReportError};
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+use std::sync::Once;
+
+static FONT: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        // The embedded file is a valid TrueType font; a failure here is a build defect.
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+            .map_err(|_| ())
+            .expect("the embedded DejaVu Sans parses");
+    });
+}
+
+/// Line colours, distinguishable for the common colour-vision deficiencies (Okabe–Ito).
+const COLORS: [RGBColor; 7] = [
+    RGBColor(0, 114, 178),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
+    RGBColor(230, 159, 0),
+    RGBColor(86, 180, 233),
+    RGBColor(0, 0, 0),
+];
+
+fn err(fig: &Figure, e: impl std::fmt::Display) -> ReportError {
+    ReportError::Draw {
+        figure: fig.name.clone(),
+        message: e.to_string(),
+    }
+}
+
+pub fn png(fig: &Figure) -> Result<Vec<u8>, ReportError> {
+    use image::ImageEncoder;
+    register_font();
+    let (w, h) = fig.size();
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        draw_figure(fig, &root)?;
+        root.present().map_err(|e| err(fig, e))?;
+    }
+    let mut out = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(&buf, w, h, image::ColorType::Rgb8)
+        .map_err(|e| err(fig, e))?;
+    Ok(out)
+}
+
+pub fn svg(fig: &Figure) -> Result<String, ReportError> {
+    register_font();
+    let mut out = String::new();
+    {
+        let root = SVGBackend::with_string(&mut out, fig.size()).into_drawing_area();
+        draw_figure(fig, &root)?;
+        root.present().map_err(|e| err(fig, e))?;
+    }
+    Ok(out)
+}
+
+fn draw_figure<DB: DrawingBackend>(
+    fig: &Figure,
+    root: &DrawingArea<DB, Shift>,
+) -> Result<(), ReportError> {
+    if fig.panels.is_empty() {
+        return Err(ReportError::Empty {
+            figure: fig.name.clone(),
+        });
+    }
+    root.fill(&WHITE).map_err(|e| err(fig, e))?;
+    let cols = fig.columns.clamp(1, fig.panels.len());
+    let rows = fig.panels.len().div_ceil(cols);
+    let areas = root.split_evenly((rows, cols));
+    for (panel, area) in fig.panels.iter().zip(areas.iter()) {
+        match panel {
+            Panel::Lines(p) => lines(fig, p, area)?,
+            Panel::Intervals(p) => intervals(fig, p, area)?,
+            Panel::Heatmap(p) => heatmap(fig, p, area)?,
+        }
+    }
+    Ok(())
+}
+
+/// The range of finite values, widened when empty or flat so that an axis can be drawn.
+fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo <= 1e-12 * hi.abs().max(1.0) {
+        let d = hi.abs().max(1.0) * 0.05;
+        return (lo - d, hi + d);
+    }
+    let d = (hi - lo) * pad;
+    (lo - d, hi + d)
+}
+
+fn tick_label(v: f64, log10: bool) -> String {
+    let v = if log10 { 10f64.powf(v) } else { v };
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e5).contains(&a) {
+        format!("{v:.0e}")
+    } else if a >= 100.0 {
+        format!("{v:.0}")
+    } else if a >= 1.0 {
+        format!("{v:.2}")
+            .trim_end_matches('0')
+            .trim_end_matches('.')
+            .into()
+    } else {
+        format!("{v:.3}")
+            .trim_end_matches('0')
+            .trim_end_matches('.')
+            .into()
+    }
+}
+
+fn lines<DB: DrawingBackend>(
+    fig: &Figure,
+    p: &LinePanel,
+    area: &DrawingArea<DB, Shift>,
+) -> Result<(), ReportError> {
+    let (x0, x1) = range(p.series.iter().flat_map(|s| s.x.iter().copied()), 0.0);
+    let (y0, y1) = range(p.series.iter().flat_map(|s| s.y.iter().copied()), 0.05);
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(38)
+        .y_label_area_size(62)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| err(fig, e))?;
+    let log = p.log10_x;
+    let fx = move |v: &f64| tick_label(*v, log);
+    let fy = |v: &f64| tick_label(*v, false);
+    chart
+        .configure_mesh()
+        .x_desc(&p.x_label)
+        .y_desc(&p.y_label)
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .x_labels(6)
+        .y_labels(6)
+        .label_style(("sans-serif", 12))
+        .axis_desc_style(("sans-serif", 13))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(|e| err(fig, e))?;
+    for (i, s) in p.series.iter().enumerate() {
+        let color = COLORS[i % COLORS.len()];
+        let pts: Vec<(f64, f64)> =
+            s.x.iter()
+                .zip(&s.y)
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .map(|(x, y)| (*x, *y))
+                .collect();
+        let style = color.stroke_width(if s.dashed { 1 } else { 2 });
+        let drawn = if s.dashed {
+            chart.draw_series(DashedLineSeries::new(pts, 6, 4, style))
+        } else {
+            chart.draw_series(LineSeries::new(pts, style))
+        }
+        .map_err(|e| err(fig, e))?;
+        drawn.label(&s.name).legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+        });
+    }
+    for (x, label) in &p.markers {
+        let style = BLACK.mix(0.6).stroke_width(1);
+        chart
+            .draw_series(DashedLineSeries::new(vec![(*x, y0), (*x, y1)], 4, 4, style))
+            .map_err(|e| err(fig, e))?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                label.clone(),
+                (*x, y0 + 0.06 * (y1 - y0)),
+                ("sans-serif", 12),
+            )))
+            .map_err(|e| err(fig, e))?;
+    }
+    if !p.series.is_empty() {
+        legend(fig, &mut chart)?;
+    }
+    Ok(())
+}
+
+/// The legend box, the same on every panel.
+fn legend<'a, DB: DrawingBackend + 'a>(
+    fig: &Figure,
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+) -> Result<(), ReportError> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font(("sans-serif", 12))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(180, 180, 180))
+        .draw()
+        .map_err(|e| err(fig, e))
+}
+
+fn intervals<DB: DrawingBackend>(
+    fig: &Figure,
+    p: &IntervalPanel,
+    area: &DrawingArea<DB, Shift>,
+) -> Result<(), ReportError> {
+    let n = p.names.len();
+    let mut all: Vec<f64> = p
+        .low
+        .iter()
+        .chain(&p.high)
+        .chain(&p.estimate)
+        .copied()
+        .collect();
+    if let Some((_, o)) = &p.other {
+        all.extend(o);
+    }
+    let (y0, y1) = range(all.into_iter(), 0.08);
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(38)
+        .y_label_area_size(62)
+        .build_cartesian_2d(-0.5..(n as f64 - 0.5), y0..y1)
+        .map_err(|e| err(fig, e))?;
+    let names = p.names.clone();
+    let fx = move |v: &f64| {
+        let i = v.round();
+        if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
+            names[i as usize].clone()
+        } else {
+            String::new()
+        }
+    };
+    let fy = |v: &f64| tick_label(*v, false);
+    chart
+        .configure_mesh()
+        .y_desc(&p.y_label)
+        .x_labels(n.max(1) * 2 + 1)
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .label_style(("sans-serif", 12))
+        .axis_desc_style(("sans-serif", 13))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(|e| err(fig, e))?;
+    let c = COLORS[0];
+    chart
+        .draw_series((0..n).map(|i| {
+            ErrorBar::new_vertical(
+                i as f64,
+                p.low[i],
+                p.estimate[i],
+                p.high[i],
+                c.filled().stroke_width(2),
+                12,
+            )
+        }))
+        .map_err(|e| err(fig, e))?
+        .label("estimate, 95 % interval")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y - 5), (x, y + 5)], c.stroke_width(2)));
+    if let Some((label, other)) = &p.other {
+        let c2 = COLORS[1];
+        chart
+            .draw_series(
+                other
+                    .iter()
+                    .enumerate()
+                    .map(|(i, v)| Cross::new((i as f64, *v), 5, c2.stroke_width(2))),
+            )
+            .map_err(|e| err(fig, e))?
+            .label(label)
+            .legend(move |(x, y)| Cross::new((x + 6, y), 4, c2.stroke_width(2)));
+    }
+    legend(fig, &mut chart)
+}
+
+/// Blue (−1) through white (0) to red (+1).
+fn diverging(v: f64) -> RGBColor {
+    let v = if v.is_finite() {
+        v.clamp(-1.0, 1.0)
+    } else {
+        0.0
+    };
+    let mix = |a: u8, b: u8, t: f64| (a as f64 + (b as f64 - a as f64) * t).round() as u8;
+    if v < 0.0 {
+        let t = -v;
+        RGBColor(mix(255, 33, t), mix(255, 102, t), mix(255, 172, t))
+    } else {
+        RGBColor(mix(255, 178, v), mix(255, 24, v), mix(255, 43, v))
+    }
+}
+
+fn heatmap<DB: DrawingBackend>(
+    fig: &Figure,
+    p: &HeatmapPanel,
+    area: &DrawingArea<DB, Shift>,
+) -> Result<(), ReportError> {
+    let n = p.names.len();
+    let mut chart = ChartBuilder::on(area)
+        .caption(&p.title, ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(38)
+        .y_label_area_size(62)
+        .build_cartesian_2d(0.0..n as f64, 0.0..n as f64)
+        .map_err(|e| err(fig, e))?;
+    let names = p.names.clone();
+    let label = move |v: &f64| {
+        let i = (v - 0.5).round();
+        if (v - 0.5 - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
+            names[i as usize].clone()
+        } else {
+            String::new()
+        }
+    };
+    let names_y = p.names.clone();
+    let label_y = move |v: &f64| {
+        let i = (v - 0.5).round();
+        if (v - 0.5 - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names_y.len() {
+            // Row 0 at the top, as a matrix is read.
+            names_y[names_y.len() - 1 - i as usize].clone()
+        } else {
+            String::new()
+        }
+    };
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_labels(2 * n + 1)
+        .y_labels(2 * n + 1)
+        .x_label_formatter(&label)
+        .y_label_formatter(&label_y)
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(|e| err(fig, e))?;
+    for (i, row) in p.matrix.iter().enumerate() {
+        for (j, v) in row.iter().enumerate() {
+            let (x, y) = (j as f64, (n - 1 - i) as f64);
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x, y), (x + 1.0, y + 1.0)],
+                    diverging(*v).filled(),
+                )))
+                .map_err(|e| err(fig, e))?;
+            let text = if v.is_finite() {
+                format!("{v:+.2}")
+            } else {
+                "–".into()
+            };
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    text,
+                    (x + 0.22, y + 0.6),
+                    ("sans-serif", 12),
+                )))
+                .map_err(|e| err(fig, e))?;
+        }
+    }
+    Ok(())
+}
