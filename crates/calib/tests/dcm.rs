@@ -170,3 +170,15 @@ fn closed_loop_from_the_dcm_file_equals_the_in_memory_calibration() {
     // And the controller acts: the torque differs from the constant request.
     assert!(a.0.aux.iter().any(|x| (x.t_m - 200.0).abs() > 1.0));
 }
+
+/// The corpus file `data-samples/bad/block-length.dcm`: a block that declares three values
+/// and holds two, refused with its line.
+#[test]
+fn corpus_block_length_mismatch() {
+    let text = read("../../data-samples/bad/block-length.dcm");
+    let err = sandvib_calib::from_dcm(&text, "data-samples/bad/block-length.dcm").unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "data-samples/bad/block-length.dcm:52: FESTWERTEBLOCK VIBCTL_FF_B 3 declares 3 value(s) but has 2"
+    );
+}

@@ -45,6 +45,7 @@ pub fn load_scenario(path: &Path) -> Result<Scenario> {
 
 /// A scenario's torque as motor torque, Nm: steps and ramps from the file, or a CSV column
 /// (resolved relative to the scenario file).
+#[derive(Debug)]
 pub enum Torque {
     Piecewise(Piecewise, f64),
     Sampled(Sampled),

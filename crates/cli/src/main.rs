@@ -1,16 +1,6 @@
-//! `sandvib`: the command-line tool. Every subcommand reads its files here, hands text and
-//! numbers to the library crates, and writes its outputs atomically.
+//! `sandvib`: the command line. The subcommands live in the `sandvib` library crate.
 
-mod calib_cmd;
-mod check_cmd;
-mod files;
-mod fit_cmd;
-mod ingest_cmd;
-mod linearize;
-mod report_cmd;
-mod run;
-mod simulate;
-mod validate_cmd;
+use sandvib::{calib_cmd, check_cmd, fit_cmd, ingest_cmd, linearize, run, simulate};
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;

@@ -93,7 +93,27 @@ pub struct SimulateEntry {
 }
 
 pub fn load(path: &Path) -> Result<Pipeline> {
-    let p: Pipeline = toml::from_str(&read_text(path)?)
+    let p = parse(&read_text(path)?, path)?;
+    // Every log is looked for before any work starts, so that a typo does not surface
+    // after the first runs have been ingested.
+    for r in &p.runs {
+        let log = relative_to(path, &r.log);
+        if !log.is_file() {
+            bail!(
+                "{}: run `{}`: log `{}` not found (looked for {})",
+                path.display(),
+                r.name,
+                r.log,
+                log.display()
+            );
+        }
+    }
+    Ok(p)
+}
+
+/// Parses and checks a pipeline file's text; `path` names it in messages.
+pub fn parse(text: &str, path: &Path) -> Result<Pipeline> {
+    let p: Pipeline = toml::from_str(text)
         .with_context(|| format!("{}: invalid pipeline file", path.display()))?;
     let mut names = std::collections::BTreeSet::new();
     for r in &p.runs {

@@ -35,6 +35,14 @@ pub fn frame(path: &Path, map: &ChannelMap) -> Result<DataFrame> {
         .first()
         .copied()
         .unwrap_or(b',');
+    check_ragged(
+        &file,
+        &std::fs::read(path).map_err(|source| IngestError::Io {
+            file: file.clone(),
+            source,
+        })?,
+        sep,
+    )?;
     CsvReadOptions::default()
         .with_has_header(true)
         .with_infer_schema_length(None)
@@ -45,6 +53,49 @@ pub fn frame(path: &Path, map: &ChannelMap) -> Result<DataFrame> {
         .try_into_reader_with_file_path(Some(path.to_path_buf()))
         .and_then(|r| r.finish())
         .map_err(|e| polars_err(&file, e))
+}
+
+/// Refuses a row with another number of fields than the header. polars would fill a short
+/// row with nulls, which ingest would then take for missing samples: a row cut short is a
+/// broken or hand-edited file, not a union-of-timestamps export (whose empty cells are still
+/// separated).
+fn check_ragged(file: &str, bytes: &[u8], sep: u8) -> Result<()> {
+    let fields = |line: &[u8]| {
+        let mut quoted = false;
+        1 + line
+            .iter()
+            .filter(|&&b| {
+                if b == b'"' {
+                    quoted = !quoted;
+                }
+                b == sep && !quoted
+            })
+            .count()
+    };
+    let mut lines = bytes
+        .split(|&b| b == b'\n')
+        .map(|l| l.strip_suffix(b"\r").unwrap_or(l));
+    let Some(header) = lines.next() else {
+        return Ok(());
+    };
+    let want = fields(header);
+    for (i, line) in lines.enumerate() {
+        if line.is_empty() {
+            continue;
+        }
+        let got = fields(line);
+        if got != want {
+            return Err(IngestError::Csv {
+                file: file.to_string(),
+                message: format!(
+                    "line {} has {got} fields, the header has {want}: a ragged row (is the file cut short or hand-edited, or is the separator {:?} wrong?)",
+                    i + 2,
+                    sep as char
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// One column as f64 with nulls for empty cells; a cell that is not a number is an error

@@ -84,6 +84,74 @@ impl Mapped {
     }
 }
 
+/// The largest chunk this reader decompresses, and the largest expansion it believes.
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+const MAX_EXPANSION: u64 = 1024;
+
+/// Walks the top-level records of a file before the mcap crate sees it: every record must fit
+/// in the file, and every chunk's declared sizes must be consistent with its record and
+/// plausible (at most [`MAX_CHUNK_BYTES`] uncompressed, at most [`MAX_EXPANSION`] times its
+/// compressed size). The mcap crate allocates a chunk's declared uncompressed size before
+/// decompressing, so a corrupt size field in a small file could ask for gigabytes; and an
+/// inconsistent records length makes it panic. The walk touches only record headers.
+fn check_records(file: &str, buf: &[u8]) -> Result<()> {
+    let bad = |message: String| IngestError::Mcap {
+        file: file.to_string(),
+        message,
+    };
+    let u64_at = |at: usize| -> Option<u64> {
+        buf.get(at..at + 8)
+            .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+    };
+    let end = buf.len() - mcap::MAGIC.len();
+    let mut pos = mcap::MAGIC.len();
+    while pos < end {
+        let op = buf[pos];
+        let len = u64_at(pos + 1).filter(|_| pos + 9 <= end).ok_or_else(|| {
+            bad(format!(
+                "record header at byte {pos} is cut off by the end of the file"
+            ))
+        })?;
+        let body = pos + 9;
+        if len > (end - body) as u64 {
+            return Err(bad(format!(
+                "record (opcode 0x{op:02x}) at byte {pos} declares {len} bytes, but only {} remain",
+                end - body
+            )));
+        }
+        let len = len as usize;
+        if op == 0x06 {
+            // Chunk: start, end, uncompressed size, CRC, compression, records length, records.
+            let field = |at: usize| u64_at(body + at).filter(|_| at + 8 <= len);
+            let uncompressed = field(16);
+            let clen = buf
+                .get(body + 28..body + 32)
+                .filter(|_| 32 <= len)
+                .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize);
+            let records = clen.and_then(|c| field(32 + c).map(|r| (c, r)));
+            let (Some(uncompressed), Some((clen, records))) = (uncompressed, records) else {
+                return Err(bad(format!(
+                    "chunk at byte {pos}: its header does not fit in its record"
+                )));
+            };
+            if records > (len - 40 - clen) as u64 {
+                return Err(bad(format!(
+                    "chunk at byte {pos} declares {records} bytes of records in a record of {len} bytes"
+                )));
+            }
+            if uncompressed > MAX_CHUNK_BYTES
+                || uncompressed > MAX_EXPANSION.saturating_mul(records.max(1)) + (1 << 20)
+            {
+                return Err(bad(format!(
+                    "chunk at byte {pos} declares {uncompressed} bytes uncompressed from {records} compressed: implausible (limits {MAX_CHUNK_BYTES} bytes, {MAX_EXPANSION}× expansion); the file is corrupt"
+                )));
+            }
+        }
+        pos = body + len;
+    }
+    Ok(())
+}
+
 /// Runs a parse of untrusted bytes, turning a panic inside the mcap crate (known to happen on
 /// inconsistent chunk sizes, upstream #1814) into an error.
 fn guarded<T>(file: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
@@ -274,15 +342,27 @@ fn read_bytes(
     release: &dyn Fn(usize, usize),
 ) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
     // The summary reader looks only at the end of the file; check both magics ourselves.
-    if !buf.starts_with(mcap::MAGIC) || !buf.ends_with(mcap::MAGIC) {
-        return Err(IngestError::Mcap {
-            file: file.to_string(),
-            message: format!(
-                "wrong magic: an MCAP file starts and ends with {:?} (is it truncated, or another format?)",
-                String::from_utf8_lossy(mcap::MAGIC)
-            ),
-        });
+    let bad = |message: String| IngestError::Mcap {
+        file: file.to_string(),
+        message,
+    };
+    if !buf.starts_with(mcap::MAGIC) {
+        return Err(bad(format!(
+            "does not start with the MCAP magic \"\\x89MCAP0\\r\\n\" (first bytes {}): another format?",
+            buf.iter()
+                .take(8)
+                .map(|b| format!("{b:02x}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        )));
     }
+    if !buf.ends_with(mcap::MAGIC) {
+        return Err(bad(format!(
+            "does not end with the MCAP magic: the file is truncated ({} bytes) or still being written",
+            buf.len()
+        )));
+    }
+    check_records(file, buf)?;
     let targets = targets(map);
     let mut out: BTreeMap<Canonical, RawSeries> = map
         .signals

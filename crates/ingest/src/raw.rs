@@ -50,6 +50,13 @@ pub fn clean(
             (raw.time_ns[i] - t0_ns) as f64 * 1e-9
         )));
     }
+    if raw.time_ns.len() > 1 && raw.time_ns.iter().all(|t| *t == raw.time_ns[0]) {
+        return Err(err(format!(
+            "all {} samples have the same timestamp (t = {:.6} s): the time source is not a clock",
+            raw.time_ns.len(),
+            (raw.time_ns[0] - t0_ns) as f64 * 1e-9
+        )));
+    }
     let max_back = (opts.max_reorder * 1e9) as i64;
     let mut reordered = 0usize;
     let mut latest = raw.time_ns[0];

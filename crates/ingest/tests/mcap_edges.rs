@@ -202,3 +202,65 @@ fn a_fast_channel_is_low_passed_before_decimation() {
         "residual of the 2 kHz tone after alignment: {worst}"
     );
 }
+
+/// Crafted files against the record guard: a chunk that declares a terabyte uncompressed
+/// (the mcap crate would allocate it), a chunk whose records overrun its record (the mcap
+/// crate panics), and a record longer than the file. Each is an error naming the byte.
+#[test]
+fn implausible_record_and_chunk_sizes_are_refused_before_parsing() {
+    let dir = common::tempdir("guards");
+    let good = dir.join("good.mcap");
+    common::json_mcap(&good, &common::simple_topics(), true);
+    let bytes = std::fs::read(&good).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let chunk = summary.chunk_indexes[0].chunk_start_offset as usize;
+    let body = chunk + 9;
+    let check = |name: &str, edit: &dyn Fn(&mut Vec<u8>), expected: &str| {
+        let mut b = bytes.clone();
+        edit(&mut b);
+        let path = dir.join(name);
+        std::fs::write(&path, &b).unwrap();
+        let err =
+            sandvib_ingest::ingest("x", &path, "test", &common::simple_map(), &common::opts())
+                .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            format!("{}: not a valid MCAP file: {expected}", path.display())
+        );
+    };
+    let put = |b: &mut Vec<u8>, at: usize, v: u64| b[at..at + 8].copy_from_slice(&v.to_le_bytes());
+    check(
+        "huge-chunk.mcap",
+        &|b| put(b, body + 16, 1 << 40),
+        &format!(
+            "chunk at byte {chunk} declares 1099511627776 bytes uncompressed from {} compressed: implausible (limits 1073741824 bytes, 1024× expansion); the file is corrupt",
+            {
+                let clen =
+                    u32::from_le_bytes(bytes[body + 28..body + 32].try_into().unwrap()) as usize;
+                u64::from_le_bytes(
+                    bytes[body + 32 + clen..body + 40 + clen]
+                        .try_into()
+                        .unwrap(),
+                )
+            }
+        ),
+    );
+    let clen = u32::from_le_bytes(bytes[body + 28..body + 32].try_into().unwrap()) as usize;
+    let rec_len = u64::from_le_bytes(bytes[chunk + 1..chunk + 9].try_into().unwrap());
+    check(
+        "overrun-chunk.mcap",
+        &|b| put(b, body + 32 + clen, rec_len),
+        &format!(
+            "chunk at byte {chunk} declares {rec_len} bytes of records in a record of {rec_len} bytes"
+        ),
+    );
+    check(
+        "long-record.mcap",
+        &|b| put(b, 9, u64::MAX / 2),
+        &format!(
+            "record (opcode 0x01) at byte 8 declares {} bytes, but only {} remain",
+            u64::MAX / 2,
+            bytes.len() - 8 - 17
+        ),
+    );
+}
