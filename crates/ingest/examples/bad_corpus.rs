@@ -23,37 +23,13 @@ fn main() {
 
     // One flipped byte inside an uncompressed chunk: only its CRC tells.
     let path = dir.join("bad-crc.mcap");
-    {
-        let mut w = mcap::WriteOptions::new()
+    common::json_mcap_with(
+        &path,
+        &common::simple_topics(),
+        mcap::WriteOptions::new()
             .compression(None)
-            .chunk_size(Some(1 << 20))
-            .create(std::io::BufWriter::new(
-                std::fs::File::create(&path).unwrap(),
-            ))
-            .unwrap();
-        let topics = common::simple_topics();
-        let mut ids = Vec::new();
-        for (topic, _) in &topics {
-            let schema = w.add_schema("msg", "jsonschema", b"{}").unwrap();
-            ids.push(
-                w.add_channel(schema, topic, "json", &Default::default())
-                    .unwrap(),
-            );
-        }
-        for k in 0..topics[0].1.len() {
-            for (i, (_, msgs)) in topics.iter().enumerate() {
-                let (t, data) = &msgs[k];
-                let header = mcap::records::MessageHeader {
-                    channel_id: ids[i],
-                    sequence: k as u32,
-                    log_time: *t,
-                    publish_time: *t,
-                };
-                w.write_to_known_channel(&header, data.as_bytes()).unwrap();
-            }
-        }
-        w.finish().unwrap();
-    }
+            .chunk_size(Some(1 << 20)),
+    );
     let mut bytes = std::fs::read(&path).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     let chunk = &summary.chunk_indexes[0];

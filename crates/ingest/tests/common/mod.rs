@@ -89,6 +89,15 @@ pub fn json_mcap(path: &Path, topics: &[(&str, Vec<(u64, String)>)], chunked: bo
             .emit_message_indexes(false)
             .emit_chunk_indexes(false)
     };
+    json_mcap_with(path, topics, opts);
+}
+
+/// [`json_mcap`] with the writer's options given.
+pub fn json_mcap_with(
+    path: &Path,
+    topics: &[(&str, Vec<(u64, String)>)],
+    opts: mcap::WriteOptions,
+) {
     let mut w = opts
         .create(std::io::BufWriter::new(
             std::fs::File::create(path).unwrap(),
