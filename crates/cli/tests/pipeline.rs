@@ -280,3 +280,43 @@ fn outputs_do_not_depend_on_the_thread_count() {
         assert!(x == y, "{f} differs between 1 and 2 threads");
     }
 }
+
+/// A calibration is refused when the fit does not meet the pipeline's `[calibration]
+/// min_fit_percent`: `run` stops after the fit with a message naming the run and channel,
+/// and no calibration file is written.
+#[test]
+fn a_poor_fit_gets_no_calibration() {
+    let dir = tempdir("poorfit");
+    let root = root();
+    let text = std::fs::read_to_string(root.join("pipelines/sample.toml"))
+        .unwrap()
+        .replace("\"../", &format!("\"{}/", root.display()))
+        .replace(
+            "ts = 0.001\nmin_fit_percent = 90.0",
+            "ts = 0.001\nmin_fit_percent = 99.9",
+        );
+    assert!(text.contains("min_fit_percent = 99.9"));
+    let pipeline = dir.join("strict.toml");
+    std::fs::write(&pipeline, text).unwrap();
+    let out_dir = dir.join("out");
+    let out = sandvib(
+        &[
+            "run",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(
+            "the fit is not good enough for a calibration ([calibration] min_fit_percent)"
+        ) && stderr.contains("below the required 99.9 %; no calibration is written"),
+        "{stderr}"
+    );
+    assert!(out_dir.join("fit.json").exists());
+    assert!(!out_dir.join("calibration.dcm").exists());
+    assert!(!out_dir.join("calibration.json").exists());
+}
