@@ -354,6 +354,8 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
             reason: "every discrete filter passed the synthesis checks".into(),
         },
     );
+    validation.doc["verdicts"] = crate::validate_cmd::verdicts_json(&validation.verdicts);
+    validation.doc["passed"] = validation.verdicts.iter().all(|v| v.passed).into();
     let scenarios = simulate_scenarios(pipeline_path, &pipeline, &params, out)?;
     write_atomic(
         &out.join("validation.json"),

@@ -181,6 +181,15 @@ fn pass(check: String, passed: bool, value: String, threshold: String, reason: S
     }
 }
 
+/// The verdicts as `validation.json` lists them.
+pub fn verdicts_json(verdicts: &[Verdict]) -> serde_json::Value {
+    verdicts
+        .iter()
+        .map(|v| json!({"check": v.check, "passed": v.passed, "value": v.value, "threshold": v.threshold, "reason": v.reason}))
+        .collect::<Vec<_>>()
+        .into()
+}
+
 /// Runs the validation stage.
 pub fn validate(
     pipeline_path: &Path,
@@ -515,7 +524,7 @@ pub fn validate(
         "channels": FREE_RUN_CHANNELS,
         "runs": runs_json,
         "pairs": pairs_json,
-        "verdicts": verdicts.iter().map(|v| json!({"check": v.check, "passed": v.passed, "value": v.value, "threshold": v.threshold, "reason": v.reason})).collect::<Vec<_>>(),
+        "verdicts": verdicts_json(&verdicts),
         "passed": passed,
     });
     Ok(Validation {

@@ -88,6 +88,14 @@ fn run_writes_every_output_and_the_verdicts_pass() {
     }
     let v = json(&dir.join("validation.json"));
     assert_eq!(v["passed"], true, "{:#}", v["verdicts"]);
+    let checks = v["verdicts"].as_array().unwrap();
+    assert!(
+        checks[0]["check"]
+            .as_str()
+            .unwrap()
+            .starts_with("calibration checks")
+    );
+    assert!(checks.len() >= 21, "{} verdicts", checks.len());
     let pairs = v["pairs"].as_array().unwrap();
     assert_eq!(pairs.len(), 2);
     for p in pairs {
