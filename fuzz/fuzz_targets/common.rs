@@ -22,3 +22,36 @@ pub fn scratch(ext: &str, data: &[u8]) -> PathBuf {
     std::fs::write(&path, data).expect("scratch file");
     path
 }
+
+/// libfuzzer-sys aborts on every panic, before any `catch_unwind` sees it. The ingest
+/// boundary is designed to catch panics raised inside the mcap crate (upstream bugs on
+/// inconsistent chunk sizes) and turn them into errors, so this hook lets exactly those
+/// unwind to the boundary, reports each new location once, and keeps aborting on every other
+/// panic: a panic in our own code or any other dependency is still a crash.
+#[allow(dead_code)]
+pub fn let_mcap_panics_reach_the_boundary() {
+    use std::collections::HashSet;
+    use std::sync::{Mutex, Once};
+    static ONCE: Once = Once::new();
+    static SEEN: Mutex<Option<HashSet<String>>> = Mutex::new(None);
+    ONCE.call_once(|| {
+        let aborting = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            let location = info
+                .location()
+                .map(|l| format!("{}:{}", l.file(), l.line()))
+                .unwrap_or_default();
+            if location.contains("/mcap-") {
+                let mut seen = SEEN.lock().unwrap_or_else(|e| e.into_inner());
+                if seen
+                    .get_or_insert_with(HashSet::new)
+                    .insert(location.clone())
+                {
+                    eprintln!("mcap panic caught at the ingest boundary: {info}");
+                }
+            } else {
+                aborting(info);
+            }
+        }));
+    });
+}

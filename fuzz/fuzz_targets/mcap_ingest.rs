@@ -12,6 +12,7 @@ use std::sync::OnceLock;
 static MAP: OnceLock<ChannelMap> = OnceLock::new();
 
 fuzz_target!(|data: &[u8]| {
+    common::let_mcap_panics_reach_the_boundary();
     let map = MAP.get_or_init(|| common::channel_map("testrig"));
     let path = common::scratch("mcap", data);
     let _ = ingest("fuzz", &path, "testrig", map, &IngestOptions::default());

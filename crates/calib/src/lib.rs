@@ -287,7 +287,19 @@ fn from_entries(dcm: &Dcm, origin: &str) -> Result<Calibration> {
             }
             let f = get_mut(&mut c.coefficients);
             for (i, v) in e.values.iter().enumerate() {
+                // A finite f64 beyond f32's range would become an infinite coefficient in the
+                // ECU (found by the `dcm_read` fuzz target), so it is refused here.
                 let v32 = *v as f32;
+                if !v32.is_finite() {
+                    return Err(CalibError::Content {
+                        origin: origin.into(),
+                        message: format!(
+                            "`{name}` (line {}) value {} is {v:e}, outside the range of an f32 coefficient",
+                            e.line,
+                            i + 1
+                        ),
+                    });
+                }
                 if suffix == "_B" {
                     f.b[i] = v32;
                 } else {

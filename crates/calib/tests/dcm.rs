@@ -182,3 +182,15 @@ fn corpus_block_length_mismatch() {
         "data-samples/bad/block-length.dcm:52: FESTWERTEBLOCK VIBCTL_FF_B 3 declares 3 value(s) but has 2"
     );
 }
+
+/// Found by the `dcm_read` fuzz target (`fuzz/README.md`): a coefficient of -1.1e88 is a
+/// finite number in the file but infinite as the f32 the ECU runs; it used to be accepted.
+#[test]
+fn fuzz_regression_coefficient_beyond_f32_is_refused() {
+    let text = read("tests/fuzz-regressions/coefficient-beyond-f32.dcm");
+    let err = from_dcm(&text, "coefficient-beyond-f32.dcm").unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "coefficient-beyond-f32.dcm: `VIBCTL_OBS1_A` (line 82) value 1 is -1.1111111111111112e88, outside the range of an f32 coefficient"
+    );
+}

@@ -326,21 +326,10 @@ fn targets(map: &ChannelMap) -> Targets {
     t
 }
 
-/// Reads the mapped signals of an MCAP log, in file order (sorting is the checks' job).
-pub fn read(path: &Path, map: &ChannelMap) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
-    let file = path.display().to_string();
-    let mapped = Mapped::open(path)?;
-    guarded(&file, || {
-        read_bytes(&file, mapped.bytes(), map, &|o, l| mapped.release(o, l))
-    })
-}
-
-fn read_bytes(
-    file: &str,
-    buf: &[u8],
-    map: &ChannelMap,
-    release: &dyn Fn(usize, usize),
-) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
+/// Everything checked before the mcap crate sees the bytes: both magics (the summary reader
+/// looks only at the end of the file) and the record and chunk sizes. Every path that hands
+/// untrusted bytes to the mcap crate calls this first.
+fn check_structure(file: &str, buf: &[u8]) -> Result<()> {
     // The summary reader looks only at the end of the file; check both magics ourselves.
     let bad = |message: String| IngestError::Mcap {
         file: file.to_string(),
@@ -362,7 +351,25 @@ fn read_bytes(
             buf.len()
         )));
     }
-    check_records(file, buf)?;
+    check_records(file, buf)
+}
+
+/// Reads the mapped signals of an MCAP log, in file order (sorting is the checks' job).
+pub fn read(path: &Path, map: &ChannelMap) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
+    let file = path.display().to_string();
+    let mapped = Mapped::open(path)?;
+    guarded(&file, || {
+        read_bytes(&file, mapped.bytes(), map, &|o, l| mapped.release(o, l))
+    })
+}
+
+fn read_bytes(
+    file: &str,
+    buf: &[u8],
+    map: &ChannelMap,
+    release: &dyn Fn(usize, usize),
+) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
+    check_structure(file, buf)?;
     let targets = targets(map);
     let mut out: BTreeMap<Canonical, RawSeries> = map
         .signals
@@ -509,6 +516,7 @@ pub fn inspect(path: &Path) -> Result<(Vec<TopicInfo>, LogMeta)> {
     let file = path.display().to_string();
     let mapped = Mapped::open(path)?;
     let buf = mapped.bytes();
+    check_structure(&file, buf)?;
     guarded(&file, || {
         let mut by_id: BTreeMap<u16, (TopicInfo, u64, u64)> = BTreeMap::new();
         for msg in mcap::MessageStream::new(buf).map_err(|e| mcap_err(&file, e))? {
