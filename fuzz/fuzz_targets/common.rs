@@ -23,13 +23,14 @@ pub fn scratch(ext: &str, data: &[u8]) -> PathBuf {
     path
 }
 
-/// libfuzzer-sys aborts on every panic, before any `catch_unwind` sees it. The ingest
-/// boundary is designed to catch panics raised inside the mcap crate (upstream bugs on
-/// inconsistent chunk sizes) and turn them into errors, so this hook lets exactly those
-/// unwind to the boundary, reports each new location once, and keeps aborting on every other
-/// panic: a panic in our own code or any other dependency is still a crash.
+/// libfuzzer-sys aborts on every panic, before any `catch_unwind` sees it. The ingest crate
+/// is designed to catch panics raised inside the mcap crate (upstream bugs on inconsistent
+/// chunk sizes) and inside prost-reflect (malformed descriptor sets) and turn them into
+/// errors, so this hook lets exactly those unwind to their boundary, reports each new
+/// location once, and keeps aborting on every other panic: a panic in our own code, in the
+/// standard library or in any other dependency is still a crash.
 #[allow(dead_code)]
-pub fn let_mcap_panics_reach_the_boundary() {
+pub fn let_caught_dependency_panics_unwind() {
     use std::collections::HashSet;
     use std::sync::{Mutex, Once};
     static ONCE: Once = Once::new();
@@ -41,13 +42,13 @@ pub fn let_mcap_panics_reach_the_boundary() {
                 .location()
                 .map(|l| format!("{}:{}", l.file(), l.line()))
                 .unwrap_or_default();
-            if location.contains("/mcap-") {
+            if location.contains("/mcap-") || location.contains("/prost-reflect-") {
                 let mut seen = SEEN.lock().unwrap_or_else(|e| e.into_inner());
                 if seen
                     .get_or_insert_with(HashSet::new)
                     .insert(location.clone())
                 {
-                    eprintln!("mcap panic caught at the ingest boundary: {info}");
+                    eprintln!("dependency panic caught at the ingest boundary: {info}");
                 }
             } else {
                 aborting(info);

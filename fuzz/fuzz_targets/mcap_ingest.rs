@@ -12,7 +12,7 @@ use std::sync::OnceLock;
 static MAP: OnceLock<ChannelMap> = OnceLock::new();
 
 fuzz_target!(|data: &[u8]| {
-    common::let_mcap_panics_reach_the_boundary();
+    common::let_caught_dependency_panics_unwind();
     let map = MAP.get_or_init(|| common::channel_map("testrig"));
     let path = common::scratch("mcap", data);
     let _ = ingest("fuzz", &path, "testrig", map, &IngestOptions::default());

@@ -93,8 +93,9 @@ const MAX_EXPANSION: u64 = 1024;
 /// plausible (at most [`MAX_CHUNK_BYTES`] uncompressed, at most [`MAX_EXPANSION`] times its
 /// compressed size). The mcap crate allocates a chunk's declared uncompressed size before
 /// decompressing, so a corrupt size field in a small file could ask for gigabytes; and an
-/// inconsistent records length makes it panic. The walk touches only record headers.
-fn check_records(file: &str, buf: &[u8]) -> Result<()> {
+/// inconsistent records length makes it panic. Outside chunks the walk touches only record
+/// headers; inside chunks see [`check_chunk_records`].
+fn check_records(file: &str, buf: &[u8], release: &dyn Fn(usize, usize)) -> Result<()> {
     let bad = |message: String| IngestError::Mcap {
         file: file.to_string(),
         message,
@@ -146,6 +147,13 @@ fn check_records(file: &str, buf: &[u8]) -> Result<()> {
                     "chunk at byte {pos} declares {uncompressed} bytes uncompressed from {records} compressed: implausible (limits {MAX_CHUNK_BYTES} bytes, {MAX_EXPANSION}× expansion); the file is corrupt"
                 )));
             }
+            let compression = &buf[body + 32..body + 32 + clen];
+            let start = body + 40 + clen;
+            let data = &buf[start..start + records as usize];
+            check_chunk_records(compression, data, uncompressed)
+                .map_err(|m| bad(format!("chunk at byte {pos}: {m}")))?;
+            // The walk read the whole chunk; give its pages back as the decode will.
+            release(pos, 9 + len);
         }
         pos = body + len;
     }
@@ -156,16 +164,22 @@ fn check_records(file: &str, buf: &[u8]) -> Result<()> {
 /// inconsistent chunk sizes, upstream #1814) into an error.
 fn guarded<T>(file: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
-        let what = p
-            .downcast_ref::<String>()
-            .cloned()
-            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-            .unwrap_or_else(|| "unknown panic".into());
         Err(IngestError::Mcap {
             file: file.to_string(),
-            message: format!("the MCAP parser failed on this file ({what})"),
+            message: format!(
+                "the MCAP parser failed on this file ({})",
+                panic_text(p.as_ref())
+            ),
         })
     })
+}
+
+/// The message of a caught panic.
+fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<String>()
+        .cloned()
+        .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "unknown panic".into())
 }
 
 fn mcap_err(file: &str, e: mcap::McapError) -> IngestError {
@@ -202,7 +216,20 @@ impl Decoder {
                     .schema
                     .as_ref()
                     .ok_or_else(|| bad("protobuf channel without a schema".into()))?;
-                let pool = DescriptorPool::decode(schema.data.as_ref()).map_err(|e| {
+                // prost-reflect panics on some malformed descriptor sets (an index out of
+                // bounds while it builds names; found by the `mcap_ingest` fuzz target), so
+                // the decode gets its own boundary and the error names the schema.
+                let decoded = std::panic::catch_unwind(|| {
+                    DescriptorPool::decode(schema.data.as_ref())
+                })
+                .map_err(|p| {
+                    bad(format!(
+                        "schema `{}` is a malformed FileDescriptorSet (the descriptor decoder failed: {})",
+                        schema.name,
+                        panic_text(p.as_ref())
+                    ))
+                })?;
+                let pool = decoded.map_err(|e| {
                     bad(format!(
                         "schema `{}` is not a FileDescriptorSet: {e}",
                         schema.name
@@ -326,10 +353,70 @@ fn targets(map: &ChannelMap) -> Targets {
     t
 }
 
+/// Walks the records inside one chunk as they decompress, without keeping them: each must
+/// fit in what the chunk declares uncompressed. The mcap crate reserves a record's declared
+/// length before reading it, so a corrupt length inside a chunk (which no outer check sees,
+/// and a chunk CRC of 0 does not guard) would abort the process on allocation; the
+/// `mcap_ingest` fuzz target found this. A stream that fails to decompress is left to the
+/// mcap crate, whose error names it; an unknown compression likewise.
+fn check_chunk_records(
+    compression: &[u8],
+    data: &[u8],
+    uncompressed: u64,
+) -> std::result::Result<(), String> {
+    use std::io::Read;
+    let reader: Box<dyn Read + '_> = match compression {
+        b"" => Box::new(data),
+        b"zstd" => match zstd::stream::read::Decoder::new(data) {
+            Ok(d) => Box::new(d),
+            Err(_) => return Ok(()),
+        },
+        b"lz4" => match lz4::Decoder::new(data) {
+            Ok(d) => Box::new(d),
+            Err(_) => return Ok(()),
+        },
+        _ => return Ok(()),
+    };
+    let mut reader = reader.take(uncompressed);
+    let mut offset = 0u64;
+    loop {
+        let mut header = [0u8; 9];
+        let mut got = 0;
+        while got < header.len() {
+            match reader.read(&mut header[got..]) {
+                Ok(0) => break,
+                Ok(n) => got += n,
+                Err(_) => return Ok(()),
+            }
+        }
+        if got == 0 {
+            return Ok(());
+        }
+        let remaining = uncompressed - offset - got as u64;
+        if got < header.len() {
+            return Err(format!(
+                "the record header at byte {offset} of its {uncompressed} uncompressed bytes is cut off"
+            ));
+        }
+        let len = u64::from_le_bytes(header[1..].try_into().expect("8 bytes"));
+        if len > remaining {
+            return Err(format!(
+                "the record (opcode 0x{:02x}) at byte {offset} of its {uncompressed} uncompressed bytes declares {len} bytes, but only {remaining} remain; the file is corrupt",
+                header[0]
+            ));
+        }
+        match std::io::copy(&mut (&mut reader).take(len), &mut std::io::sink()) {
+            Ok(n) if n == len => {}
+            _ => return Ok(()),
+        }
+        offset += 9 + len;
+    }
+}
+
 /// Everything checked before the mcap crate sees the bytes: both magics (the summary reader
 /// looks only at the end of the file) and the record and chunk sizes. Every path that hands
 /// untrusted bytes to the mcap crate calls this first.
-fn check_structure(file: &str, buf: &[u8]) -> Result<()> {
+fn check_structure(file: &str, buf: &[u8], release: &dyn Fn(usize, usize)) -> Result<()> {
     // The summary reader looks only at the end of the file; check both magics ourselves.
     let bad = |message: String| IngestError::Mcap {
         file: file.to_string(),
@@ -351,7 +438,7 @@ fn check_structure(file: &str, buf: &[u8]) -> Result<()> {
             buf.len()
         )));
     }
-    check_records(file, buf)
+    check_records(file, buf, release)
 }
 
 /// Reads the mapped signals of an MCAP log, in file order (sorting is the checks' job).
@@ -369,7 +456,7 @@ fn read_bytes(
     map: &ChannelMap,
     release: &dyn Fn(usize, usize),
 ) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
-    check_structure(file, buf)?;
+    check_structure(file, buf, release)?;
     let targets = targets(map);
     let mut out: BTreeMap<Canonical, RawSeries> = map
         .signals
@@ -516,7 +603,7 @@ pub fn inspect(path: &Path) -> Result<(Vec<TopicInfo>, LogMeta)> {
     let file = path.display().to_string();
     let mapped = Mapped::open(path)?;
     let buf = mapped.bytes();
-    check_structure(&file, buf)?;
+    check_structure(&file, buf, &|o, l| mapped.release(o, l))?;
     guarded(&file, || {
         let mut by_id: BTreeMap<u16, (TopicInfo, u64, u64)> = BTreeMap::new();
         for msg in mcap::MessageStream::new(buf).map_err(|e| mcap_err(&file, e))? {
