@@ -160,6 +160,28 @@ fn check_records(file: &str, buf: &[u8], release: &dyn Fn(usize, usize)) -> Resu
     Ok(())
 }
 
+/// A summary index must point inside the file. The mcap crate adds offset and length
+/// unchecked (an overflow panic with debug assertions, a wrapped range without; found by the
+/// `mcap_ingest` fuzz target), so the range is checked here first.
+fn index_in_file(
+    file: &str,
+    kind: &str,
+    name: &str,
+    offset: u64,
+    length: u64,
+    file_len: usize,
+) -> Result<()> {
+    match offset.checked_add(length) {
+        Some(end) if end <= file_len as u64 => Ok(()),
+        _ => Err(IngestError::Mcap {
+            file: file.to_string(),
+            message: format!(
+                "the {kind} index for `{name}` points at bytes {offset}+{length}, outside the file ({file_len} bytes); the summary is corrupt"
+            ),
+        }),
+    }
+}
+
 /// Runs a parse of untrusted bytes, turning a panic inside the mcap crate (known to happen on
 /// inconsistent chunk sizes, upstream #1814) into an error.
 fn guarded<T>(file: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
@@ -532,10 +554,26 @@ fn read_bytes(
                 release(idx.chunk_start_offset as usize, idx.chunk_length as usize);
             }
             for idx in &s.metadata_indexes {
+                index_in_file(
+                    file,
+                    "metadata",
+                    &idx.name,
+                    idx.offset,
+                    idx.length,
+                    buf.len(),
+                )?;
                 let m = mcap::read::metadata(buf, idx).map_err(|e| mcap_err(file, e))?;
                 meta.metadata.insert(m.name, m.metadata);
             }
             for idx in &s.attachment_indexes {
+                index_in_file(
+                    file,
+                    "attachment",
+                    &idx.name,
+                    idx.offset,
+                    idx.length,
+                    buf.len(),
+                )?;
                 let a = mcap::read::attachment(buf, idx).map_err(|e| mcap_err(file, e))?;
                 meta.attachments.push(Attachment {
                     name: a.name,

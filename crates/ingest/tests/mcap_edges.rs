@@ -206,6 +206,18 @@ fn a_fast_channel_is_low_passed_before_decimation() {
 /// Crafted files against the record guard: a chunk that declares a terabyte uncompressed
 /// (the mcap crate would allocate it), a chunk whose records overrun its record (the mcap
 /// crate panics), and a record longer than the file. Each is an error naming the byte.
+/// Writes `bytes` to `path` and checks that ingest refuses it as an invalid MCAP file with
+/// exactly `expected`.
+fn check_refused(path: &std::path::Path, bytes: &[u8], expected: &str) {
+    std::fs::write(path, bytes).unwrap();
+    let err = sandvib_ingest::ingest("x", path, "test", &common::simple_map(), &common::opts())
+        .unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        format!("{}: not a valid MCAP file: {expected}", path.display())
+    );
+}
+
 #[test]
 fn implausible_record_and_chunk_sizes_are_refused_before_parsing() {
     let dir = common::tempdir("guards");
@@ -218,15 +230,7 @@ fn implausible_record_and_chunk_sizes_are_refused_before_parsing() {
     let check = |name: &str, edit: &dyn Fn(&mut Vec<u8>), expected: &str| {
         let mut b = bytes.clone();
         edit(&mut b);
-        let path = dir.join(name);
-        std::fs::write(&path, &b).unwrap();
-        let err =
-            sandvib_ingest::ingest("x", &path, "test", &common::simple_map(), &common::opts())
-                .unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            format!("{}: not a valid MCAP file: {expected}", path.display())
-        );
+        check_refused(&dir.join(name), &b, expected);
     };
     let put = |b: &mut Vec<u8>, at: usize, v: u64| b[at..at + 8].copy_from_slice(&v.to_le_bytes());
     check(
@@ -261,6 +265,90 @@ fn implausible_record_and_chunk_sizes_are_refused_before_parsing() {
             "record (opcode 0x01) at byte 8 declares {} bytes, but only {} remain",
             u64::MAX / 2,
             bytes.len() - 8 - 17
+        ),
+    );
+}
+
+/// Two guards the fuzzer showed were missing, on crafted files: a record inside a chunk
+/// longer than the chunk (the mcap crate would reserve it and abort on allocation), and a
+/// summary index that points outside the file (the mcap crate adds offset and length
+/// unchecked).
+#[test]
+fn corrupt_lengths_inside_chunks_and_summary_indexes_are_refused() {
+    let dir = common::tempdir("inner");
+    let good = dir.join("good.mcap");
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .chunk_size(Some(4096))
+        .calculate_summary_section_crc(false)
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(&good).unwrap(),
+        ))
+        .unwrap();
+    for (i, (topic, msgs)) in common::simple_topics().iter().enumerate() {
+        let schema = w.add_schema("msg", "jsonschema", b"{}").unwrap();
+        let id = w
+            .add_channel(schema, topic, "json", &Default::default())
+            .unwrap();
+        for (k, (t, data)) in msgs.iter().enumerate() {
+            let header = mcap::records::MessageHeader {
+                channel_id: id,
+                sequence: (k + i) as u32,
+                log_time: *t,
+                publish_time: *t,
+            };
+            w.write_to_known_channel(&header, data.as_bytes()).unwrap();
+        }
+    }
+    w.write_metadata(&mcap::records::Metadata {
+        name: "run".into(),
+        metadata: [("driver".to_string(), "a".to_string())].into(),
+    })
+    .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let bytes = std::fs::read(&good).unwrap();
+    sandvib_ingest::ingest("ok", &good, "test", &common::simple_map(), &common::opts()).unwrap();
+
+    let check =
+        |name: &str, b: Vec<u8>, expected: String| check_refused(&dir.join(name), &b, &expected);
+    let u64_at = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+
+    // The first record inside the first chunk declares far more than the chunk holds.
+    let chunk =
+        mcap::Summary::read(&bytes).unwrap().unwrap().chunk_indexes[0].chunk_start_offset as usize;
+    let body = chunk + 9;
+    let uncompressed = u64_at(&bytes, body + 16);
+    let clen = u32::from_le_bytes(bytes[body + 28..body + 32].try_into().unwrap()) as usize;
+    let first = body + 40 + clen;
+    let mut b = bytes.clone();
+    b[first + 1..first + 9].copy_from_slice(&(u64::MAX / 4).to_le_bytes());
+    check(
+        "inner-record.mcap",
+        b,
+        format!(
+            "chunk at byte {chunk}: the record (opcode 0x{:02x}) at byte 0 of its {uncompressed} uncompressed bytes declares {} bytes, but only {} remain; the file is corrupt",
+            bytes[first],
+            u64::MAX / 4,
+            uncompressed - 9
+        ),
+    );
+
+    // The metadata index (opcode 0x0d) in the summary points past the end of the file.
+    let mut pos = 8;
+    while bytes[pos] != 0x0d {
+        pos += 9 + u64_at(&bytes, pos + 1) as usize;
+    }
+    let mut b = bytes.clone();
+    b[pos + 9..pos + 17].copy_from_slice(&(u64::MAX - 3).to_le_bytes());
+    let length = u64_at(&bytes, pos + 17);
+    check(
+        "metadata-index.mcap",
+        b,
+        format!(
+            "the metadata index for `run` points at bytes {}+{length}, outside the file ({} bytes); the summary is corrupt",
+            u64::MAX - 3,
+            bytes.len()
         ),
     );
 }
