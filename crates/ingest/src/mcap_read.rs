@@ -93,9 +93,15 @@ const MAX_EXPANSION: u64 = 1024;
 /// plausible (at most [`MAX_CHUNK_BYTES`] uncompressed, at most [`MAX_EXPANSION`] times its
 /// compressed size). The mcap crate allocates a chunk's declared uncompressed size before
 /// decompressing, so a corrupt size field in a small file could ask for gigabytes; and an
-/// inconsistent records length makes it panic. Outside chunks the walk touches only record
-/// headers; inside chunks see [`check_chunk_records`].
-fn check_records(file: &str, buf: &[u8], release: &dyn Fn(usize, usize)) -> Result<()> {
+/// inconsistent records length makes it panic. The walk touches only record headers, and
+/// with `walk_chunks` also the records inside every chunk ([`check_chunk`]); a reader that
+/// decodes only some chunks checks those itself, so that unread chunks stay undecompressed.
+fn check_records(
+    file: &str,
+    buf: &[u8],
+    walk_chunks: bool,
+    release: &dyn Fn(usize, usize),
+) -> Result<()> {
     let bad = |message: String| IngestError::Mcap {
         file: file.to_string(),
         message,
@@ -147,13 +153,11 @@ fn check_records(file: &str, buf: &[u8], release: &dyn Fn(usize, usize)) -> Resu
                     "chunk at byte {pos} declares {uncompressed} bytes uncompressed from {records} compressed: implausible (limits {MAX_CHUNK_BYTES} bytes, {MAX_EXPANSION}× expansion); the file is corrupt"
                 )));
             }
-            let compression = &buf[body + 32..body + 32 + clen];
-            let start = body + 40 + clen;
-            let data = &buf[start..start + records as usize];
-            check_chunk_records(compression, data, uncompressed)
-                .map_err(|m| bad(format!("chunk at byte {pos}: {m}")))?;
-            // The walk read the whole chunk; give its pages back as the decode will.
-            release(pos, 9 + len);
+            if walk_chunks {
+                check_chunk(file, buf, pos)?;
+                // The walk read the whole chunk; give its pages back as the decode will.
+                release(pos, 9 + len);
+            }
         }
         pos = body + len;
     }
@@ -375,6 +379,46 @@ fn targets(map: &ChannelMap) -> Targets {
     t
 }
 
+/// The compression, the compressed records and the declared uncompressed size of the chunk
+/// record at `pos`; `None` when they do not fit in the file.
+fn chunk_contents(buf: &[u8], pos: usize) -> Option<(&[u8], &[u8], u64)> {
+    let body = pos.checked_add(9)?;
+    let u64_at = |at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(
+            buf.get(at..at.checked_add(8)?)?.try_into().ok()?,
+        ))
+    };
+    let uncompressed = u64_at(body + 16)?;
+    let clen = u32::from_le_bytes(buf.get(body + 28..body + 32)?.try_into().ok()?) as usize;
+    let compression = buf.get(body + 32..(body + 32).checked_add(clen)?)?;
+    let start = body + 40 + clen;
+    let records = usize::try_from(u64_at(start - 8)?).ok()?;
+    let data = buf.get(start..start.checked_add(records)?)?;
+    Some((compression, data, uncompressed))
+}
+
+/// Checks the records inside the chunk record at `pos` before the mcap crate decodes it (see
+/// [`check_chunk_records`]). `pos` may come from a summary's chunk index, so it is not
+/// trusted to point at a chunk.
+fn check_chunk(file: &str, buf: &[u8], pos: usize) -> Result<()> {
+    let bad = |message: String| IngestError::Mcap {
+        file: file.to_string(),
+        message,
+    };
+    if buf.get(pos) != Some(&0x06) {
+        return Err(bad(format!(
+            "a chunk index points at byte {pos}, where there is no chunk; the summary is corrupt"
+        )));
+    }
+    let (compression, data, uncompressed) = chunk_contents(buf, pos).ok_or_else(|| {
+        bad(format!(
+            "chunk at byte {pos}: its header does not fit in its record"
+        ))
+    })?;
+    check_chunk_records(compression, data, uncompressed)
+        .map_err(|m| bad(format!("chunk at byte {pos}: {m}")))
+}
+
 /// Walks the records inside one chunk as they decompress, without keeping them: each must
 /// fit in what the chunk declares uncompressed. The mcap crate reserves a record's declared
 /// length before reading it, so a corrupt length inside a chunk (which no outer check sees,
@@ -436,9 +480,15 @@ fn check_chunk_records(
 }
 
 /// Everything checked before the mcap crate sees the bytes: both magics (the summary reader
-/// looks only at the end of the file) and the record and chunk sizes. Every path that hands
-/// untrusted bytes to the mcap crate calls this first.
-fn check_structure(file: &str, buf: &[u8], release: &dyn Fn(usize, usize)) -> Result<()> {
+/// looks only at the end of the file) and the record and chunk sizes, with `walk_chunks` the
+/// records inside every chunk too. Every path that hands untrusted bytes to the mcap crate
+/// calls this first.
+fn check_structure(
+    file: &str,
+    buf: &[u8],
+    walk_chunks: bool,
+    release: &dyn Fn(usize, usize),
+) -> Result<()> {
     // The summary reader looks only at the end of the file; check both magics ourselves.
     let bad = |message: String| IngestError::Mcap {
         file: file.to_string(),
@@ -460,7 +510,7 @@ fn check_structure(file: &str, buf: &[u8], release: &dyn Fn(usize, usize)) -> Re
             buf.len()
         )));
     }
-    check_records(file, buf, release)
+    check_records(file, buf, walk_chunks, release)
 }
 
 /// Reads the mapped signals of an MCAP log, in file order (sorting is the checks' job).
@@ -478,7 +528,7 @@ fn read_bytes(
     map: &ChannelMap,
     release: &dyn Fn(usize, usize),
 ) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
-    check_structure(file, buf, release)?;
+    check_structure(file, buf, false, release)?;
     let targets = targets(map);
     let mut out: BTreeMap<Canonical, RawSeries> = map
         .signals
@@ -547,6 +597,7 @@ fn read_bytes(
                 {
                     continue;
                 }
+                check_chunk(file, buf, idx.chunk_start_offset as usize)?;
                 for msg in s.stream_chunk(buf, idx).map_err(|e| mcap_err(file, e))? {
                     let msg = msg.map_err(|e| mcap_err(file, e))?;
                     handle(&msg, &mut decoders)?;
@@ -583,6 +634,8 @@ fn read_bytes(
             }
         }
         _ => {
+            // This reader decompresses every chunk, so every chunk is checked first.
+            check_records(file, buf, true, release)?;
             for msg in mcap::MessageStream::new(buf).map_err(|e| mcap_err(file, e))? {
                 let msg = msg.map_err(|e| mcap_err(file, e))?;
                 seen_topics.insert(msg.channel.topic.clone(), ());
@@ -641,7 +694,7 @@ pub fn inspect(path: &Path) -> Result<(Vec<TopicInfo>, LogMeta)> {
     let file = path.display().to_string();
     let mapped = Mapped::open(path)?;
     let buf = mapped.bytes();
-    check_structure(&file, buf, &|o, l| mapped.release(o, l))?;
+    check_structure(&file, buf, true, &|o, l| mapped.release(o, l))?;
     guarded(&file, || {
         let mut by_id: BTreeMap<u16, (TopicInfo, u64, u64)> = BTreeMap::new();
         for msg in mcap::MessageStream::new(buf).map_err(|e| mcap_err(&file, e))? {

@@ -10,9 +10,10 @@ use std::path::Path;
 
 const DIR: &str = "tests/fuzz-regressions";
 
-/// Ingests and inspects `file`: ingest must fail with `expected`, and inspect too, or, when
-/// `inspect_reads` (the damage is in what only ingest decodes), inspect must succeed.
-fn check(file: &str, expected: &str, inspect_reads: bool) {
+/// Ingests and inspects `file`: ingest must fail with `expected`, and inspect with
+/// `inspect_expected`, or succeed when that is `None` (the damage is in what only ingest
+/// decodes).
+fn check(file: &str, expected: &str, inspect_expected: Option<&str>) {
     let path = format!("{DIR}/{file}");
     let path = Path::new(&path);
     let map = common::sample_map("testrig");
@@ -20,11 +21,12 @@ fn check(file: &str, expected: &str, inspect_reads: bool) {
         .map(|_| ())
         .expect_err(file);
     assert_eq!(err.to_string(), expected, "ingest {file}");
-    match inspect(path) {
-        Ok(_) => assert!(inspect_reads, "inspect accepted {file}"),
-        Err(e) if inspect_reads => panic!("inspect refused {file}: {e}"),
-        Err(e) => assert_eq!(e.to_string(), expected, "inspect {file}"),
-    }
+    let inspected = inspect(path).map(|_| ()).map_err(|e| e.to_string());
+    assert_eq!(
+        inspected,
+        inspect_expected.map_or(Ok(()), |m| Err(m.to_string())),
+        "inspect {file}"
+    );
 }
 
 #[test]
@@ -35,23 +37,22 @@ fn mcap_crashes_found_by_the_fuzzer() {
     // the inner length (capacity overflow).
     check(
         "mcap-inspect-capacity-overflow.mcap",
-        "tests/fuzz-regressions/mcap-inspect-capacity-overflow.mcap: not a valid MCAP file: chunk at byte 56: the record (opcode 0x00) at byte 38194 of its 156046 uncompressed bytes declares 9871890383565226527 bytes, but only 117843 remain; the file is corrupt",
-        false,
+        "tests/fuzz-regressions/mcap-inspect-capacity-overflow.mcap: not a valid MCAP file: record (opcode 0x00) at byte 78813 declares 5125639 bytes, but only 23469 remain",
+        Some(
+            "tests/fuzz-regressions/mcap-inspect-capacity-overflow.mcap: not a valid MCAP file: chunk at byte 56: the record (opcode 0x00) at byte 38194 of its 156046 uncompressed bytes declares 9871890383565226527 bytes, but only 117843 remain; the file is corrupt",
+        ),
     );
     // Found by `mcap_ingest` after 161 executions of the second run, once the first was fixed:
     // one byte changed inside a zstd chunk of the JSON seed, so a decompressed record declared
     // 8.2e18 bytes and the mcap crate's allocation aborted the process (no panic to catch).
-    check(
-        "mcap-record-length-inside-chunk.mcap",
-        "tests/fuzz-regressions/mcap-record-length-inside-chunk.mcap: not a valid MCAP file: chunk at byte 56: the record (opcode 0x3a) at byte 1870 of its 199193 uncompressed bytes declares 8246691441002688056 bytes, but only 197314 remain; the file is corrupt",
-        false,
-    );
+    let inner = "tests/fuzz-regressions/mcap-record-length-inside-chunk.mcap: not a valid MCAP file: chunk at byte 56: the record (opcode 0x3a) at byte 1870 of its 199193 uncompressed bytes declares 8246691441002688056 bytes, but only 197314 remain; the file is corrupt";
+    check("mcap-record-length-inside-chunk.mcap", inner, Some(inner));
     // Found by `mcap_ingest` in the third run: a protobuf schema whose descriptor set makes
     // prost-reflect panic (index out of bounds). The ingest boundary caught it but blamed the
     // MCAP parser; the error now names the schema.
     check(
         "mcap-malformed-descriptor-set.mcap",
         "tests/fuzz-regressions/mcap-malformed-descriptor-set.mcap: channel `vehicle_speed`: cannot decode message on topic `/gnss/vel` (protobuf): schema `sandvib.testrig.GnssVel` is a malformed FileDescriptorSet (the descriptor decoder failed: index out of bounds: the len is 0 but the index is 0)",
-        true,
+        None,
     );
 }
