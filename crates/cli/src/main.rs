@@ -91,6 +91,15 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // A panic inside the MCAP or protobuf-descriptor parsers on a corrupt log is caught by
+    // ingest and reported as an error naming the file; Rust's panic message on top of it
+    // would read like a crash. Every other panic is still printed.
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !sandvib_ingest::mcap_read::panic_becomes_error() {
+            report(info);
+        }
+    }));
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Linearize(args) => linearize::run(&args),

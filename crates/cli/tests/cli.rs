@@ -500,3 +500,33 @@ fn bad_pipeline_and_parameter_files_are_refused_exactly() {
         "error: data-samples/bad/block-length.dcm:52: FESTWERTEBLOCK VIBCTL_FF_B 3 declares 3 value(s) but has 2",
     );
 }
+
+/// A log whose protobuf schema makes the descriptor parser panic (found by the fuzzer): the
+/// user sees one error naming the file and the schema, not a panic message.
+#[test]
+fn a_parser_panic_on_a_corrupt_log_is_an_error_not_a_crash() {
+    let dir = tempdir("parser-panic");
+    let root = root().canonicalize().unwrap();
+    let log = root.join("crates/ingest/tests/fuzz-regressions/mcap-malformed-descriptor-set.mcap");
+    let text = std::fs::read_to_string(root.join("data-samples/bad/missing-log.toml"))
+        .unwrap()
+        .replace("../logs/ev-off-151.mcap", log.to_str().unwrap())
+        .replace("\"../", &format!("\"{}/data-samples/", root.display()));
+    let pipeline = dir.join("pipeline.toml");
+    std::fs::write(&pipeline, text).unwrap();
+    let out = sandvib(&[
+        "ingest",
+        pipeline.to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        stderr,
+        format!(
+            "ingesting 1 run(s)\nerror: ingesting run `ev-off-150`: {}: channel `vehicle_speed`: cannot decode message on topic `/gnss/vel` (protobuf): schema `sandvib.testrig.GnssVel` is a malformed FileDescriptorSet (the descriptor decoder failed: index out of bounds: the len is 0 but the index is 0)\n",
+            log.display()
+        )
+    );
+}

@@ -186,10 +186,25 @@ fn index_in_file(
     }
 }
 
+thread_local! {
+    static CATCHING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Whether the current thread is inside a parse of untrusted bytes whose panics this crate
+/// catches and returns as errors. The error already says what failed, so a binary's panic
+/// hook can use this to keep Rust's panic message (which reads like a crash) off the
+/// terminal.
+pub fn panic_becomes_error() -> bool {
+    CATCHING.with(|c| c.get())
+}
+
 /// Runs a parse of untrusted bytes, turning a panic inside the mcap crate (known to happen on
 /// inconsistent chunk sizes, upstream #1814) into an error.
 fn guarded<T>(file: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
+    let outer = CATCHING.with(|c| c.replace(true));
+    let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    CATCHING.with(|c| c.set(outer));
+    caught.unwrap_or_else(|p| {
         Err(IngestError::Mcap {
             file: file.to_string(),
             message: format!(
