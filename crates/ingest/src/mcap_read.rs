@@ -127,6 +127,10 @@ fn check_records(
             )));
         }
         let len = len as usize;
+        if op != 0x06 {
+            check_fields(op, &buf[body..body + len])
+                .map_err(|m| bad(format!("record (opcode 0x{op:02x}) at byte {pos}: {m}")))?;
+        }
         if op == 0x06 {
             // Chunk: start, end, uncompressed size, CRC, compression, records length, records.
             let field = |at: usize| u64_at(body + at).filter(|_| at + 8 <= len);
@@ -394,6 +398,95 @@ fn targets(map: &ChannelMap) -> Targets {
     t
 }
 
+/// A field of an MCAP record, as far as its length matters.
+#[derive(Clone, Copy)]
+enum Field {
+    Fixed(usize),
+    /// A string or byte array with a u32 length prefix.
+    Bytes32,
+    /// A byte array with a u64 length prefix.
+    Bytes64,
+    /// A map or array with a u32 byte-length prefix and fixed-size entries.
+    Block32,
+    /// A map of strings to strings with a u32 byte-length prefix.
+    StringMap,
+}
+
+/// The fields of the records whose variable-length fields the mcap crate reads (MCAP spec),
+/// up to the last such field; `None` for records without any (footer, summary offset, data
+/// end) and for the chunk, which is checked on its own.
+fn field_layout(op: u8) -> Option<&'static [Field]> {
+    use Field::*;
+    Some(match op {
+        0x01 => &[Bytes32, Bytes32],
+        0x03 => &[Fixed(2), Bytes32, Bytes32, Bytes32],
+        0x04 => &[Fixed(4), Bytes32, Bytes32, StringMap],
+        0x07 => &[Fixed(2), Block32],
+        0x08 => &[Fixed(32), Block32, Fixed(8), Bytes32],
+        0x09 => &[Fixed(16), Bytes32, Bytes32, Bytes64],
+        0x0a => &[Fixed(40), Bytes32, Bytes32],
+        0x0b => &[Fixed(42), Block32],
+        0x0c => &[Bytes32, StringMap],
+        0x0d => &[Fixed(16), Bytes32],
+        _ => return None,
+    })
+}
+
+/// Checks that every length prefix in a record's body fits in the body. The mcap crate
+/// (through binrw) reserves a string's or byte array's declared length before reading it,
+/// so a 3 GB length in a 100-byte summary record allocated 3 GB, and a u64 attachment length
+/// can abort the process; the `mcap_ingest` fuzz target under AddressSanitizer found this.
+fn check_fields(op: u8, body: &[u8]) -> std::result::Result<(), String> {
+    let Some(layout) = field_layout(op) else {
+        return Ok(());
+    };
+    let len_at = |at: usize, width: usize| -> std::result::Result<u64, String> {
+        let b = body.get(at..at + width).ok_or_else(|| {
+            format!(
+                "its fields run past its end ({} bytes); the file is corrupt",
+                body.len()
+            )
+        })?;
+        let mut v = [0u8; 8];
+        v[..width].copy_from_slice(b);
+        Ok(u64::from_le_bytes(v))
+    };
+    // The field whose `width`-byte length prefix is at `at`, which must end by `end`:
+    // returns where it ends.
+    let field = |at: usize, width: usize, end: usize| -> std::result::Result<usize, String> {
+        let n = len_at(at, width)?;
+        let start = at + width;
+        let room = end.saturating_sub(start);
+        if n > room as u64 {
+            Err(format!(
+                "a length at byte {at} of the record declares {n} bytes, but only {room} remain; the file is corrupt"
+            ))
+        } else {
+            Ok(start + n as usize)
+        }
+    };
+    let mut at = 0usize;
+    for f in layout {
+        at = match *f {
+            Field::Fixed(n) => {
+                len_at(at, 0)?;
+                at + n
+            }
+            Field::Bytes32 | Field::Block32 => field(at, 4, body.len())?,
+            Field::Bytes64 => field(at, 8, body.len())?,
+            Field::StringMap => {
+                let end = field(at, 4, body.len())?;
+                let mut p = at + 4;
+                while p < end {
+                    p = field(p, 4, end)?;
+                }
+                end
+            }
+        };
+    }
+    Ok(())
+}
+
 /// The compression, the compressed records and the declared uncompressed size of the chunk
 /// record at `pos`; `None` when they do not fit in the file.
 fn chunk_contents(buf: &[u8], pos: usize) -> Option<(&[u8], &[u8], u64)> {
@@ -486,9 +579,23 @@ fn check_chunk_records(
                 header[0]
             ));
         }
-        match std::io::copy(&mut (&mut reader).take(len), &mut std::io::sink()) {
-            Ok(n) if n == len => {}
-            _ => return Ok(()),
+        if field_layout(header[0]).is_some() {
+            let mut body = Vec::new();
+            match (&mut reader).take(len).read_to_end(&mut body) {
+                Ok(n) if n as u64 == len => {}
+                _ => return Ok(()),
+            }
+            check_fields(header[0], &body).map_err(|m| {
+                format!(
+                    "the record (opcode 0x{:02x}) at byte {offset} of its uncompressed bytes: {m}",
+                    header[0]
+                )
+            })?;
+        } else {
+            match std::io::copy(&mut (&mut reader).take(len), &mut std::io::sink()) {
+                Ok(n) if n == len => {}
+                _ => return Ok(()),
+            }
         }
         offset += 9 + len;
     }

@@ -55,4 +55,9 @@ fn mcap_crashes_found_by_the_fuzzer() {
         "tests/fuzz-regressions/mcap-malformed-descriptor-set.mcap: channel `vehicle_speed`: cannot decode message on topic `/gnss/vel` (protobuf): schema `sandvib.testrig.GnssVel` is a malformed FileDescriptorSet (the descriptor decoder failed: index out of bounds: the len is 0 but the index is 0)",
         None,
     );
+    // Found by `mcap_ingest` built with AddressSanitizer (whose allocator enforces
+    // libFuzzer's malloc limit): a chunk index in the summary whose compression string
+    // declares 3.1 GB. The mcap crate reserved it before reading.
+    let summary = "tests/fuzz-regressions/mcap-summary-string-length.mcap: not a valid MCAP file: record (opcode 0x08) at byte 101964: a length at byte 44 of the record declares 3147307134 bytes, but only 70 remain; the file is corrupt";
+    check("mcap-summary-string-length.mcap", summary, Some(summary));
 }
