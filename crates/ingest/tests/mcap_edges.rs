@@ -269,10 +269,10 @@ fn implausible_record_and_chunk_sizes_are_refused_before_parsing() {
     );
 }
 
-/// Two guards the fuzzer showed were missing, on crafted files: a record inside a chunk
-/// longer than the chunk (the mcap crate would reserve it and abort on allocation), and a
-/// summary index that points outside the file (the mcap crate adds offset and length
-/// unchecked).
+/// Guards the fuzzer showed were missing, on crafted files: a record inside a chunk longer
+/// than the chunk and an attachment whose data length overruns its record (the mcap crate
+/// would reserve either and abort on allocation), and a summary index that points outside
+/// the file (the mcap crate adds offset and length unchecked).
 #[test]
 fn corrupt_lengths_inside_chunks_and_summary_indexes_are_refused() {
     let dir = common::tempdir("inner");
@@ -300,6 +300,14 @@ fn corrupt_lengths_inside_chunks_and_summary_indexes_are_refused() {
             w.write_to_known_channel(&header, data.as_bytes()).unwrap();
         }
     }
+    w.attach(&mcap::Attachment {
+        log_time: 0,
+        create_time: 0,
+        name: "calibration.dcm".into(),
+        media_type: "text/plain".into(),
+        data: std::borrow::Cow::Borrowed(b"KONSERVIERUNG_FORMAT 2.0\n"),
+    })
+    .unwrap();
     w.write_metadata(&mcap::records::Metadata {
         name: "run".into(),
         metadata: [("driver".to_string(), "a".to_string())].into(),
@@ -334,11 +342,33 @@ fn corrupt_lengths_inside_chunks_and_summary_indexes_are_refused() {
         ),
     );
 
+    // The first record with opcode `op` at the top level.
+    let find = |op: u8| {
+        let mut pos = 8;
+        while bytes[pos] != op {
+            pos += 9 + u64_at(&bytes, pos + 1) as usize;
+        }
+        pos
+    };
+
+    // The attachment's u64 data length (opcode 0x09: two times, name, media type, data)
+    // declares a terabyte: refused before the mcap crate reserves it.
+    let pos = find(0x09);
+    let len = u64_at(&bytes, pos + 1) as usize;
+    let at = 16 + 4 + "calibration.dcm".len() + 4 + "text/plain".len();
+    let mut b = bytes.clone();
+    b[pos + 9 + at..pos + 17 + at].copy_from_slice(&(1u64 << 40).to_le_bytes());
+    check(
+        "attachment-length.mcap",
+        b,
+        format!(
+            "record (opcode 0x09) at byte {pos}: a length at byte {at} of the record declares 1099511627776 bytes, but only {} remain; the file is corrupt",
+            len - at - 8
+        ),
+    );
+
     // The metadata index (opcode 0x0d) in the summary points past the end of the file.
-    let mut pos = 8;
-    while bytes[pos] != 0x0d {
-        pos += 9 + u64_at(&bytes, pos + 1) as usize;
-    }
+    let pos = find(0x0d);
     let mut b = bytes.clone();
     b[pos + 9..pos + 17].copy_from_slice(&(u64::MAX - 3).to_le_bytes());
     let length = u64_at(&bytes, pos + 17);
