@@ -112,8 +112,11 @@ fn check_records(
     };
     let end = buf.len() - mcap::MAGIC.len();
     let mut pos = mcap::MAGIC.len();
+    // Where each record starts, in file order, for the footer's offsets below.
+    let mut starts = Vec::new();
     while pos < end {
         let op = buf[pos];
+        starts.push(pos);
         let len = u64_at(pos + 1).filter(|_| pos + 9 <= end).ok_or_else(|| {
             bad(format!(
                 "record header at byte {pos} is cut off by the end of the file"
@@ -165,8 +168,30 @@ fn check_records(
         }
         pos = body + len;
     }
+    // The summary reader takes the footer from its fixed place before the closing magic and
+    // parses records from the footer's summary offsets, so both must be where this walk
+    // found records: otherwise it parses unchecked bytes (found by the fuzzer).
+    let footer = end
+        .checked_sub(FOOTER_LEN)
+        .filter(|f| starts.last() == Some(f) && buf[*f] == 0x02);
+    let Some(footer) = footer else {
+        return Err(bad(
+            "the last record before the closing magic is not a footer (opcode 0x02, 29 bytes); the file is corrupt".into(),
+        ));
+    };
+    for (name, at) in [("summary start", 9), ("summary offset start", 17)] {
+        let offset = u64_at(footer + at).expect("the footer is 29 bytes");
+        if offset != 0 && starts.binary_search(&(offset as usize)).is_err() {
+            return Err(bad(format!(
+                "the footer's {name} ({offset}) is not the start of a record; the file is corrupt"
+            )));
+        }
+    }
     Ok(())
 }
+
+/// A footer record: opcode, length, summary start, summary offset start, summary CRC.
+const FOOTER_LEN: usize = 1 + 8 + 8 + 8 + 4;
 
 /// A summary index must point inside the file. The mcap crate adds offset and length
 /// unchecked (an overflow panic with debug assertions, a wrapped range without; found by the

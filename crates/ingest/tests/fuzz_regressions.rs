@@ -60,4 +60,10 @@ fn mcap_crashes_found_by_the_fuzzer() {
     // declares 3.1 GB. The mcap crate reserved it before reading.
     let summary = "tests/fuzz-regressions/mcap-summary-string-length.mcap: not a valid MCAP file: record (opcode 0x08) at byte 101964: a length at byte 44 of the record declares 3147307134 bytes, but only 70 remain; the file is corrupt";
     check("mcap-summary-string-length.mcap", summary, Some(summary));
+    // Found right after that fix: a record length changed so that one record swallows the
+    // rest of the file, summary and footer included. The walk saw a well-formed file; the
+    // summary reader took the footer from its fixed place and parsed records the walk never
+    // saw, one with a 4 GB string.
+    let footer = "tests/fuzz-regressions/mcap-summary-outside-the-walk.mcap: not a valid MCAP file: the last record before the closing magic is not a footer (opcode 0x02, 29 bytes); the file is corrupt";
+    check("mcap-summary-outside-the-walk.mcap", footer, Some(footer));
 }
