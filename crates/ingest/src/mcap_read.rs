@@ -494,6 +494,7 @@ fn check_fields(op: u8, body: &[u8]) -> std::result::Result<(), String> {
     for f in layout {
         at = match *f {
             Field::Fixed(n) => {
+                // An empty read: it fails only when the fixed field starts past the end.
                 len_at(at, 0)?;
                 at + n
             }
