@@ -157,6 +157,9 @@ fn closed_loop_from_the_dcm_file_equals_the_in_memory_calibration() {
         wavelength_max: 1.0,
         seed: 2,
         length: 1000.0,
+        // Equal amplitudes: the short-wavelength texture these tests were written for.
+        waviness: 1.0,
+        ..SurfaceSpec::band(0.0, 1.0, 1.0, 0)
     })
     .unwrap();
     let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();

@@ -3,7 +3,10 @@
 use crate::files::{load_params, relative_to, write_atomic};
 use crate::run::{Pipeline, Role, ingest_runs, load, prepare_out_dir};
 use anyhow::{Context, Result, bail};
-use sandvib_ident::fit::{FitResult, FitRun, FitSettings, Loss, Progress, fit_with_progress};
+use sandvib_ident::fit::{
+    FitResult, FitRun, FitSettings, Loss, Method, Progress, fit_with_progress,
+};
+use sandvib_ident::pem::{PemSettings, SurfaceModel};
 use sandvib_ingest::Ingested;
 use sandvib_model::{ParamId, Params};
 use serde::Deserialize;
@@ -50,6 +53,77 @@ pub struct FitConfig {
     /// Starting points of the multi-start fit; the first is `initial`.
     #[serde(default = "default_starts")]
     pub starts: usize,
+    /// `"prediction_error"` (default: maximum likelihood with an extended Kalman filter
+    /// that tracks the unmeasured surface) or `"output_error"` (the windowed fit).
+    #[serde(default)]
+    pub method: Method,
+    /// The surface model of the prediction-error fit.
+    #[serde(default)]
+    pub surface: SurfaceConfig,
+    /// Measurement noise (1σ, SI units) per channel for the prediction-error fit; a channel
+    /// not listed here takes `[validation.sensors]`'s sigma, else is estimated from its
+    /// samples. `motor_torque` is the input's noise.
+    #[serde(default)]
+    pub noise: BTreeMap<String, f64>,
+    /// Channels in the likelihood (default: every one of motor, wheel and vehicle speed,
+    /// body and tire acceleration that a run has).
+    #[serde(default = "default_likelihood_channels")]
+    pub likelihood_channels: Vec<String>,
+    /// Block length of the robust covariance, s.
+    #[serde(default = "default_block")]
+    pub block: f64,
+}
+
+/// `[fit.surface]`: the surface model of the prediction-error fit (module docs of
+/// `sandvib_ident::pem`).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceConfig {
+    /// Starting RMS of the surface height, m.
+    #[serde(default = "default_surface_rms")]
+    pub rms: f64,
+    #[serde(default = "default_true")]
+    pub rms_free: bool,
+    /// Starting corner wavelength of the model's low-pass (below it the model's surface has
+    /// little height), m; estimated unless `wavelength_min_free = false`.
+    #[serde(default = "default_wl_min")]
+    pub wavelength_min: f64,
+    #[serde(default = "default_true")]
+    pub wavelength_min_free: bool,
+    /// The longest wavelength (the corner below which the spectrum is flat), m.
+    #[serde(default = "default_wl_max")]
+    pub wavelength_max: f64,
+    #[serde(default)]
+    pub wavelength_max_free: bool,
+}
+
+impl Default for SurfaceConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("every key has a default")
+    }
+}
+
+fn default_surface_rms() -> f64 {
+    0.004
+}
+fn default_true() -> bool {
+    true
+}
+// On the open set the estimated corner was 2.3–2.5 m; a start near it saves iterations.
+fn default_wl_min() -> f64 {
+    2.0
+}
+fn default_wl_max() -> f64 {
+    10.0
+}
+fn default_block() -> f64 {
+    1.0
+}
+fn default_likelihood_channels() -> Vec<String> {
+    sandvib_ident::pem::CHANNELS
+        .iter()
+        .map(|c| c.to_string())
+        .collect()
 }
 
 #[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq)]
@@ -168,6 +242,69 @@ pub fn settings(cfg: &FitConfig, start: &Params, origin: &str) -> Result<FitSett
     })
 }
 
+/// The prediction-error settings from the `[fit]` table, with noise from
+/// `[validation.sensors]` where `[fit.noise]` does not give it.
+pub fn pem_settings(cfg: &FitConfig, p: &Pipeline, origin: &str) -> Result<PemSettings> {
+    let mut noise: Vec<(String, f64)> = cfg.noise.iter().map(|(k, v)| (k.clone(), *v)).collect();
+    if let Some(v) = &p.validation {
+        for (ch, m) in &v.sensors {
+            if !cfg.noise.contains_key(ch) {
+                noise.push((ch.clone(), m.sigma));
+            }
+        }
+    }
+    for (ch, v) in &noise {
+        if !(v.is_finite() && *v > 0.0) {
+            bail!("{origin}: [fit.noise] `{ch}`: the noise must be positive, not {v}");
+        }
+        if ch != "motor_torque" && !sandvib_ident::pem::CHANNELS.contains(&ch.as_str()) {
+            bail!(
+                "{origin}: [fit.noise] `{ch}`: not a measured output (one of {:?} or motor_torque)",
+                sandvib_ident::pem::CHANNELS
+            );
+        }
+    }
+    for ch in &cfg.likelihood_channels {
+        if !sandvib_ident::pem::CHANNELS.contains(&ch.as_str()) {
+            bail!(
+                "{origin}: [fit] likelihood_channels: `{ch}` is not one of {:?}",
+                sandvib_ident::pem::CHANNELS
+            );
+        }
+    }
+    let sf = &cfg.surface;
+    if !(sf.rms > 0.0 && sf.rms < 0.1) {
+        bail!(
+            "{origin}: [fit.surface] rms = {} m must be in (0, 0.1) m",
+            sf.rms
+        );
+    }
+    if !(sf.wavelength_min > 0.0 && sf.wavelength_max > 2.0 * sf.wavelength_min) {
+        bail!(
+            "{origin}: [fit.surface] wavelength_min = {} m must be positive and below half of wavelength_max = {} m",
+            sf.wavelength_min,
+            sf.wavelength_max
+        );
+    }
+    if !(cfg.block.is_finite() && cfg.block > 0.0) {
+        bail!("{origin}: [fit] block = {} s must be positive", cfg.block);
+    }
+    Ok(PemSettings {
+        surface: SurfaceModel {
+            rms: sf.rms,
+            rms_free: sf.rms_free,
+            wavelength_min: sf.wavelength_min,
+            wavelength_min_free: sf.wavelength_min_free,
+            wavelength_max: sf.wavelength_max,
+            wavelength_max_free: sf.wavelength_max_free,
+        },
+        channels: cfg.likelihood_channels.clone(),
+        noise,
+        block: cfg.block,
+        burn_in: 0.2,
+    })
+}
+
 /// Values of the free parameters as an object keyed by name.
 fn names_to(settings: &FitSettings, values: &[f64]) -> serde_json::Value {
     settings
@@ -177,6 +314,36 @@ fn names_to(settings: &FitSettings, values: &[f64]) -> serde_json::Value {
         .map(|(id, v)| (id.name().to_string(), json!(v)))
         .collect::<serde_json::Map<_, _>>()
         .into()
+}
+
+/// `fit.json`'s `prediction_error` object: the surface, the noise used and the innovation
+/// statistics.
+fn pem_json(r: &sandvib_ident::pem::PemReport) -> serde_json::Value {
+    json!({
+        "surface": {
+            "rms": r.surface_rms,
+            "rms_ci95": r.surface_rms_ci95.map(|(a, b)| [a, b]),
+            "wavelength_min": r.wavelength_min,
+            "wavelength_max": r.wavelength_max,
+        },
+        "torque_noise": r.torque_noise,
+        "negative_log_likelihood": {"initial": r.nll_initial, "final": r.nll_final},
+        "std_error_fisher": r.std_error_fisher,
+        "innovations": r.innovations.iter().map(|s| json!({
+            "run": s.run,
+            "channel": s.channel,
+            "noise": s.noise,
+            "noise_estimated": s.noise_estimated,
+            "samples": s.samples,
+            "mean": s.mean,
+            "std": s.std,
+            "lag1": s.lag1,
+            "ljung_box": s.ljung_box,
+            "lags": s.lags,
+            "p_value": s.p_value,
+            "white": s.p_value >= 0.01,
+        })).collect::<Vec<_>>(),
+    })
 }
 
 /// One line per solver iteration on stderr, so a long fit shows that it moves.
@@ -261,9 +428,16 @@ pub fn fit_stage(
         runs.len()
     );
     let t = std::time::Instant::now();
-    let res = fit_with_progress(&runs, &settings, Some(std::sync::Arc::new(print_progress)))
-        .map_err(|e| anyhow::anyhow!("{e:#}"))
-        .context("the fit failed")?;
+    let progress: sandvib_ident::fit::ProgressFn = std::sync::Arc::new(print_progress);
+    let res = match cfg.method {
+        Method::OutputError => fit_with_progress(&runs, &settings, Some(progress)),
+        Method::PredictionError => {
+            let pem = pem_settings(&cfg, p, &origin)?;
+            sandvib_ident::pem::fit(&runs, &settings, &pem, Some(progress))
+        }
+    }
+    .map_err(|e| anyhow::anyhow!("{e:#}"))
+    .context("the fit failed")?;
     let wall = t.elapsed().as_secs_f64();
 
     let mut params = serde_json::Map::new();
@@ -323,7 +497,9 @@ pub fn fit_stage(
         "wall_time_s": wall,
         "fit_percent": fit_percent,
         "warnings": res.warnings,
+        "method": res.method,
         "loss": format!("{:?}", settings.loss),
+        "prediction_error": res.pem.as_ref().map(pem_json),
         "starts": res.starts.iter().map(|st| st.as_ref().map(|st| json!({
             "initial": names_to(&settings, &st.initial),
             "estimate": names_to(&settings, &st.estimate),

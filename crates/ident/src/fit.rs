@@ -372,6 +372,20 @@ pub struct FitResult {
     pub warnings: Vec<String>,
     /// Every start of a multi-start fit, in order (`None`: that start failed).
     pub starts: Vec<Option<StartResult>>,
+    /// The method that produced it.
+    pub method: Method,
+    /// What the prediction-error method adds (surface, noise, innovations).
+    pub pem: Option<crate::pem::PemReport>,
+}
+
+/// The estimator: `prediction_error` (the default; [`crate::pem`]) or the windowed
+/// `output_error` fit of this module.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    #[default]
+    PredictionError,
+    OutputError,
 }
 
 /// One line of progress: which start, which iteration, the cost and the relative step.
@@ -388,10 +402,10 @@ pub struct Progress {
 pub type ProgressFn = Arc<dyn Fn(&Progress) + Send + Sync>;
 
 /// Passes argmin's per-iteration state to a [`ProgressFn`].
-struct ProgressObserver {
-    start: usize,
-    starts: usize,
-    report: ProgressFn,
+pub(crate) struct ProgressObserver {
+    pub(crate) start: usize,
+    pub(crate) starts: usize,
+    pub(crate) report: ProgressFn,
 }
 
 impl Observe<LmState> for ProgressObserver {
@@ -623,10 +637,12 @@ pub fn fit_with_progress(
         fit_percent,
         warnings,
         starts,
+        method: Method::OutputError,
+        pem: None,
     })
 }
 
-fn invert(a: &Mat<f64>) -> Option<Mat<f64>> {
+pub(crate) fn invert(a: &Mat<f64>) -> Option<Mat<f64>> {
     use faer::linalg::solvers::Solve;
     let n = a.nrows();
     let llt = a.llt(faer::Side::Lower).ok()?;

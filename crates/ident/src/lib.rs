@@ -8,6 +8,7 @@
 
 pub mod fit;
 pub mod lm;
+pub mod pem;
 pub mod validate;
 
 /// What validation can fail on. The fit reports through argmin's `Error`, whose solvers

@@ -19,6 +19,19 @@ pub struct RunData {
     pub t: Vec<f64>,
     /// Signals by canonical name (`motor_speed`, …), SI units, same length as `t`.
     pub signals: BTreeMap<String, Vec<f64>>,
+    /// The same signals at the instants the logger sampled them (after the unit conversion
+    /// and delay compensation, before any filtering or interpolation), time on the grid's
+    /// clock. The prediction-error fit takes each measurement at its own instant, so that no
+    /// interpolated (and so correlated) noise enters its likelihood. Empty when unknown.
+    pub samples: BTreeMap<String, Samples>,
+}
+
+/// One signal's samples at the logger's own instants.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Samples {
+    /// s, on the run's grid clock (0 at the first grid point; samples before it are negative).
+    pub t: Vec<f64>,
+    pub v: Vec<f64>,
 }
 
 impl RunData {
@@ -29,6 +42,11 @@ impl RunData {
     /// A channel to change in place, for example to inject a fault in a test.
     pub fn signal_mut(&mut self, name: &str) -> Option<&mut [f64]> {
         self.signals.get_mut(name).map(Vec::as_mut_slice)
+    }
+
+    /// The samples of `name` at the logger's instants, when known.
+    pub fn samples(&self, name: &str) -> Option<&Samples> {
+        self.samples.get(name).filter(|s| !s.t.is_empty())
     }
 
     pub fn duration(&self) -> f64 {

@@ -10,6 +10,7 @@
 
 pub mod control;
 pub mod data;
+pub mod dual;
 pub mod error;
 pub mod linear;
 pub mod params;
@@ -19,7 +20,7 @@ pub mod signal;
 pub mod sim;
 pub mod surface;
 
-pub use data::RunData;
+pub use data::{RunData, Samples};
 pub use error::{ModelError, Result};
 pub use linear::{Factored, Gp, Mode, Region};
 pub use params::{ParamId, Params, Sand, Vehicle};

@@ -10,6 +10,7 @@
 //! - a sampled-data controller closes the loop: [`Simulator::advance_hold`] integrates over one
 //!   control period with the torque held (zero-order hold).
 
+use crate::dual::Scalar;
 use crate::error::{ModelError, Result};
 use crate::params::Params;
 use crate::surface::Surface;
@@ -130,19 +131,21 @@ pub struct Plant {
     drag_per_sinkage: f64,
 }
 
-/// The derivative and the algebraic quantities of one evaluation.
-struct Eval {
-    dx: State,
-    slip: f64,
-    f_z: f64,
-    f_d: f64,
-    f_ss: f64,
-    t_d: f64,
-    h: f64,
+/// The derivative and the algebraic quantities of one evaluation, generic over the scalar
+/// ([`Scalar`]: `f64` for simulation, a dual number for exact Jacobians in identification).
+#[derive(Debug, Clone, Copy)]
+pub struct Eval<T> {
+    pub dx: [T; NSTATE],
+    pub slip: T,
+    pub f_z: T,
+    pub f_d: T,
+    pub f_ss: T,
+    pub t_d: T,
+    pub h: T,
     /// `e_0 |V|`, the inverse sinkage time constant.
-    e: f64,
+    pub e: T,
     /// `c_0 s + z_0 − z_t`, the sinkage error that `ż_t` relaxes.
-    sink_err: f64,
+    pub sink_err: T,
 }
 
 impl Plant {
@@ -200,40 +203,55 @@ impl Plant {
         )
     }
 
+    /// [`Plant::traction`]'s value, generic over the scalar.
     #[inline(always)]
-    fn eval(&self, x: &State, t_m: f64, surface: &Surface) -> Eval {
+    fn traction_t<T: Scalar>(&self, slip: T, f_z: T) -> T {
+        let f_max = f_z.max_f(0.0) * self.mu_p;
+        let s_k = (f_max * self.inv_kt).max_f(1e-9);
+        (slip * self.k_slip) + (f_max - s_k * self.k_slip) * (slip / s_k).tanh()
+    }
+
+    #[inline(always)]
+    fn eval(&self, x: &State, t_m: f64, surface: &Surface) -> Eval<f64> {
+        let (h, _) = surface.eval(x[idx::X]);
+        self.eval_t(x, t_m, h)
+    }
+
+    /// The right-hand side of SPEC §3 for surface height `h` under the tire, generic over
+    /// the scalar so that one set of equations gives both values and exact Jacobians.
+    #[inline(always)]
+    pub fn eval_t<T: Scalar>(&self, x: &[T; NSTATE], t_m: T, h: T) -> Eval<T> {
         use idx::*;
-        let (h, _) = surface.eval(x[X]);
         let v = x[V];
-        let slip = self.r * x[OMEGA_W] - v;
+        let slip = x[OMEGA_W] * self.r - v;
         // SPEC writes e_0 V; |V| keeps the sinkage relaxing (not diverging) when the vehicle
         // rolls backwards and is the same for every forward run.
-        let e = self.e0 * v.abs();
-        let k = self.c1 * e;
+        let e = v.abs() * self.e0;
+        let k = e * self.c1;
         let z_t = x[Z_T];
         // The algebraic loop F_z ↔ ż_t is linear, so it is solved exactly (SPEC §3).
-        let f_z = (self.static_load + self.c1 * x[V_M2] + self.k1 * (x[Z_M2] - z_t)
-            - k * (self.c0 * slip + self.a1 + h - z_t))
-            / (1.0 + k * self.a0);
-        let z0 = self.a0 * f_z + self.a1 + h;
-        let sink_err = self.c0 * slip + z0 - z_t;
+        let f_z = (T::cst(self.static_load) + x[V_M2] * self.c1 + (x[Z_M2] - z_t) * self.k1
+            - k * (slip * self.c0 + self.a1 + h - z_t))
+            / (T::cst(1.0) + k * self.a0);
+        let z0 = f_z * self.a0 + self.a1 + h;
+        let sink_err = slip * self.c0 + z0 - z_t;
         let z_t_dot = e * sink_err;
-        let (f_ss, _) = self.traction(slip, f_z);
-        let f_d = self.mu * f_z + self.drag_per_sinkage * z_t.max(0.0);
+        let f_ss = self.traction_t(slip, f_z);
+        let f_d = f_z * self.mu + z_t.max_f(0.0) * self.drag_per_sinkage;
         let twist_rate = x[OMEGA_M] * self.inv_n - x[OMEGA_W];
         // The shaft damping c_d is SPEC §3 completion 1: it stands for the existing shaft
         // vibration control; c_d = 0 is the paper's model exactly.
-        let t_d = self.kd * x[THETA_D] + self.cd * twist_rate;
+        let t_d = x[THETA_D] * self.kd + twist_rate * self.cd;
         let f = x[F];
         let dx = [
             (t_m - t_d * self.inv_n) * self.inv_jm,
-            (t_d - self.r * f) * self.inv_2jw,
-            (f - f_d * tanh(v / SIGN_EPS)) * self.inv_m,
+            (t_d - f * self.r) * self.inv_2jw,
+            (f - f_d * (v / SIGN_EPS).tanh()) * self.inv_m,
             twist_rate,
             (f_ss - f) * self.inv_tau,
             z_t_dot,
             x[V_M2],
-            (self.c1 * (z_t_dot - x[V_M2]) + self.k1 * (z_t - x[Z_M2])) * self.inv_m2,
+            ((z_t_dot - x[V_M2]) * self.c1 + (z_t - x[Z_M2]) * self.k1) * self.inv_m2,
             v,
         ];
         Eval {
@@ -247,6 +265,30 @@ impl Plant {
             e,
             sink_err,
         }
+    }
+
+    /// The tire acceleration, upward positive (`−z̈_t`), from an evaluation at state `x`
+    /// and the rate `h_dot` at which the surface height under the tire changes.
+    ///
+    /// z̈_t follows from differentiating ż_t = e (c_0 s + a_0 F_z + a_1 + h − z_t); F_z
+    /// depends on z̈_t through the damper, a linear loop solved like the one in `eval_t`.
+    #[inline(always)]
+    pub fn a_tire_t<T: Scalar>(&self, x: &[T; NSTATE], ev: &Eval<T>, h_dot: T) -> T {
+        use idx::*;
+        let dx = &ev.dx;
+        let v = x[V];
+        let slip_dot = dx[OMEGA_W] * self.r - dx[V];
+        let sign = if v.re() >= 0.0 { 1.0 } else { -1.0 };
+        let e_dot = dx[V] * (self.e0 * sign);
+        let z_t_dot = dx[Z_T];
+        let num = e_dot * ev.sink_err
+            + ev.e
+                * (slip_dot * self.c0
+                    + dx[V_M2] * (self.a0 * self.c1)
+                    + (x[V_M2] - z_t_dot) * (self.a0 * self.k1)
+                    + h_dot
+                    - z_t_dot);
+        -(num / (T::cst(1.0) + ev.e * self.a0 * self.c1))
     }
 
     /// The state derivative for motor torque `t_m` on `surface`.
@@ -263,24 +305,8 @@ impl Plant {
     /// [`Plant::outputs`] from an evaluation already made at that state, so that the
     /// integrator can reuse it as the first RK4 stage.
     #[inline(always)]
-    fn outputs_of(&self, x: &State, t_m: f64, ev: &Eval, surface: &Surface) -> Aux {
-        use idx::*;
-        let (_, dh_dx) = surface.eval(x[X]);
-        let dx = &ev.dx;
-        let v = x[V];
-        // z̈_t follows from differentiating ż_t = e (c_0 s + a_0 F_z + a_1 + h − z_t); F_z
-        // depends on z̈_t through the damper, a linear loop solved like the one in `eval`.
-        let slip_dot = self.r * dx[OMEGA_W] - dx[V];
-        let e_dot = self.e0 * v.signum() * dx[V];
-        let z_t_dot = dx[Z_T];
-        let num = e_dot * ev.sink_err
-            + ev.e
-                * (self.c0 * slip_dot
-                    + self.a0 * self.c1 * dx[V_M2]
-                    + self.a0 * self.k1 * (x[V_M2] - z_t_dot)
-                    + dh_dx * v
-                    - z_t_dot);
-        let z_t_ddot = num / (1.0 + ev.e * self.a0 * self.c1);
+    fn outputs_of(&self, x: &State, t_m: f64, ev: &Eval<f64>, surface: &Surface) -> Aux {
+        let (_, dh_dx) = surface.eval(x[idx::X]);
         Aux {
             t_m,
             slip: ev.slip,
@@ -289,8 +315,8 @@ impl Plant {
             f_ss: ev.f_ss,
             t_d: ev.t_d,
             h: ev.h,
-            a_body: -dx[V_M2],
-            a_tire: -z_t_ddot,
+            a_body: -ev.dx[idx::V_M2],
+            a_tire: self.a_tire_t(x, ev, dh_dx * x[idx::V]),
         }
     }
 

@@ -1,7 +1,12 @@
 //! The sand surface height disturbance `h(x)`: band-limited random height along the distance.
 //!
 //! The surface is a sum of sinusoids with wavelengths spread log-uniformly over a band,
-//! random phases from a seeded generator, scaled to a given RMS. It is tabulated once on a
+//! random phases from a seeded generator, scaled to a given RMS. The amplitudes follow a
+//! road-like displacement spectrum `G_d(n) ∝ n⁻ʷ` (ISO 8608; waviness `w`, default 2) over
+//! the band, so that long undulations carry most of the height, as on a real course: with
+//! log-spaced components (density ∝ 1/n) that is an amplitude² ∝ n^(1−w) per component.
+//! An optional texture (a second band of short wavelengths with its own RMS, flat in
+//! log wavenumber as the first generator had it) adds the fine ripple. It is tabulated once on a
 //! fine distance grid (with its slope) so that evaluating it inside the integrator costs two
 //! table reads instead of dozens of `sin` calls per right-hand-side evaluation.
 //! Every wavenumber is a whole multiple of `2π / length`, so the surface is exactly periodic
@@ -27,13 +32,52 @@ pub struct SurfaceSpec {
     /// Tabulated length in m before the surface repeats.
     #[serde(default = "default_length")]
     pub length: f64,
+    /// Waviness `w` of the displacement spectrum `∝ n⁻ʷ` over the band (ISO 8608: 2).
+    #[serde(default = "default_waviness")]
+    pub waviness: f64,
+    /// Optional short-wavelength texture added to the band, RMS in m (0: none).
+    #[serde(default)]
+    pub texture_rms: f64,
+    /// The texture's band, m.
+    #[serde(default = "default_texture_min")]
+    pub texture_wavelength_min: f64,
+    #[serde(default = "default_texture_max")]
+    pub texture_wavelength_max: f64,
+}
+
+fn default_waviness() -> f64 {
+    2.0
+}
+fn default_texture_min() -> f64 {
+    0.05
+}
+fn default_texture_max() -> f64 {
+    0.3
+}
+
+impl SurfaceSpec {
+    /// A band of `rms` m over `wavelength_min`–`wavelength_max` m with the default waviness
+    /// and no texture.
+    pub fn band(rms: f64, wavelength_min: f64, wavelength_max: f64, seed: u64) -> SurfaceSpec {
+        SurfaceSpec {
+            rms,
+            wavelength_min,
+            wavelength_max,
+            seed,
+            length: default_length(),
+            waviness: default_waviness(),
+            texture_rms: 0.0,
+            texture_wavelength_min: default_texture_min(),
+            texture_wavelength_max: default_texture_max(),
+        }
+    }
 }
 
 fn default_wl_min() -> f64 {
     0.3
 }
 fn default_wl_max() -> f64 {
-    4.0
+    10.0
 }
 fn default_length() -> f64 {
     1000.0
@@ -68,6 +112,36 @@ impl SplitMix64 {
     }
 }
 
+/// The sinusoids of one band: `(wavenumber, phase, amplitude)`, amplitudes for a spectrum
+/// `∝ n⁻ʷ` scaled so that the band's RMS is `rms`.
+fn band_components(
+    rng: &mut SplitMix64,
+    k0: f64,
+    (wl_min, wl_max): (f64, f64),
+    rms: f64,
+    waviness: f64,
+) -> Vec<(f64, f64, f64)> {
+    let (lmin, lmax) = (wl_min.ln(), wl_max.ln());
+    let mut comps: Vec<(f64, f64, f64)> = (0..COMPONENTS)
+        .map(|i| {
+            // Stratified log-uniform wavelengths avoid both gaps and a periodic pattern.
+            let u = (i as f64 + rng.next_f64()) / COMPONENTS as f64;
+            let k = std::f64::consts::TAU / (lmin + u * (lmax - lmin)).exp();
+            // A whole number of periods over the length makes the repetition seamless.
+            let k = (k / k0).round().max(1.0) * k0;
+            let phase = std::f64::consts::TAU * rng.next_f64();
+            (k, phase, k.powf(0.5 * (1.0 - waviness)))
+        })
+        .collect();
+    // Each sinusoid contributes a²/2 to the variance.
+    let var: f64 = comps.iter().map(|c| 0.5 * c.2 * c.2).sum();
+    let scale = if var > 0.0 { rms / var.sqrt() } else { 0.0 };
+    for c in &mut comps {
+        c.2 *= scale;
+    }
+    comps
+}
+
 impl Surface {
     /// Builds and tabulates the surface described by `spec`.
     pub fn new(spec: &SurfaceSpec) -> Result<Surface> {
@@ -100,29 +174,57 @@ impl Surface {
                 "must be in [wavelength_max, 1e5] m",
             ));
         }
+        if !(spec.waviness.is_finite() && (0.0..=4.0).contains(&spec.waviness)) {
+            return Err(bad("waviness", spec.waviness, "must be in [0, 4]"));
+        }
+        if !(spec.texture_rms.is_finite() && (0.0..0.5).contains(&spec.texture_rms)) {
+            return Err(bad(
+                "texture_rms",
+                spec.texture_rms,
+                "must be in [0, 0.5) m",
+            ));
+        }
+        if spec.texture_rms > 0.0
+            && !(spec.texture_wavelength_min > 0.01
+                && spec.texture_wavelength_max >= spec.texture_wavelength_min
+                && spec.texture_wavelength_max <= spec.length)
+        {
+            return Err(bad(
+                "texture_wavelength_min",
+                spec.texture_wavelength_min,
+                "the texture band must lie in (0.01 m, length] with min ≤ max",
+            ));
+        }
         let k0 = std::f64::consts::TAU / spec.length;
         let mut rng = SplitMix64(spec.seed ^ 0x5A4D_5649_4200_0001);
-        let (lmin, lmax) = (spec.wavelength_min.ln(), spec.wavelength_max.ln());
-        // Equal amplitudes: each sinusoid contributes a²/2 to the variance.
-        let amp = spec.rms * (2.0 / COMPONENTS as f64).sqrt();
-        let comps: Vec<(f64, f64)> = (0..COMPONENTS)
-            .map(|i| {
-                // Stratified log-uniform wavelengths avoid both gaps and a periodic pattern.
-                let u = (i as f64 + rng.next_f64()) / COMPONENTS as f64;
-                let k = std::f64::consts::TAU / (lmin + u * (lmax - lmin)).exp();
-                // A whole number of periods over the length makes the repetition seamless.
-                let k = (k / k0).round().max(1.0) * k0;
-                let phase = std::f64::consts::TAU * rng.next_f64();
-                (k, phase)
-            })
-            .collect();
+        let mut comps = band_components(
+            &mut rng,
+            k0,
+            (spec.wavelength_min, spec.wavelength_max),
+            spec.rms,
+            spec.waviness,
+        );
+        if spec.texture_rms > 0.0 {
+            comps.extend(band_components(
+                &mut rng,
+                k0,
+                (spec.texture_wavelength_min, spec.texture_wavelength_max),
+                spec.texture_rms,
+                1.0,
+            ));
+        }
+        let shortest = if spec.texture_rms > 0.0 {
+            spec.wavelength_min.min(spec.texture_wavelength_min)
+        } else {
+            spec.wavelength_min
+        };
         // Twenty points per shortest wavelength keep linear interpolation within ~1 % of the height.
-        let n = (spec.length / (spec.wavelength_min / 20.0)).ceil() as usize;
+        let n = (spec.length / (shortest / 20.0)).ceil() as usize;
         let dx = spec.length / n as f64;
         let table = (0..=n)
             .map(|j| {
                 let x = j as f64 * dx;
-                comps.iter().fold((0.0, 0.0), |(h, dh), &(k, ph)| {
+                comps.iter().fold((0.0, 0.0), |(h, dh), &(k, ph, amp)| {
                     let (s, c) = (k * x + ph).sin_cos();
                     (h + amp * s, dh + amp * k * c)
                 })

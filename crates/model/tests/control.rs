@@ -140,6 +140,9 @@ fn fig13(on: bool) -> Trajectory {
         wavelength_max: 1.0,
         seed: 1,
         length: 1000.0,
+        // Equal amplitudes: the short-wavelength texture these tests were written for.
+        waviness: 1.0,
+        ..SurfaceSpec::band(0.0, 1.0, 1.0, 0)
     })
     .unwrap();
     let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();

@@ -15,6 +15,9 @@ fn sand_surface(seed: u64) -> Surface {
         wavelength_max: 1.0,
         seed,
         length: 1000.0,
+        // Equal amplitudes: the short-wavelength texture these tests were written for.
+        waviness: 1.0,
+        ..SurfaceSpec::band(0.0, 1.0, 1.0, 0)
     })
     .unwrap()
 }
@@ -263,6 +266,9 @@ fn surface_has_its_rms_and_is_deterministic() {
         wavelength_max: 4.0,
         seed: 7,
         length: 500.0,
+        // Equal amplitudes: the short-wavelength texture these tests were written for.
+        waviness: 1.0,
+        ..SurfaceSpec::band(0.0, 1.0, 1.0, 0)
     };
     let a = Surface::new(&spec).unwrap();
     let b = Surface::new(&spec).unwrap();

@@ -45,6 +45,9 @@ pub fn ev_truth() -> Trajectory {
         wavelength_max: 1.0,
         seed: 3,
         length: 1000.0,
+        // Equal amplitudes: the short-wavelength texture these tests were written for.
+        waviness: 1.0,
+        ..SurfaceSpec::band(0.0, 1.0, 1.0, 0)
     })
     .unwrap();
     let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();

@@ -1,0 +1,1252 @@
+//! Maximum-likelihood fit by the prediction-error method with a continuous–discrete
+//! extended Kalman filter (SPEC §6, §6.1), the default method of `fit` and `run`.
+//!
+//! Why: the measured vibration is driven by the sand surface, which nobody measures. An
+//! output-error fit ([`crate::fit`]) simulates with a flat surface and calls everything the
+//! surface does a residual; on logs with an in-band surface (wavelengths of metres, the
+//! ~3 Hz traction mode right in what they excite) that biased e0 by −69 % and put the truth
+//! outside every interval. Here, as CTSM-R does for grey-box stochastic models, the surface
+//! is a state: the filter tracks it from the measurements, and the parameters maximize the
+//! likelihood of the innovations `Σ ln S_k + e_k²/S_k`.
+//!
+//! The surface model: an Ornstein–Uhlenbeck process in distance (corner at the wavelength
+//! λ_max, stationary RMS σ_h) through two first-order low-passes in distance at the corner
+//! wavelength λ_c (`wavelength_min`). Its displacement spectrum is flat below 1/λ_max,
+//! ∝ n⁻² over the band (ISO 8608, waviness 2) and ∝ n⁻⁶ above 1/λ_c: a course with
+//! undulations of metres and little short-wavelength texture. In time, with `dx = V dt`:
+//!
+//! ```text
+//! ḣ₁ = −α V h₁ + σ_h √(2αV) w(t)     α = 2π/λ_max
+//! ḣ₂ =  β V (h₁ − h₂)                 β = 2π/λ_c
+//! ḣ  =  β V (h₂ − h)
+//! ```
+//!
+//! Why this shape, measured on the open set (run 01 alone, datasheet noise, truth start):
+//! the first-order process of SPEC §6.1 alone has n⁻² roughness to infinite wavenumber, so
+//! the filter expects white surface noise at the tire accelerometer; with one low-pass the
+//! negative log-likelihood fell from 2.85e4 to 2.43e4 (λ_c estimated), with two to 1.93e4,
+//! the body-acceleration innovations became white and the knuckle's lag-1 autocorrelation
+//! fell from 0.71 to 0.37. The cascade also makes `ḣ` a smooth function of the state, which
+//! `z̈_t` needs. λ_c is estimated by default: it is a property of the course, not of the
+//! sand, and a fixed one biased c0 by +27 % and e0 by −23 % on that run.
+//!
+//! The filter, per run: the mean is integrated by RK4 (steps ≤ 0.5 ms) on the measured
+//! torque, the covariance by `P ← Φ P Φᵀ + Q_d` with `Φ` the third-order Taylor series of
+//! `exp(AΔ)` and `A = ∂f/∂x` exact (dual numbers, [`sandvib_model::dual`]). Every measured
+//! sample updates the state at its own instant ([`sandvib_model::Samples`]), one scalar at
+//! a time, with the Joseph form of the covariance update written in O(n²). Nothing is
+//! allocated per step. The measured torque's noise enters as process noise on the motor.
+//!
+//! The optimizer is the bounded Levenberg–Marquardt of [`crate::lm`] on the residuals
+//! `e_k/√S_k` and `√ln(S_k/R_k)` (their squares sum to the negative log-likelihood up to a
+//! constant, and `S_k ≥ R_k` keeps the root real), with a parallel forward-difference
+//! Jacobian. Parameter uncertainty is the sandwich (robust) covariance
+//! `I⁻¹ B I⁻¹`: `I` the Fisher information from the exact Gaussian-likelihood
+//! Gauss–Newton form, `B` the covariance of the score summed over blocks of `block` seconds,
+//! so that innovations that are not white (the model does not explain everything) widen the
+//! intervals instead of being ignored. An independent prototype found Hessian-only
+//! intervals missing the truth for 5 of 7 parameters; the coverage study in BENCHMARKS.md
+//! measures these.
+
+use crate::fit::{FitResult, FitRun, FitSettings, ProgressFn, ProgressObserver, StartResult};
+use crate::lm::{LevenbergMarquardt, fd_jacobian};
+use argmin::core::observers::ObserverMode;
+use argmin::core::{Error, Executor, Jacobian, Operator, State};
+use faer::Mat;
+use sandvib_model::dual::{Dual, Scalar};
+use sandvib_model::sim::{NSTATE, Sampled, idx};
+use sandvib_model::{Params, Plant};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Filter states: the eight model states without the distance, then the surface chain
+/// `h₁`, `h₂`, `h₃` and the slow part `m` that the high-pass removes (`h = h₃ − m`).
+pub const NX: usize = 12;
+const H1: usize = 8;
+const H2: usize = 9;
+const H3: usize = 10;
+const M: usize = 11;
+
+type Vx = [f64; NX];
+type Mx = [[f64; NX]; NX];
+type D = Dual<NX>;
+
+/// The surface model's parameters: RMS of `h₁` and the band's wavelengths, each either
+/// fixed or estimated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurfaceModel {
+    /// m.
+    pub rms: f64,
+    pub rms_free: bool,
+    /// Shortest wavelength, m (the low-pass corner).
+    pub wavelength_min: f64,
+    pub wavelength_min_free: bool,
+    /// Longest wavelength, m (the OU corner).
+    pub wavelength_max: f64,
+    pub wavelength_max_free: bool,
+}
+
+/// The measured channels the filter can use, with the model output each measures.
+pub const CHANNELS: [&str; 5] = [
+    "motor_speed",
+    "wheel_speed",
+    "vehicle_speed",
+    "accel_body",
+    "accel_tire",
+];
+
+/// Settings of the prediction-error fit (the pipeline's `[fit]` table, method
+/// `prediction_error`).
+#[derive(Debug, Clone)]
+pub struct PemSettings {
+    pub surface: SurfaceModel,
+    /// Channels in the likelihood (any of [`CHANNELS`] that the runs have).
+    pub channels: Vec<String>,
+    /// Measurement noise (1σ, SI) per channel; a channel not listed is estimated from its
+    /// samples ([`estimate_noise`]). `motor_torque` sets the input noise.
+    pub noise: Vec<(String, f64)>,
+    /// Length of the blocks of the robust covariance, s.
+    pub block: f64,
+    /// Innovations of the first `burn_in` seconds of each run are not in the likelihood:
+    /// the filter starts from a guessed state.
+    pub burn_in: f64,
+}
+
+/// Per run, per channel: the noise used, and how white the innovations are.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InnovationStats {
+    pub run: String,
+    pub channel: String,
+    /// Measurement noise used, 1σ, SI.
+    pub noise: f64,
+    /// Whether the noise was estimated from the samples (else from the settings).
+    pub noise_estimated: bool,
+    pub samples: usize,
+    /// Mean and standard deviation of the normalized innovations `e/√S` (0 and 1 when the
+    /// model explains the data).
+    pub mean: f64,
+    pub std: f64,
+    /// Lag-1 autocorrelation of the normalized innovations.
+    pub lag1: f64,
+    /// Ljung–Box statistic over `lags` lags and its p-value; white at 1 % when p ≥ 0.01.
+    pub ljung_box: f64,
+    pub lags: usize,
+    pub p_value: f64,
+}
+
+/// What the prediction-error fit adds to a [`FitResult`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct PemReport {
+    /// The surface model at the estimate (RMS of `h`, not `h₁`, and the band).
+    pub surface_rms: f64,
+    pub surface_rms_ci95: Option<(f64, f64)>,
+    pub wavelength_min: f64,
+    pub wavelength_max: f64,
+    /// Input (torque) noise used, Nm.
+    pub torque_noise: f64,
+    /// Negative log-likelihood at the start and the estimate (without the constant).
+    pub nll_initial: f64,
+    pub nll_final: f64,
+    pub innovations: Vec<InnovationStats>,
+    /// Per run: time, and per channel the normalized innovations, decimated to ≤ 100 Hz,
+    /// for plots.
+    pub traces: Vec<InnovationTrace>,
+    /// The Hessian-only (Fisher) standard errors, for comparison with the robust ones.
+    pub std_error_fisher: Vec<f64>,
+}
+
+/// Normalized innovations of one run and channel, for plots.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InnovationTrace {
+    pub run: String,
+    pub channel: String,
+    pub t: Vec<f64>,
+    pub e: Vec<f64>,
+}
+
+/// One measurement: time, channel index, value.
+#[derive(Debug, Clone, Copy)]
+struct Meas {
+    t: f64,
+    ch: u8,
+    y: f64,
+}
+
+/// A run prepared for the filter: the time-ordered measurements and the input.
+#[derive(Debug)]
+struct PreparedRun {
+    name: String,
+    params: Params,
+    input: Sampled,
+    meas: Vec<Meas>,
+    /// Noise variance per channel index (of [`CHANNELS`]).
+    r: [f64; 5],
+    /// Process noise intensity on ω̇_m from the torque noise, (rad/s²)²·s.
+    q_motor: f64,
+    /// Extra intensity where the measured torque is not linear between its samples (a
+    /// step between two samples of a 100 Hz torque channel puts half the step into the
+    /// input for up to 10 ms: on the open set that alone tripled the motor-speed
+    /// innovations after the step), on the run's grid.
+    q_input: Vec<f64>,
+    grid_rate: f64,
+    /// The torque noise behind it, Nm.
+    torque_sigma: f64,
+    /// Index of the first measurement in the likelihood.
+    first: usize,
+}
+
+/// Measurement noise of a signal from its samples: the median absolute deviation of the
+/// third differences, which for white noise have variance 20σ² and for a signal sampled
+/// well above its bandwidth almost nothing. A robust scale, so a step or spike does not
+/// count as noise.
+pub fn estimate_noise(v: &[f64]) -> Option<f64> {
+    if v.len() < 20 {
+        return None;
+    }
+    let mut d: Vec<f64> = v
+        .windows(4)
+        .map(|w| (w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0]).abs())
+        .collect();
+    let mid = d.len() / 2;
+    let med = *d.select_nth_unstable_by(mid, f64::total_cmp).1;
+    Some(med / 0.6745 / 20f64.sqrt())
+}
+
+/// The full parameter vector of the problem: the model's free parameters, then the
+/// surface's free ones.
+#[derive(Debug, Clone)]
+struct Layout {
+    rms_idx: Option<usize>,
+    wlmin_idx: Option<usize>,
+    wlmax_idx: Option<usize>,
+}
+
+/// The prediction-error problem in the optimizer's coordinates (logs of the positive
+/// parameters) for argmin.
+pub struct PemProblem<'a> {
+    runs: Vec<PreparedRun>,
+    fit: &'a FitSettings,
+    pem: &'a PemSettings,
+    layout: Layout,
+    log: Vec<bool>,
+    pub evaluations: AtomicUsize,
+    last: Mutex<Option<(Vec<f64>, Vec<f64>)>>,
+    stats_noise: Vec<Vec<(f64, bool)>>,
+}
+
+impl std::fmt::Debug for PemProblem<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "PemProblem({} runs)", self.runs.len())
+    }
+}
+
+/// Per measurement in the likelihood: run, channel, time, innovation and its variance.
+#[derive(Debug, Clone, Copy)]
+struct Innov {
+    t: f64,
+    ch: u8,
+    e: f64,
+    s: f64,
+    r: f64,
+}
+
+impl<'a> PemProblem<'a> {
+    pub fn new(runs: &[FitRun], fit: &'a FitSettings, pem: &'a PemSettings) -> Result<Self, Error> {
+        let mut prepared = Vec::new();
+        let mut stats_noise = Vec::new();
+        for run in runs {
+            let d = &run.data;
+            let tq = d
+                .signal("motor_torque")
+                .ok_or_else(|| Error::msg(format!("run `{}` has no motor_torque", d.name)))?;
+            let input = Sampled::new(0.0, 1.0 / d.rate, tq.to_vec())?;
+            let mut meas = Vec::new();
+            let mut r = [f64::NAN; 5];
+            let mut noise_used = Vec::new();
+            for (ci, ch) in CHANNELS.iter().enumerate() {
+                if !pem.channels.iter().any(|c| c == ch) {
+                    continue;
+                }
+                let Some(s) = d.samples(ch) else {
+                    // A run without a channel simply has no such measurements.
+                    continue;
+                };
+                let (sigma, estimated) = match pem.noise.iter().find(|(c, _)| c == ch) {
+                    Some((_, s)) => (*s, false),
+                    None => (
+                        estimate_noise(&s.v).ok_or_else(|| {
+                            Error::msg(format!(
+                                "run `{}`, channel `{ch}`: too few samples ({}) to estimate its noise",
+                                d.name,
+                                s.v.len()
+                            ))
+                        })?,
+                        true,
+                    ),
+                };
+                if !(sigma.is_finite() && sigma > 0.0) {
+                    return Err(Error::msg(format!(
+                        "run `{}`, channel `{ch}`: measurement noise {sigma} must be positive",
+                        d.name
+                    )));
+                }
+                r[ci] = sigma * sigma;
+                noise_used.push((sigma, estimated));
+                let t_end = d.duration();
+                for (t, y) in s.t.iter().zip(&s.v) {
+                    if *t >= 0.0 && *t <= t_end {
+                        meas.push(Meas {
+                            t: *t,
+                            ch: ci as u8,
+                            y: *y,
+                        });
+                    }
+                }
+            }
+            // Stable sort: equal instants keep channel order, so the residuals are ordered
+            // the same way on every run of the program.
+            meas.sort_by(|a, b| a.t.total_cmp(&b.t));
+            let first = meas.partition_point(|m| m.t < pem.burn_in);
+            let (sig_t, dt_t) = match (
+                pem.noise.iter().find(|(c, _)| c == "motor_torque"),
+                d.samples("motor_torque"),
+            ) {
+                (Some((_, s)), Some(smp)) => (*s, median_interval(&smp.t)),
+                (Some((_, s)), None) => (*s, 1.0 / d.rate),
+                (None, Some(smp)) => (
+                    estimate_noise(&smp.v).unwrap_or(0.0),
+                    median_interval(&smp.t),
+                ),
+                (None, None) => (estimate_noise(tq).unwrap_or(0.0), 1.0 / d.rate),
+            };
+            let jm = run.params.vehicle.motor_inertia;
+            let q_input = input_uncertainty(d, jm, dt_t);
+            prepared.push(PreparedRun {
+                name: d.name.clone(),
+                params: run.params,
+                input,
+                meas,
+                r,
+                q_motor: (sig_t / jm).powi(2) * dt_t,
+                torque_sigma: sig_t,
+                q_input,
+                grid_rate: d.rate,
+                first,
+            });
+            stats_noise.push(noise_used);
+        }
+        let n_model = fit.free.len();
+        let mut k = n_model;
+        let rms_idx = pem.surface.rms_free.then(|| {
+            k += 1;
+            k - 1
+        });
+        let wlmin_idx = pem.surface.wavelength_min_free.then(|| {
+            k += 1;
+            k - 1
+        });
+        // Every parameter that cannot be negative is fitted in log space, also those that
+        // may be zero (f0, c0, a0, a1): a sand parameter of exactly zero is not a sand, and
+        // an interval computed in log space never crosses zero.
+        let wlmax_idx = pem.surface.wavelength_max_free.then(|| {
+            k += 1;
+            k - 1
+        });
+        let mut log: Vec<bool> = fit
+            .free
+            .iter()
+            .zip(&fit.lower)
+            .map(|(id, lo)| id.info().positive || (id.info().min >= 0.0 && *lo > 0.0))
+            .collect();
+        log.resize(k, true);
+        Ok(PemProblem {
+            runs: prepared,
+            fit,
+            pem,
+            layout: Layout {
+                rms_idx,
+                wlmin_idx,
+                wlmax_idx,
+            },
+            log,
+            evaluations: AtomicUsize::new(0),
+            last: Mutex::new(None),
+            stats_noise,
+        })
+    }
+
+    pub fn to_opt(&self, v: &[f64]) -> Vec<f64> {
+        v.iter()
+            .zip(&self.log)
+            .map(|(x, l)| if *l { x.ln() } else { *x })
+            .collect()
+    }
+    pub fn from_opt(&self, z: &[f64]) -> Vec<f64> {
+        z.iter()
+            .zip(&self.log)
+            .map(|(x, l)| if *l { x.exp() } else { *x })
+            .collect()
+    }
+
+    /// The surface model for a full parameter vector.
+    fn surface_of(&self, values: &[f64]) -> SurfaceModel {
+        let mut s = self.pem.surface;
+        if let Some(i) = self.layout.rms_idx {
+            s.rms = values[i];
+        }
+        if let Some(i) = self.layout.wlmin_idx {
+            s.wavelength_min = values[i];
+        }
+        if let Some(i) = self.layout.wlmax_idx {
+            s.wavelength_max = values[i];
+        }
+        s
+    }
+
+    /// Runs the filter over every run: the innovations in the likelihood, in run and time
+    /// order. Runs go in parallel and are put together in order (thread-count independent).
+    fn innovations(&self, values: &[f64]) -> Result<Vec<RunOut>, Error> {
+        use rayon::prelude::*;
+        self.evaluations.fetch_add(1, Ordering::Relaxed);
+        let surface = self.surface_of(values);
+        self.runs
+            .par_iter()
+            .map(|run| {
+                let mut p = run.params;
+                for (id, v) in self.fit.free.iter().zip(values) {
+                    p.set(*id, *v);
+                }
+                filter_run(run, &p, &surface).map_err(|e| {
+                    let named: Vec<String> = self
+                        .names()
+                        .iter()
+                        .zip(values)
+                        .map(|(n, v)| format!("{n} = {v:e}"))
+                        .collect();
+                    Error::msg(format!("run `{}`: {e} with {}", run.name, named.join(", ")))
+                })
+            })
+            .collect()
+    }
+
+    /// Residuals whose squares sum to the negative log-likelihood (up to a constant).
+    fn residuals(&self, values: &[f64]) -> Result<Vec<f64>, Error> {
+        let outs = self.innovations(values)?;
+        let mut r = Vec::with_capacity(2 * outs.iter().map(|o| o.innov.len()).sum::<usize>());
+        for o in &outs {
+            for i in &o.innov {
+                r.push(i.e / i.s.sqrt());
+            }
+            for i in &o.innov {
+                r.push((i.s / i.r).ln().max(0.0).sqrt());
+            }
+        }
+        Ok(r)
+    }
+
+    /// Names of the full parameter vector.
+    pub fn names(&self) -> Vec<&'static str> {
+        let mut n: Vec<&'static str> = self.fit.free.iter().map(|id| id.name()).collect();
+        if self.layout.rms_idx.is_some() {
+            n.push("surface_rms");
+        }
+        if self.layout.wlmin_idx.is_some() {
+            n.push("surface_wavelength_min");
+        }
+        if self.layout.wlmax_idx.is_some() {
+            n.push("surface_wavelength_max");
+        }
+        n
+    }
+}
+
+/// One run's filter output.
+#[derive(Debug)]
+struct RunOut {
+    innov: Vec<Innov>,
+}
+
+/// Per grid point, the process-noise intensity on ω̇_m that the torque's deviation from a
+/// straight line between its samples stands for: the interpolated input is off by up to the
+/// second difference `d₂` there, taken as a uniform error of variance `d₂²/12` held over
+/// the sample interval `Δt` (intensity `d₂² Δt / (12 J_m²)`). Zero where the torque is
+/// linear (ramps are interpolated exactly).
+fn input_uncertainty(d: &sandvib_model::RunData, jm: f64, dt_t: f64) -> Vec<f64> {
+    let n = d.t.len();
+    let mut q = vec![0.0; n];
+    let Some(smp) = d.samples("motor_torque") else {
+        return q;
+    };
+    let (t, v) = (&smp.t, &smp.v);
+    if t.len() < 3 {
+        return q;
+    }
+    let d2: Vec<f64> = (0..t.len())
+        .map(|k| {
+            if k == 0 || k + 1 == t.len() {
+                0.0
+            } else {
+                (v[k + 1] - 2.0 * v[k] + v[k - 1]).abs()
+            }
+        })
+        .collect();
+    for k in 0..t.len() - 1 {
+        let dev = d2[k].max(d2[k + 1]);
+        let qk = dev * dev * dt_t / (12.0 * jm * jm);
+        let a = ((t[k] * d.rate).ceil().max(0.0) as usize).min(n);
+        let b = ((t[k + 1] * d.rate).ceil().max(0.0) as usize).min(n);
+        for x in &mut q[a..b] {
+            *x = x.max(qk);
+        }
+    }
+    q
+}
+
+fn median_interval(t: &[f64]) -> f64 {
+    let mut d: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    if d.is_empty() {
+        return 0.01;
+    }
+    let mid = d.len() / 2;
+    *d.select_nth_unstable_by(mid, f64::total_cmp).1
+}
+
+impl Operator for PemProblem<'_> {
+    type Param = Vec<f64>;
+    type Output = Vec<f64>;
+    fn apply(&self, z: &Vec<f64>) -> Result<Vec<f64>, Error> {
+        let r = self.residuals(&self.from_opt(z))?;
+        *self.last.lock().expect("no panic holds this lock") = Some((z.clone(), r.clone()));
+        Ok(r)
+    }
+}
+
+impl Jacobian for PemProblem<'_> {
+    type Param = Vec<f64>;
+    type Jacobian = Mat<f64>;
+    fn jacobian(&self, z: &Vec<f64>) -> Result<Mat<f64>, Error> {
+        let cached = self.last.lock().expect("no panic holds this lock").clone();
+        let r0 = match cached {
+            Some((zc, r)) if zc == *z => r,
+            _ => self.apply(z)?,
+        };
+        let upper = self.to_opt(&self.upper());
+        fd_jacobian(
+            &|x: &[f64]| self.residuals(&self.from_opt(x)),
+            z,
+            &r0,
+            &upper,
+            1e-5,
+        )
+    }
+}
+
+impl PemProblem<'_> {
+    fn upper(&self) -> Vec<f64> {
+        let mut u = self.fit.upper.clone();
+        if self.layout.rms_idx.is_some() {
+            u.push(0.1);
+        }
+        if self.layout.wlmin_idx.is_some() {
+            u.push(20.0);
+        }
+        if self.layout.wlmax_idx.is_some() {
+            u.push(200.0);
+        }
+        u
+    }
+    fn lower(&self) -> Vec<f64> {
+        let mut l = self.fit.lower.clone();
+        if self.layout.rms_idx.is_some() {
+            l.push(1e-5);
+        }
+        if self.layout.wlmin_idx.is_some() {
+            l.push(0.02);
+        }
+        if self.layout.wlmax_idx.is_some() {
+            l.push(0.5);
+        }
+        l
+    }
+    fn initial(&self) -> Vec<f64> {
+        let mut x = self.fit.initial.clone();
+        if self.layout.rms_idx.is_some() {
+            x.push(self.pem.surface.rms);
+        }
+        if self.layout.wlmin_idx.is_some() {
+            x.push(self.pem.surface.wavelength_min);
+        }
+        if self.layout.wlmax_idx.is_some() {
+            x.push(self.pem.surface.wavelength_max);
+        }
+        x
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The filter.
+
+/// The model's state (with the distance slot, unused: the surface is a state here) from the
+/// filter's.
+#[inline(always)]
+fn model_state<T: Scalar>(s: &[T; NX]) -> [T; NSTATE] {
+    let mut x = [T::cst(0.0); NSTATE];
+    x[..8].copy_from_slice(&s[..8]);
+    x
+}
+
+/// Filter constants for one run and one parameter set.
+struct Filt<'p> {
+    plant: &'p Plant,
+    alpha: f64,
+    beta: f64,
+    sigma2: f64,
+}
+
+impl Filt<'_> {
+    /// The augmented right-hand side.
+    #[inline(always)]
+    fn f<T: Scalar>(&self, s: &[T; NX], t_m: f64) -> [T; NX] {
+        let x = model_state(s);
+        let ev = self.plant.eval_t(&x, T::cst(t_m), s[H3] - s[M]);
+        let v = s[idx::V].abs();
+        let mut out = [T::cst(0.0); NX];
+        out[..8].copy_from_slice(&ev.dx[..8]);
+        out[H1] = -(v * self.alpha) * s[H1];
+        out[H2] = v * self.beta * (s[H1] - s[H2]);
+        out[H3] = v * self.beta * (s[H2] - s[H3]);
+        out[M] = v * self.alpha * (s[H3] - s[M]);
+        out
+    }
+
+    /// The model output measured by channel `ch`.
+    #[inline(always)]
+    fn h<T: Scalar>(&self, s: &[T; NX], t_m: f64, ch: u8) -> T {
+        match ch {
+            0 => s[idx::OMEGA_M],
+            1 => s[idx::OMEGA_W],
+            2 => s[idx::V],
+            _ => {
+                let x = model_state(s);
+                let ev = self.plant.eval_t(&x, T::cst(t_m), s[H3] - s[M]);
+                if ch == 3 {
+                    -ev.dx[idx::V_M2]
+                } else {
+                    let v = s[idx::V].abs();
+                    let h_dot = v * self.beta * (s[H2] - s[H3]) - v * self.alpha * (s[H3] - s[M]);
+                    self.plant.a_tire_t(&x, &ev, h_dot)
+                }
+            }
+        }
+    }
+
+    fn jac_f(&self, s: &Vx, t_m: f64) -> Mx {
+        let sd: [D; NX] = std::array::from_fn(|i| D::var(s[i], i));
+        let fd = self.f(&sd, t_m);
+        let mut a = [[0.0; NX]; NX];
+        for i in 0..NX {
+            a[i] = fd[i].d;
+        }
+        a
+    }
+
+    /// RK4 of the mean over `dt` in steps of at most 0.5 ms.
+    fn advance_mean(&self, s: &mut Vx, t: f64, dt: f64, input: &Sampled) {
+        let n = ((dt / 5e-4) - 1e-9).ceil().max(1.0) as usize;
+        let h = dt / n as f64;
+        for j in 0..n {
+            let ts = t + j as f64 * h;
+            let (u0, um, u1) = (input.at(ts), input.at(ts + 0.5 * h), input.at(ts + h));
+            let k1 = self.f(s, u0);
+            let k2 = self.f(&axpy(s, 0.5 * h, &k1), um);
+            let k3 = self.f(&axpy(s, 0.5 * h, &k2), um);
+            let k4 = self.f(&axpy(s, h, &k3), u1);
+            for i in 0..NX {
+                s[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn axpy(x: &Vx, a: f64, k: &Vx) -> Vx {
+    let mut o = *x;
+    for i in 0..NX {
+        o[i] += a * k[i];
+    }
+    o
+}
+
+#[inline(always)]
+fn matmul(a: &Mx, b: &Mx) -> Mx {
+    let mut c = [[0.0; NX]; NX];
+    for i in 0..NX {
+        for k in 0..NX {
+            let aik = a[i][k];
+            if aik != 0.0 {
+                for j in 0..NX {
+                    c[i][j] += aik * b[k][j];
+                }
+            }
+        }
+    }
+    c
+}
+
+/// `P ← Φ P Φᵀ + Q_d` over `dt` with `A` the Jacobian at the interval's start and `q` the
+/// diagonal of the continuous process-noise intensity.
+fn propagate_cov(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
+    // Φ = I + AΔ + (AΔ)²/2 + (AΔ)³/6.
+    let mut ad = *a;
+    for row in &mut ad {
+        for v in row.iter_mut() {
+            *v *= dt;
+        }
+    }
+    let ad2 = matmul(&ad, &ad);
+    let ad3 = matmul(&ad2, &ad);
+    let mut phi = [[0.0; NX]; NX];
+    for i in 0..NX {
+        for j in 0..NX {
+            phi[i][j] = ad[i][j] + ad2[i][j] / 2.0 + ad3[i][j] / 6.0;
+        }
+        phi[i][i] += 1.0;
+    }
+    let pp = matmul(&phi, p);
+    // Φ P Φᵀ, symmetric by construction of the sum order below.
+    let mut out = [[0.0; NX]; NX];
+    for i in 0..NX {
+        for j in 0..=i {
+            let mut acc = 0.0;
+            for k in 0..NX {
+                acc += pp[i][k] * phi[j][k];
+            }
+            out[i][j] = acc;
+            out[j][i] = acc;
+        }
+    }
+    // Q_d = QΔ + (AQ + QAᵀ)Δ²/2 + AQAᵀΔ³/3 for diagonal Q.
+    for i in 0..NX {
+        for j in 0..=i {
+            let mut v = 0.0;
+            if i == j {
+                v += q[i] * dt;
+            }
+            v += 0.5 * dt * (ad[i][j] * q[j] + q[i] * ad[j][i]);
+            let mut acc = 0.0;
+            for k in 0..NX {
+                acc += ad[i][k] * q[k] * ad[j][k];
+            }
+            v += acc * dt / 3.0;
+            out[i][j] += v;
+            if i != j {
+                out[j][i] += v;
+            }
+        }
+    }
+    *p = out;
+}
+
+/// Scalar measurement update with the Joseph form, written in O(n²):
+/// `P' = (I − K H) P (I − K H)ᵀ + K R Kᵀ = P − K uᵀ − u Kᵀ + S K Kᵀ` with `u = P Hᵀ`,
+/// `S = H u + R`, `K = u / S`. Returns `(e, S)`.
+fn update(s: &mut Vx, p: &mut Mx, hrow: &Vx, e: f64, r: f64) -> f64 {
+    let mut u = [0.0; NX];
+    for i in 0..NX {
+        let mut acc = 0.0;
+        for j in 0..NX {
+            acc += p[i][j] * hrow[j];
+        }
+        u[i] = acc;
+    }
+    let hu: f64 = (0..NX).map(|i| hrow[i] * u[i]).sum();
+    let sv = hu.max(0.0) + r;
+    let mut k = [0.0; NX];
+    for i in 0..NX {
+        k[i] = u[i] / sv;
+        s[i] += k[i] * e;
+    }
+    for i in 0..NX {
+        for j in 0..=i {
+            let v = p[i][j] - k[i] * u[j] - u[i] * k[j] + sv * k[i] * k[j];
+            p[i][j] = v;
+            p[j][i] = v;
+        }
+    }
+    sv
+}
+
+/// Runs the filter over one run.
+fn filter_run(run: &PreparedRun, params: &Params, surface: &SurfaceModel) -> Result<RunOut, Error> {
+    let plant = Plant::new(params);
+    let filt = Filt {
+        plant: &plant,
+        alpha: 2.0 * std::f64::consts::PI / surface.wavelength_max,
+        beta: 2.0 * std::f64::consts::PI / surface.wavelength_min,
+        sigma2: surface.rms * surface.rms,
+    };
+    // The start: the first measured speeds and the quasi-static states for that slip.
+    let first_of = |ch: u8| run.meas.iter().find(|m| m.ch == ch).map(|m| m.y);
+    let v0 = first_of(2).unwrap_or(0.0);
+    let ww0 = first_of(1).unwrap_or(v0 / params.vehicle.tire_radius);
+    let wm0 = first_of(0).unwrap_or(ww0 * params.vehicle.gear_ratio);
+    let x0 = plant.window_state(wm0, ww0, v0);
+    let mut s = [0.0; NX];
+    s[..8].copy_from_slice(&x0[..8]);
+    let mut p = [[0.0; NX]; NX];
+    let diag0 = [
+        run.r[0].max(1e-4) * 4.0,
+        run.r[1].max(1e-6) * 4.0,
+        run.r[2].max(1e-4) * 4.0,
+        (50.0 / params.vehicle.shaft_stiffness).powi(2),
+        200.0f64.powi(2),
+        filt.sigma2 + 1e-6,
+        filt.sigma2 + 1e-6,
+        0.01f64.powi(2),
+        filt.sigma2,
+        filt.sigma2,
+        filt.sigma2,
+        filt.sigma2,
+    ];
+    for i in 0..NX {
+        p[i][i] = if diag0[i].is_finite() { diag0[i] } else { 1.0 };
+    }
+    // The sinkage and the surface start correlated: z_t = z_0 + h.
+    for &(a, b) in &[
+        (5usize, 6usize),
+        (H1, H2),
+        (H2, H3),
+        (H1, H3),
+        (H3, M),
+        (H2, M),
+        (H1, M),
+    ] {
+        let c = 0.9 * (p[a][a] * p[b][b]).sqrt();
+        p[a][b] = c;
+        p[b][a] = c;
+    }
+    let mut q = [0.0; NX];
+    q[idx::OMEGA_M] = run.q_motor;
+    let mut innov = Vec::with_capacity(run.meas.len() - run.first.min(run.meas.len()));
+    let mut t = 0.0;
+    const MAX_DT: f64 = 2e-3;
+    for (k, m) in run.meas.iter().enumerate() {
+        // Propagate to the measurement in intervals of at most 2 ms, each with its own A.
+        while m.t > t + 1e-12 {
+            let dt = (m.t - t).min(MAX_DT);
+            let a = filt.jac_f(&s, run.input.at(t));
+            q[H1] = 2.0 * filt.alpha * s[idx::V].abs() * filt.sigma2;
+            let gi = ((t * run.grid_rate) as usize).min(run.q_input.len().saturating_sub(1));
+            q[idx::OMEGA_M] = run.q_motor + run.q_input.get(gi).copied().unwrap_or(0.0);
+            propagate_cov(&mut p, &a, &q, dt);
+            filt.advance_mean(&mut s, t, dt, &run.input);
+            t += dt;
+            if !s.iter().all(|v| v.is_finite()) {
+                return Err(Error::msg(format!(
+                    "the filter's state is not finite at t = {t:.3} s"
+                )));
+            }
+        }
+        let t_m = run.input.at(m.t);
+        let sd: [D; NX] = std::array::from_fn(|i| D::var(s[i], i));
+        let hd = filt.h(&sd, t_m, m.ch);
+        let e = m.y - hd.v;
+        let r = run.r[m.ch as usize];
+        let sv = update(&mut s, &mut p, &hd.d, e, r);
+        if !(sv.is_finite() && sv > 0.0) {
+            return Err(Error::msg(format!(
+                "the innovation variance is not positive at t = {:.3} s",
+                m.t
+            )));
+        }
+        if k >= run.first {
+            innov.push(Innov {
+                t: m.t,
+                ch: m.ch,
+                e,
+                s: sv,
+                r,
+            });
+        }
+    }
+    Ok(RunOut { innov })
+}
+
+// ---------------------------------------------------------------------------------------
+// The fit.
+
+/// RMS of `h` over RMS of `h₁` for the surface model: the OU spectrum `2α/(α² + k²)`
+/// through the two low-passes `(β²/(β² + k²))²`, integrated numerically (a log-spaced
+/// trapezoid over six decades either side of the corners; relative error below 1e-6).
+fn height_rms_ratio(s: &SurfaceModel) -> f64 {
+    let alpha = std::f64::consts::TAU / s.wavelength_max;
+    let beta = std::f64::consts::TAU / s.wavelength_min;
+    let (lo, hi) = ((alpha.min(beta) * 1e-6).ln(), (alpha.max(beta) * 1e6).ln());
+    let n = 4000;
+    let f = |k: f64| {
+        let lp = beta * beta / (beta * beta + k * k);
+        2.0 * alpha / (alpha * alpha + k * k) * lp * lp * k
+    };
+    let h = (hi - lo) / n as f64;
+    let integral: f64 = (0..=n)
+        .map(|i| {
+            let w = if i == 0 || i == n { 0.5 } else { 1.0 };
+            w * f((lo + i as f64 * h).exp())
+        })
+        .sum::<f64>()
+        * h;
+    // ∫₀^∞ 2α/(α² + k²) dk / π = 1: the OU variance is σ_h².
+    (integral / std::f64::consts::PI).sqrt()
+}
+
+/// Upper tail of the χ² distribution with `k` degrees of freedom at `x` (Wilson–Hilferty
+/// normal approximation, accurate to a few per cent of p for k ≥ 10, which is enough to
+/// decide at 1 %).
+fn chi2_sf(x: f64, k: usize) -> f64 {
+    let k = k as f64;
+    let z = ((x / k).cbrt() - (1.0 - 2.0 / (9.0 * k))) / (2.0 / (9.0 * k)).sqrt();
+    0.5 * erfc(z / std::f64::consts::SQRT_2)
+}
+
+/// Complementary error function (Numerical Recipes' erfcc, |rel. error| < 1.2e-7).
+fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let r = t
+        * (-z * z - 1.26551223
+            + t * (1.00002368
+                + t * (0.37409196
+                    + t * (0.09678418
+                        + t * (-0.18628806
+                            + t * (0.27886807
+                                + t * (-1.13520398
+                                    + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277)))))))))
+            .exp();
+    if x >= 0.0 { r } else { 2.0 - r }
+}
+
+/// Mean, standard deviation, lag-1 autocorrelation and the Ljung–Box statistic over `lags`.
+fn whiteness(x: &[f64], lags: usize) -> (f64, f64, f64, f64) {
+    let n = x.len() as f64;
+    let mean = x.iter().sum::<f64>() / n;
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    let acf = |k: usize| {
+        x.windows(k + 1)
+            .map(|w| (w[0] - mean) * (w[k] - mean))
+            .sum::<f64>()
+            / (n * var)
+    };
+    let q = n
+        * (n + 2.0)
+        * (1..=lags)
+            .map(|k| acf(k).powi(2) / (n - k as f64))
+            .sum::<f64>();
+    (mean, var.sqrt(), acf(1), q)
+}
+
+/// The prediction-error fit. `fit` gives the free model parameters, their start and bounds
+/// and the iteration limit (its window settings are used only for the windowed fit percent
+/// reported beside the likelihood, so that the calibration gate reads the same figure for
+/// both methods).
+pub fn fit(
+    runs: &[FitRun],
+    fit: &FitSettings,
+    pem: &PemSettings,
+    progress: Option<ProgressFn>,
+) -> Result<FitResult, Error> {
+    let problem = PemProblem::new(runs, fit, pem)?;
+    let names = problem.names();
+    let x0 = problem.initial();
+    let (lo, hi) = (
+        problem.to_opt(&problem.lower()),
+        problem.to_opt(&problem.upper()),
+    );
+    for (i, n) in names.iter().enumerate() {
+        if !(problem.lower()[i] <= x0[i] && x0[i] <= problem.upper()[i]) {
+            return Err(Error::msg(format!(
+                "the start of `{n}` ({}) is outside its bounds [{}, {}]",
+                x0[i],
+                problem.lower()[i],
+                problem.upper()[i]
+            )));
+        }
+    }
+    let z0 = problem.to_opt(&x0);
+    let r0 = problem.apply(&z0)?;
+    let nll_initial = 0.5 * r0.iter().map(|v| v * v).sum::<f64>();
+    // The negative log-likelihood is of the order of the number of samples (≈ 8e4 on the
+    // open set); a relative decrease below 1e-8 is under 1e-3 of it, far below what moves
+    // a parameter within its interval, and the last iterations of a 1e-10 tolerance were
+    // a fifth of the fit's time there.
+    let mut lm = LevenbergMarquardt::new(lo, hi);
+    lm.ftol = 1e-8;
+    let mut exec = Executor::new(PemProblem::new(runs, fit, pem)?, lm)
+        .configure(|s| s.param(z0.clone()).max_iters(fit.max_iters));
+    if let Some(report) = &progress {
+        exec = exec.add_observer(
+            ProgressObserver {
+                start: 0,
+                starts: 1,
+                report: report.clone(),
+            },
+            ObserverMode::Always,
+        );
+    }
+    let res = exec.run()?;
+    let z = res
+        .state
+        .get_best_param()
+        .ok_or_else(|| Error::msg("the fit produced no parameters"))?
+        .clone();
+    let iterations = res.state.get_iter();
+    let evals_solver = res
+        .problem
+        .problem
+        .as_ref()
+        .map_or(0, |p| p.evaluations.load(Ordering::Relaxed));
+    let estimate = problem.from_opt(&z);
+    let r = problem.apply(&z)?;
+    let j = problem.jacobian(&z)?;
+    let nll_final = 0.5 * r.iter().map(|v| v * v).sum::<f64>();
+    let outs = problem.innovations(&estimate)?;
+    let n = z.len();
+    let m = r.len() / 2;
+    if n > 16 {
+        return Err(Error::msg(format!(
+            "{n} free parameters: the prediction-error fit takes at most 16"
+        )));
+    }
+
+    // Fisher information in Gauss–Newton form: rows ∂(e/√S) and ∂(ln S)/√2, rebuilt from
+    // the residual rows r1 = e/√S and r2 = √ln(S/R): ∂ln S = 2 r2 ∂r2 and
+    // ∂e/√S = ∂r1 + ½ r1 ∂ln S.
+    let mut info = Mat::<f64>::zeros(n, n);
+    let mut scores: Vec<[f64; 16]> = Vec::with_capacity(m);
+    let mut g1 = vec![0.0; n];
+    let mut g2 = vec![0.0; n];
+    // The innovations in the same order as the residuals.
+    let flat: Vec<(usize, &Innov)> = outs
+        .iter()
+        .enumerate()
+        .flat_map(|(ri, o)| o.innov.iter().map(move |i| (ri, i)))
+        .collect();
+    let mut offset = 0;
+    let mut row_of = Vec::with_capacity(m);
+    for o in &outs {
+        let len = o.innov.len();
+        for k in 0..len {
+            row_of.push((offset + k, offset + len + k));
+        }
+        offset += 2 * len;
+    }
+    for &(a, b) in &row_of {
+        let (r1, r2) = (r[a], r[b]);
+        let mut score = [0.0; 16];
+        for c in 0..n {
+            let dln = 2.0 * r2 * j[(b, c)];
+            g1[c] = j[(a, c)] + 0.5 * r1 * dln;
+            g2[c] = dln / std::f64::consts::SQRT_2;
+            // The score of ½(e²/S + ln S): r1 ∂r1 + r2 ∂r2.
+            score[c] = r1 * j[(a, c)] + r2 * j[(b, c)];
+        }
+        for c in 0..n {
+            for d in 0..n {
+                info[(c, d)] += g1[c] * g1[d] + g2[c] * g2[d];
+            }
+        }
+        scores.push(score);
+    }
+    // Robust middle: the score summed over blocks of `block` seconds, per run.
+    let mut bmat = Mat::<f64>::zeros(n, n);
+    let mut acc = [0.0; 16];
+    let mut block_start = f64::NEG_INFINITY;
+    let mut block_run = usize::MAX;
+    let flush = |acc: &mut [f64; 16], bmat: &mut Mat<f64>| {
+        for c in 0..n {
+            for d in 0..n {
+                bmat[(c, d)] += acc[c] * acc[d];
+            }
+        }
+        *acc = [0.0; 16];
+    };
+    for (k, (ri, inn)) in flat.iter().enumerate() {
+        if *ri != block_run || inn.t >= block_start + pem.block {
+            flush(&mut acc, &mut bmat);
+            block_run = *ri;
+            block_start = inn.t;
+        }
+        for c in 0..n {
+            acc[c] += scores[k][c];
+        }
+    }
+    flush(&mut acc, &mut bmat);
+    let inv_info = crate::fit::invert(&info);
+    let cov_z = inv_info.as_ref().map(|ii| {
+        let s = ii * &bmat * ii;
+        // Never narrower than the likelihood's own information says.
+        Mat::from_fn(n, n, |a, b| {
+            if a == b {
+                s[(a, a)].max(ii[(a, a)])
+            } else {
+                s[(a, b)]
+            }
+        })
+    });
+    let mut std_error = vec![f64::NAN; n];
+    let mut std_fisher = vec![f64::NAN; n];
+    let mut ci95 = vec![(f64::NAN, f64::NAN); n];
+    let mut correlation = vec![vec![f64::NAN; n]; n];
+    let mut warnings = Vec::new();
+    match (&cov_z, &inv_info) {
+        (Some(c), Some(ii)) => {
+            for a in 0..n {
+                let sz = c[(a, a)].max(0.0).sqrt();
+                let back = |v: f64| if problem.log[a] { v.exp() } else { v };
+                ci95[a] = (back(z[a] - 1.96 * sz), back(z[a] + 1.96 * sz));
+                std_error[a] = if problem.log[a] { estimate[a] * sz } else { sz };
+                let sf = ii[(a, a)].max(0.0).sqrt();
+                std_fisher[a] = if problem.log[a] { estimate[a] * sf } else { sf };
+                for b in 0..n {
+                    correlation[a][b] = c[(a, b)] / (c[(a, a)] * c[(b, b)]).sqrt();
+                }
+            }
+        }
+        _ => warnings.push(
+            "the Fisher information is singular: the data cannot identify every free parameter"
+                .into(),
+        ),
+    }
+    for a in 0..n {
+        for b in a + 1..n {
+            if correlation[a][b].abs() > 0.95 {
+                warnings.push(format!(
+                    "{} and {} are correlated ({:.3}): the data hardly separate them",
+                    names[a], names[b], correlation[a][b]
+                ));
+            }
+        }
+        let (l, h) = ci95[a];
+        if h > estimate[a] * 1.5 || l < estimate[a] * 0.5 || !(l.is_finite() && h.is_finite()) {
+            warnings.push(format!(
+                "{}: the 95 % interval [{l:.4e}, {h:.4e}] is wider than ±50 % of the estimate {:.4e}: the data hardly determine it",
+                names[a], estimate[a]
+            ));
+        }
+    }
+    // Innovation statistics and traces.
+    let mut innovations = Vec::new();
+    let mut traces = Vec::new();
+    for (ri, o) in outs.iter().enumerate() {
+        let run = &problem.runs[ri];
+        let mut used = problem.stats_noise[ri].iter();
+        for (ci, ch) in CHANNELS.iter().enumerate() {
+            if run.r[ci].is_nan() {
+                continue;
+            }
+            let (noise, estimated) = used.next().copied().unwrap_or((f64::NAN, false));
+            let (t, e): (Vec<f64>, Vec<f64>) = o
+                .innov
+                .iter()
+                .filter(|i| i.ch as usize == ci)
+                .map(|i| (i.t, i.e / i.s.sqrt()))
+                .unzip();
+            if e.len() < 30 {
+                continue;
+            }
+            let lags = 20;
+            let (mean, std, lag1, q) = whiteness(&e, lags);
+            let p_value = chi2_sf(q, lags);
+            innovations.push(InnovationStats {
+                run: run.name.clone(),
+                channel: ch.to_string(),
+                noise,
+                noise_estimated: estimated,
+                samples: e.len(),
+                mean,
+                std,
+                lag1,
+                ljung_box: q,
+                lags,
+                p_value,
+            });
+            let span = t.last().unwrap_or(&0.0) - t.first().unwrap_or(&0.0);
+            let every = ((e.len() as f64 / (span * 100.0).max(1.0)).ceil() as usize).max(1);
+            traces.push(InnovationTrace {
+                run: run.name.clone(),
+                channel: ch.to_string(),
+                t: t.iter().step_by(every).copied().collect(),
+                e: e.iter().step_by(every).copied().collect(),
+            });
+        }
+    }
+    let coloured: Vec<String> = innovations
+        .iter()
+        .filter(|s| s.p_value < 0.01)
+        .map(|s| format!("{}/{} (lag-1 {:.2})", s.run, s.channel, s.lag1))
+        .collect();
+    if !coloured.is_empty() {
+        warnings.push(format!(
+            "innovations not white (Ljung–Box, 1 %) for {} of {} channels: {}; the model does not explain all of the data, so treat the intervals with care",
+            coloured.len(),
+            innovations.len(),
+            coloured.join(", ")
+        ));
+    }
+    // The windowed fit percent at the estimate, as the output-error fit reports it.
+    let fit_percent = {
+        let wp = crate::fit::FitProblem::new(runs, fit)?;
+        let mut rec = Vec::new();
+        wp.evaluate(&estimate[..fit.free.len()], Some(&mut rec))?;
+        rec.iter()
+            .map(|chs| {
+                chs.iter()
+                    .map(|(meas, sim)| sandvib_model::signal::fit_percent(meas, sim))
+                    .collect()
+            })
+            .collect()
+    };
+    let sm = problem.surface_of(&estimate);
+    let h_scale = height_rms_ratio(&sm);
+    let surface_rms_ci95 = problem
+        .layout
+        .rms_idx
+        .map(|i| (ci95[i].0 * h_scale, ci95[i].1 * h_scale));
+    let torque_noise = problem.runs.first().map_or(0.0, |r| r.torque_sigma);
+    let evaluations = evals_solver + problem.evaluations.load(Ordering::Relaxed);
+    let n_model = fit.free.len();
+    Ok(FitResult {
+        names: names[..n_model].to_vec(),
+        estimate: estimate[..n_model].to_vec(),
+        std_error: std_error[..n_model].to_vec(),
+        ci95: ci95[..n_model].to_vec(),
+        correlation: correlation[..n_model]
+            .iter()
+            .map(|row| row[..n_model].to_vec())
+            .collect(),
+        cost_initial: nll_initial,
+        cost_final: nll_final,
+        iterations,
+        simulations: evaluations,
+        fit_percent,
+        warnings,
+        starts: vec![Some(StartResult {
+            initial: x0[..n_model].to_vec(),
+            estimate: estimate[..n_model].to_vec(),
+            cost_final: nll_final,
+            iterations,
+        })],
+        method: crate::fit::Method::PredictionError,
+        pem: Some(PemReport {
+            surface_rms: sm.rms * h_scale,
+            surface_rms_ci95,
+            wavelength_min: sm.wavelength_min,
+            wavelength_max: sm.wavelength_max,
+            torque_noise,
+            nll_initial,
+            nll_final,
+            innovations,
+            traces,
+            std_error_fisher: std_fisher[..n_model].to_vec(),
+        }),
+    })
+}

@@ -1,0 +1,122 @@
+//! The prediction-error fit on data sandvib did not make: `../shared/open-set`, written by an
+//! independent implementation of SPEC §3 with an unmeasured in-band surface, truth in its
+//! README. The set is part of the repository's environment (read-only, there in CI too); a
+//! missing set is a failure, not a skip.
+
+mod common;
+
+use common::root;
+use sandvib_ident::fit::{FitRun, FitSettings};
+use sandvib_ident::pem::{CHANNELS, PemSettings, SurfaceModel, fit};
+use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
+use sandvib_model::{Params, Sand, Vehicle};
+
+/// The published truth (../shared/open-set/README.md), in `ParamId::SAND` order.
+const TRUTH: [f64; 7] = [450000.0, 0.030, 1.8e-6, 0.015, 4.5, 2100.0, 0.060];
+
+fn open_set() -> std::path::PathBuf {
+    let dir = root().join("../shared/open-set");
+    assert!(
+        dir.join("README.md").exists(),
+        "the open set is missing at {}",
+        dir.display()
+    );
+    dir
+}
+
+fn runs(which: &[(&str, &str)]) -> Vec<FitRun> {
+    let dir = open_set();
+    let text = std::fs::read_to_string(root().join("pipelines/open-set.toml")).unwrap();
+    let table: toml::Table = text.parse().unwrap();
+    let map = ChannelMap::try_from(table["channels"]["rig"].as_table().unwrap().clone()).unwrap();
+    let read = |p: std::path::PathBuf| std::fs::read_to_string(p).unwrap();
+    let (sand, _) = Sand::from_toml(&read(dir.join("start-sand.toml")), "start").unwrap();
+    which
+        .iter()
+        .map(|(log, veh)| {
+            let ing = ingest(
+                log,
+                &dir.join("logs").join(log),
+                "rig",
+                &map,
+                &IngestOptions::default(),
+            )
+            .unwrap();
+            let (v, _) = Vehicle::from_toml(&read(dir.join("vehicles").join(veh)), veh).unwrap();
+            FitRun {
+                data: ing.run,
+                params: Params::new(v, sand),
+            }
+        })
+        .collect()
+}
+
+fn settings(start: &Params, max_iters: u64) -> (FitSettings, PemSettings) {
+    let factors = [1.0; 7];
+    let mut fit = common::settings_from(start, &factors, max_iters);
+    // The windowed fit percent beside the likelihood compares the speeds only.
+    fit.channels.retain(|(c, _)| c != "accel_body");
+    let pem = PemSettings {
+        surface: SurfaceModel {
+            rms: 0.004,
+            rms_free: true,
+            wavelength_min: 2.0,
+            wavelength_min_free: true,
+            wavelength_max: 10.0,
+            wavelength_max_free: false,
+        },
+        channels: CHANNELS.iter().map(|c| c.to_string()).collect(),
+        // Every noise is estimated from the samples: nothing from the set's README.
+        noise: Vec::new(),
+        block: 1.0,
+        burn_in: 0.2,
+    };
+    (fit, pem)
+}
+
+/// One EV run alone (one static load), from the published start: the longitudinal and
+/// sinkage-rate parameters are found, the truth is inside their intervals, and the fit says
+/// that a0 and a1 are not determined by one load (their intervals are wide and hold the
+/// truth).
+#[test]
+fn one_run_finds_the_traction_and_says_what_it_cannot_separate() {
+    let runs = runs(&[("run01_ev_protobuf.mcap", "ev.toml")]);
+    let (fit_s, pem) = settings(&runs[0].params, 30);
+    let res = fit(&runs, &fit_s, &pem, None).unwrap();
+    for (i, name) in res.names.iter().enumerate() {
+        eprintln!(
+            "{name:8} est {:12.5e} ({:+6.1} %) ci [{:.4e}, {:.4e}]",
+            res.estimate[i],
+            100.0 * (res.estimate[i] / TRUTH[i] - 1.0),
+            res.ci95[i].0,
+            res.ci95[i].1
+        );
+    }
+    eprintln!("{:#?}", res.warnings);
+    // f0, k_slip and tau_kt within 5 %, c0 and e0 within 15 %, each interval holding the truth.
+    for (i, tol) in [(0usize, 0.05), (1, 0.15), (4, 0.15), (5, 0.05), (6, 0.05)] {
+        let rel = res.estimate[i] / TRUTH[i] - 1.0;
+        assert!(rel.abs() < tol, "{}: {:+.1} %", res.names[i], 100.0 * rel);
+        let (lo, hi) = res.ci95[i];
+        assert!(
+            lo <= TRUTH[i] && TRUTH[i] <= hi,
+            "{}: truth outside [{lo}, {hi}]",
+            res.names[i]
+        );
+    }
+    // Intervals computed in log space never cross zero.
+    assert!(res.ci95.iter().all(|(lo, _)| *lo > 0.0));
+    // a1 is not determined by one static load: the fit says so.
+    assert!(
+        res.warnings.iter().any(|w| w.starts_with("a1")),
+        "{:?}",
+        res.warnings
+    );
+    let pem = res.pem.as_ref().unwrap();
+    assert_eq!(
+        pem.innovations.len(),
+        5,
+        "every channel is in the likelihood"
+    );
+    assert!(pem.nll_final < pem.nll_initial);
+}
