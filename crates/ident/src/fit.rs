@@ -11,15 +11,15 @@
 //! first version reset sinkage to the static value without `c_0 s`; on the sample runs
 //! that biased f0, c0 and a0 by 27–41 %, the slip-consistent start removed most of it.
 
-use crate::lm::{LevenbergMarquardt, LmState, fd_jacobian};
+use crate::lm::{LevenbergMarquardt, LmState, ResidualCache};
 use argmin::core::observers::{Observe, ObserverMode};
 use argmin::core::{Error, Executor, Jacobian, KV, Operator, State};
 use faer::Mat;
 use sandvib_model::sim::Sampled;
 use sandvib_model::sim::idx;
 use sandvib_model::{ParamId, Params, Plant, RunData, Simulator, Surface};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
 
 /// Per run, per channel: the measured and the simulated samples behind the residuals.
 pub type Compared = Vec<Vec<(Vec<f64>, Vec<f64>)>>;
@@ -92,7 +92,7 @@ pub struct FitProblem<'a> {
     /// The last point the solver evaluated and its residuals: the solver asks for the
     /// Jacobian right after the residuals at the same point, and the forward differences
     /// need exactly those as their base.
-    last: Mutex<Option<(Vec<f64>, Vec<f64>)>>,
+    last: ResidualCache,
 }
 
 impl std::fmt::Debug for FitProblem<'_> {
@@ -135,7 +135,7 @@ impl<'a> FitProblem<'a> {
             scales,
             log,
             simulations: AtomicUsize::new(0),
-            last: Mutex::new(None),
+            last: ResidualCache::default(),
         })
     }
 
@@ -328,9 +328,8 @@ impl Operator for FitProblem<'_> {
     type Param = Vec<f64>;
     type Output = Vec<f64>;
     fn apply(&self, z: &Vec<f64>) -> Result<Vec<f64>, Error> {
-        let r = self.evaluate(&self.from_opt(z), None)?;
-        *self.last.lock().expect("no panic holds this lock") = Some((z.clone(), r.clone()));
-        Ok(r)
+        self.last
+            .residuals(z, |x: &[f64]| self.evaluate(&self.from_opt(x), None))
     }
 }
 
@@ -338,19 +337,11 @@ impl Jacobian for FitProblem<'_> {
     type Param = Vec<f64>;
     type Jacobian = Mat<f64>;
     fn jacobian(&self, z: &Vec<f64>) -> Result<Mat<f64>, Error> {
-        let cached = self.last.lock().expect("no panic holds this lock").clone();
-        let r0 = match cached {
-            Some((zc, r)) if zc == *z => r,
-            _ => self.apply(z)?,
-        };
         let upper = self.to_opt(&self.settings.upper);
-        // The perturbed columns go straight to `evaluate`, so they do not replace the cache.
-        fd_jacobian(
-            &|x: &[f64]| self.evaluate(&self.from_opt(x), None),
+        self.last.jacobian(
             z,
-            &r0,
+            &|x: &[f64]| self.evaluate(&self.from_opt(x), None),
             &upper,
-            1e-5,
         )
     }
 }

@@ -185,6 +185,39 @@ where
 /// The step of parameter i is `h_rel · max(|x_i|, 1)`, taken backwards at an upper bound so
 /// that no evaluation leaves the box. Column order is fixed, so the result does not depend
 /// on the number of threads.
+/// The residuals a problem evaluated last, so that the forward-difference Jacobian the
+/// solver asks for right after them at the same point reuses them as its base. Shared by
+/// every problem type that implements argmin's `Operator` and `Jacobian` by differences.
+#[derive(Debug, Default)]
+pub struct ResidualCache(std::sync::Mutex<Option<(Vec<f64>, Vec<f64>)>>);
+
+impl ResidualCache {
+    /// `f(z)`, remembered as the base of a Jacobian at `z`.
+    pub fn residuals<F>(&self, z: &[f64], f: F) -> Result<Vec<f64>, Error>
+    where
+        F: Fn(&[f64]) -> Result<Vec<f64>, Error>,
+    {
+        let r = f(z)?;
+        *self.0.lock().expect("no panic holds this lock") = Some((z.to_vec(), r.clone()));
+        Ok(r)
+    }
+
+    /// The forward-difference Jacobian of `f` at `z` ([`fd_jacobian`]), with the cached
+    /// residuals as its base when they are for `z`. The perturbed points do not replace the
+    /// cache.
+    pub fn jacobian<F>(&self, z: &[f64], f: &F, upper: &[f64]) -> Result<Mat<f64>, Error>
+    where
+        F: Fn(&[f64]) -> Result<Vec<f64>, Error> + Sync,
+    {
+        let cached = self.0.lock().expect("no panic holds this lock").clone();
+        let r0 = match cached {
+            Some((zc, r)) if zc == z => r,
+            _ => self.residuals(z, f)?,
+        };
+        fd_jacobian(f, z, &r0, upper, 1e-5)
+    }
+}
+
 pub fn fd_jacobian<F>(
     f: &F,
     x: &[f64],

@@ -49,14 +49,13 @@
 //! measures these.
 
 use crate::fit::{FitResult, FitRun, FitSettings, ProgressFn, ProgressObserver, StartResult};
-use crate::lm::{LevenbergMarquardt, fd_jacobian};
+use crate::lm::{LevenbergMarquardt, ResidualCache};
 use argmin::core::observers::ObserverMode;
 use argmin::core::{Error, Executor, Jacobian, Operator, State};
 use faer::Mat;
 use sandvib_model::dual::{Dual, Scalar};
 use sandvib_model::sim::{NSTATE, Sampled, idx};
 use sandvib_model::{Params, Plant};
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Filter states: the eight model states without the distance, then the surface chain
@@ -230,7 +229,7 @@ pub struct PemProblem<'a> {
     layout: Layout,
     log: Vec<bool>,
     pub evaluations: AtomicUsize,
-    last: Mutex<Option<(Vec<f64>, Vec<f64>)>>,
+    last: ResidualCache,
     stats_noise: Vec<Vec<(f64, bool)>>,
 }
 
@@ -370,7 +369,7 @@ impl<'a> PemProblem<'a> {
             },
             log,
             evaluations: AtomicUsize::new(0),
-            last: Mutex::new(None),
+            last: ResidualCache::default(),
             stats_noise,
         })
     }
@@ -515,9 +514,8 @@ impl Operator for PemProblem<'_> {
     type Param = Vec<f64>;
     type Output = Vec<f64>;
     fn apply(&self, z: &Vec<f64>) -> Result<Vec<f64>, Error> {
-        let r = self.residuals(&self.from_opt(z))?;
-        *self.last.lock().expect("no panic holds this lock") = Some((z.clone(), r.clone()));
-        Ok(r)
+        self.last
+            .residuals(z, |x: &[f64]| self.residuals(&self.from_opt(x)))
     }
 }
 
@@ -525,19 +523,9 @@ impl Jacobian for PemProblem<'_> {
     type Param = Vec<f64>;
     type Jacobian = Mat<f64>;
     fn jacobian(&self, z: &Vec<f64>) -> Result<Mat<f64>, Error> {
-        let cached = self.last.lock().expect("no panic holds this lock").clone();
-        let r0 = match cached {
-            Some((zc, r)) if zc == *z => r,
-            _ => self.apply(z)?,
-        };
         let upper = self.to_opt(&self.upper());
-        fd_jacobian(
-            &|x: &[f64]| self.residuals(&self.from_opt(x)),
-            z,
-            &r0,
-            &upper,
-            1e-5,
-        )
+        self.last
+            .jacobian(z, &|x: &[f64]| self.residuals(&self.from_opt(x)), &upper)
     }
 }
 

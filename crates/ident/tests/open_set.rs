@@ -120,3 +120,25 @@ fn one_run_finds_the_traction_and_says_what_it_cannot_separate() {
     );
     assert!(pem.nll_final < pem.nll_initial);
 }
+
+/// Runs and Jacobian columns are parallel tasks collected in a fixed order: a few iterations
+/// on one and on two threads give bit-identical estimates and likelihoods.
+#[test]
+fn estimates_do_not_depend_on_the_thread_count() {
+    let runs = runs(&[
+        ("run01_ev_protobuf.mcap", "ev.toml"),
+        ("run03_evloaded_protobuf.mcap", "ev-loaded.toml"),
+    ]);
+    let (fit_s, pem) = settings(&runs[0].params, 3);
+    let on = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| fit(&runs, &fit_s, &pem, None).unwrap())
+    };
+    let (one, two) = (on(1), on(2));
+    assert_eq!(one.estimate, two.estimate);
+    assert_eq!(one.std_error, two.std_error);
+    assert_eq!(one.cost_final, two.cost_final);
+}
