@@ -84,8 +84,8 @@ pub struct SurfaceConfig {
     pub rms: f64,
     #[serde(default = "default_true")]
     pub rms_free: bool,
-    /// Starting corner wavelength of the model's low-pass (below it the model's surface has
-    /// little height), m; estimated unless `wavelength_min_free = false`.
+    /// Starting corner wavelength of the model's low-passes (at shorter wavelengths the
+    /// model's surface has little height), m; estimated unless `wavelength_min_free = false`.
     #[serde(default = "default_wl_min")]
     pub wavelength_min: f64,
     #[serde(default = "default_true")]
@@ -109,7 +109,7 @@ fn default_surface_rms() -> f64 {
 fn default_true() -> bool {
     true
 }
-// On the open set the estimated corner was 2.3–2.5 m; a start near it saves iterations.
+// On the open set the estimated corner was 2.3–2.7 m; a start near it saves iterations.
 fn default_wl_min() -> f64 {
     2.0
 }

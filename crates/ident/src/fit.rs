@@ -141,16 +141,17 @@ impl<'a> FitProblem<'a> {
 
     /// From physical values to the optimizer's coordinates and back.
     pub fn to_opt(&self, v: &[f64]) -> Vec<f64> {
-        v.iter()
-            .zip(&self.log)
-            .map(|(x, l)| if *l { x.ln() } else { *x })
-            .collect()
+        to_log(v, &self.log)
     }
     pub fn from_opt(&self, z: &[f64]) -> Vec<f64> {
-        z.iter()
-            .zip(&self.log)
-            .map(|(x, l)| if *l { x.exp() } else { *x })
-            .collect()
+        from_log(z, &self.log)
+    }
+
+    /// Per run, per channel: the fit percent over the windows (SPEC §7) at `values`.
+    pub fn fit_percent(&self, values: &[f64]) -> Result<Vec<Vec<Option<f64>>>, Error> {
+        let mut rec = Vec::new();
+        self.evaluate(values, Some(&mut rec))?;
+        Ok(fit_percents(&rec))
     }
 
     fn params_for(&self, base: &Params, values: &[f64]) -> Params {
@@ -321,6 +322,94 @@ pub fn start_state(plant: &Plant, d: &RunData, start: usize) -> Option<sandvib_m
     ))
 }
 
+/// Per run, per channel: the fit percent (SPEC §7) of compared samples.
+fn fit_percents(rec: &Compared) -> Vec<Vec<Option<f64>>> {
+    rec.iter()
+        .map(|chs| {
+            chs.iter()
+                .map(|(meas, sim)| sandvib_model::signal::fit_percent(meas, sim))
+                .collect()
+        })
+        .collect()
+}
+
+/// Physical values to the optimizer's coordinates: the log of every value flagged in `log`.
+pub(crate) fn to_log(v: &[f64], log: &[bool]) -> Vec<f64> {
+    v.iter()
+        .zip(log)
+        .map(|(x, l)| if *l { x.ln() } else { *x })
+        .collect()
+}
+
+/// The inverse of [`to_log`].
+pub(crate) fn from_log(z: &[f64], log: &[bool]) -> Vec<f64> {
+    z.iter()
+        .zip(log)
+        .map(|(x, l)| if *l { x.exp() } else { *x })
+        .collect()
+}
+
+/// Standard errors, 95 % intervals and correlations from a covariance `cov` of the
+/// optimizer's coordinates `z`. Intervals are symmetric in those coordinates, so for a
+/// parameter fitted in log space it is asymmetric and never crosses zero.
+#[derive(Debug, Clone)]
+pub(crate) struct Uncertainty {
+    pub std_error: Vec<f64>,
+    pub ci95: Vec<(f64, f64)>,
+    pub correlation: Vec<Vec<f64>>,
+}
+
+impl Uncertainty {
+    /// Every figure unknown (NaN): the covariance could not be computed.
+    pub(crate) fn unknown(n: usize) -> Uncertainty {
+        Uncertainty {
+            std_error: vec![f64::NAN; n],
+            ci95: vec![(f64::NAN, f64::NAN); n],
+            correlation: vec![vec![f64::NAN; n]; n],
+        }
+    }
+
+    pub(crate) fn from_cov(z: &[f64], estimate: &[f64], log: &[bool], cov: &Mat<f64>) -> Self {
+        let n = z.len();
+        let mut u = Uncertainty::unknown(n);
+        for a in 0..n {
+            let sz = cov[(a, a)].max(0.0).sqrt();
+            let (lo, hi) = (z[a] - 1.96 * sz, z[a] + 1.96 * sz);
+            let back = |v: f64| if log[a] { v.exp() } else { v };
+            u.ci95[a] = (back(lo), back(hi));
+            u.std_error[a] = if log[a] { estimate[a] * sz } else { sz };
+            for b in 0..n {
+                u.correlation[a][b] = cov[(a, b)] / (cov[(a, a)] * cov[(b, b)]).sqrt();
+            }
+        }
+        u
+    }
+
+    /// Per parameter in order: a warning for every later parameter it is correlated with
+    /// beyond 0.95, then the one `too_wide` gives for its interval, if any.
+    pub(crate) fn warnings(
+        &self,
+        names: &[&str],
+        too_wide: impl Fn(usize, (f64, f64)) -> Option<String>,
+    ) -> Vec<String> {
+        let n = names.len();
+        let mut warnings = Vec::new();
+        for a in 0..n {
+            for b in a + 1..n {
+                let c = self.correlation[a][b];
+                if c.abs() > 0.95 {
+                    warnings.push(format!(
+                        "{} and {} are correlated ({c:.3}): the data hardly separate them",
+                        names[a], names[b]
+                    ));
+                }
+            }
+            warnings.extend(too_wide(a, self.ci95[a]));
+        }
+        warnings
+    }
+}
+
 /// One run's (or window's) scaled residuals and, when asked for, its compared samples.
 type RunResiduals = (Vec<f64>, Vec<(Vec<f64>, Vec<f64>)>);
 
@@ -415,6 +504,37 @@ impl Observe<LmState> for ProgressObserver {
     }
 }
 
+/// Runs the Levenberg–Marquardt solver on `problem` from `z0` under argmin's executor, with
+/// progress when an observer is given. Returns the best point, its cost, the iterations and
+/// the problem back (for its counters).
+pub(crate) fn solve<P>(
+    problem: P,
+    lm: LevenbergMarquardt,
+    z0: Vec<f64>,
+    max_iters: u64,
+    observer: Option<ProgressObserver>,
+) -> Result<(Vec<f64>, f64, u64, P), Error>
+where
+    P: Operator<Param = Vec<f64>, Output = Vec<f64>>
+        + Jacobian<Param = Vec<f64>, Jacobian = Mat<f64>>,
+{
+    let mut exec = Executor::new(problem, lm).configure(|s| s.param(z0).max_iters(max_iters));
+    if let Some(obs) = observer {
+        exec = exec.add_observer(obs, ObserverMode::Always);
+    }
+    let res = exec.run()?;
+    let z = res
+        .state
+        .get_best_param()
+        .ok_or_else(|| Error::msg("the fit produced no parameters"))?
+        .clone();
+    let problem = res
+        .problem
+        .problem
+        .ok_or_else(|| Error::msg("the solver did not hand the problem back"))?;
+    Ok((z, res.state.get_best_cost(), res.state.get_iter(), problem))
+}
+
 /// How one start of a multi-start fit ended.
 #[derive(Debug, Clone)]
 pub struct StartResult {
@@ -488,30 +608,14 @@ pub fn fit_with_progress(
         .map(|(k, x0)| {
             let problem = FitProblem::new(runs, settings)?;
             let z0 = problem.to_opt(x0);
-            let mut exec = Executor::new(problem, LevenbergMarquardt::new(lo.clone(), hi.clone()))
-                .configure(|s| s.param(z0).max_iters(settings.max_iters));
-            if let Some(report) = &progress {
-                exec = exec.add_observer(
-                    ProgressObserver {
-                        start: k,
-                        starts: n_starts,
-                        report: report.clone(),
-                    },
-                    ObserverMode::Always,
-                );
-            }
-            let res = exec.run()?;
-            let z = res
-                .state
-                .get_best_param()
-                .ok_or_else(|| Error::msg("the fit produced no parameters"))?
-                .clone();
-            let sims = res
-                .problem
-                .problem
-                .as_ref()
-                .map_or(0, |p| p.simulations.load(Ordering::Relaxed));
-            Ok((z, res.state.get_best_cost(), res.state.get_iter(), sims))
+            let observer = progress.as_ref().map(|report| ProgressObserver {
+                start: k,
+                starts: n_starts,
+                report: report.clone(),
+            });
+            let lm = LevenbergMarquardt::new(lo.clone(), hi.clone());
+            let (z, cost, iters, problem) = solve(problem, lm, z0, settings.max_iters, observer)?;
+            Ok((z, cost, iters, problem.simulations.load(Ordering::Relaxed)))
         })
         .collect();
     let mut starts = Vec::new();
@@ -571,50 +675,25 @@ pub fn fit_with_progress(
         let f = sigma2 * m as f64 / n_eff;
         Mat::from_fn(n, n, |a, b| inv[(a, b)] * f)
     });
-    let mut std_error = vec![f64::NAN; n];
-    let mut correlation = vec![vec![f64::NAN; n]; n];
-    let mut ci95 = vec![(f64::NAN, f64::NAN); n];
     let mut warnings = Vec::new();
-    if let Some(c) = &cov_z {
-        for a in 0..n {
-            let sz = c[(a, a)].max(0.0).sqrt();
-            // Intervals are symmetric in the optimizer's coordinates (log for positive parameters).
-            let (lo, hi) = (z[a] - 1.96 * sz, z[a] + 1.96 * sz);
-            let back = |v: f64| if problem.log[a] { v.exp() } else { v };
-            ci95[a] = (back(lo), back(hi));
-            std_error[a] = if problem.log[a] { estimate[a] * sz } else { sz };
-            for b in 0..n {
-                correlation[a][b] = c[(a, b)] / (c[(a, a)] * c[(b, b)]).sqrt();
-            }
+    let unc = match &cov_z {
+        Some(c) => Uncertainty::from_cov(&z, &estimate, &problem.log, c),
+        None => {
+            warnings.push("JᵀJ is singular: the data cannot identify every free parameter".into());
+            Uncertainty::unknown(n)
         }
-    } else {
-        warnings.push("JᵀJ is singular: the data cannot identify every free parameter".into());
-    }
+    };
     let names: Vec<&'static str> = settings.free.iter().map(|id| id.name()).collect();
-    for a in 0..n {
-        for b in a + 1..n {
-            if correlation[a][b].abs() > 0.95 {
-                warnings.push(format!(
-                    "{} and {} are correlated ({:.3}): the data hardly separate them",
-                    names[a], names[b], correlation[a][b]
-                ));
-            }
-        }
-        if ci95[a].1 - ci95[a].0 > estimate[a].abs() {
-            warnings.push(format!(
-                "{}: the 95 % interval is wider than the estimate",
-                names[a]
-            ));
-        }
-    }
-    let fit_percent = rec
-        .iter()
-        .map(|chs| {
-            chs.iter()
-                .map(|(meas, sim)| sandvib_model::signal::fit_percent(meas, sim))
-                .collect()
-        })
-        .collect();
+    warnings.extend(unc.warnings(&names, |a, (lo, hi)| {
+        (hi - lo > estimate[a].abs())
+            .then(|| format!("{}: the 95 % interval is wider than the estimate", names[a]))
+    }));
+    let Uncertainty {
+        std_error,
+        ci95,
+        correlation,
+    } = unc;
+    let fit_percent = fit_percents(&rec);
     Ok(FitResult {
         names,
         estimate,

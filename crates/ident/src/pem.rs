@@ -11,24 +11,27 @@
 //!
 //! The surface model: an Ornstein–Uhlenbeck process in distance (corner at the wavelength
 //! λ_max, stationary RMS σ_h) through two first-order low-passes in distance at the corner
-//! wavelength λ_c (`wavelength_min`). Its displacement spectrum is flat below 1/λ_max,
-//! ∝ n⁻² over the band (ISO 8608, waviness 2) and ∝ n⁻⁶ above 1/λ_c: a course with
-//! undulations of metres and little short-wavelength texture. In time, with `dx = V dt`:
+//! wavelength λ_c (`wavelength_min`), less its slow part (a first-order high-pass at
+//! λ_max). Its displacement spectrum rises below 1/λ_max, is ∝ n⁻² over the band (ISO
+//! 8608, waviness 2) and ∝ n⁻⁶ above 1/λ_c: a course with undulations of metres and little
+//! short-wavelength texture. In time, with `dx = V dt`:
 //!
 //! ```text
 //! ḣ₁ = −α V h₁ + σ_h √(2αV) w(t)     α = 2π/λ_max
 //! ḣ₂ =  β V (h₁ − h₂)                 β = 2π/λ_c
-//! ḣ  =  β V (h₂ − h)
+//! ḣ₃ =  β V (h₂ − h₃)
+//! ṁ  =  α V (h₃ − m)                  h = h₃ − m
 //! ```
 //!
-//! Why this shape, measured on the open set (run 01 alone, datasheet noise, truth start):
-//! the first-order process of SPEC §6.1 alone has n⁻² roughness to infinite wavenumber, so
-//! the filter expects white surface noise at the tire accelerometer; with one low-pass the
-//! negative log-likelihood fell from 2.85e4 to 2.43e4 (λ_c estimated), with two to 1.93e4,
-//! the body-acceleration innovations became white and the knuckle's lag-1 autocorrelation
-//! fell from 0.71 to 0.37. The cascade also makes `ḣ` a smooth function of the state, which
-//! `z̈_t` needs. λ_c is estimated by default: it is a property of the course, not of the
-//! sand, and a fixed one biased c0 by +27 % and e0 by −23 % on that run.
+//! Why this shape, measured on the open set (run 01 alone, datasheet noise, truth start),
+//! negative log-likelihood at the optimum: with one low-pass at a fixed 0.3 m, 2.85e4 (c0
+//! +27 %, e0 −23 %, knuckle innovations' lag-1 autocorrelation 0.71); with that corner
+//! estimated, 2.43e4 (every parameter within 11.1 %); with two low-passes, 1.93e4 (the
+//! body-acceleration innovations white at 1 %, the knuckle's lag-1 0.37). The cascade also
+//! makes `ḣ` a smooth function of the state, which `z̈_t` needs. The high-pass (no mean
+//! height over a run) keeps the surface from standing in for the static sinkage: on runs
+//! 01–04 it took a1 off its lower bound. λ_c is estimated by default: it is a property of
+//! the course, not of the sand.
 //!
 //! The filter, per run: the mean is integrated by RK4 (steps ≤ 0.5 ms) on the measured
 //! torque, the covariance by `P ← Φ P Φᵀ + Q_d` with `Φ` the third-order Taylor series of
@@ -48,10 +51,12 @@
 //! intervals missing the truth for 5 of 7 parameters; the coverage study in BENCHMARKS.md
 //! measures these.
 
-use crate::fit::{FitResult, FitRun, FitSettings, ProgressFn, ProgressObserver, StartResult};
+use crate::fit::{
+    FitResult, FitRun, FitSettings, ProgressFn, ProgressObserver, StartResult, Uncertainty,
+    from_log, to_log,
+};
 use crate::lm::{LevenbergMarquardt, ResidualCache};
-use argmin::core::observers::ObserverMode;
-use argmin::core::{Error, Executor, Jacobian, Operator, State};
+use argmin::core::{Error, Jacobian, Operator};
 use faer::Mat;
 use sandvib_model::dual::{Dual, Scalar};
 use sandvib_model::sim::{NSTATE, Sampled, idx};
@@ -141,26 +146,14 @@ pub struct PemReport {
     pub surface_rms_ci95: Option<(f64, f64)>,
     pub wavelength_min: f64,
     pub wavelength_max: f64,
-    /// Input (torque) noise used, Nm.
+    /// Input (torque) noise used for the first fit run, Nm.
     pub torque_noise: f64,
     /// Negative log-likelihood at the start and the estimate (without the constant).
     pub nll_initial: f64,
     pub nll_final: f64,
     pub innovations: Vec<InnovationStats>,
-    /// Per run: time, and per channel the normalized innovations, decimated to ≤ 100 Hz,
-    /// for plots.
-    pub traces: Vec<InnovationTrace>,
     /// The Hessian-only (Fisher) standard errors, for comparison with the robust ones.
     pub std_error_fisher: Vec<f64>,
-}
-
-/// Normalized innovations of one run and channel, for plots.
-#[derive(Debug, Clone, PartialEq)]
-pub struct InnovationTrace {
-    pub run: String,
-    pub channel: String,
-    pub t: Vec<f64>,
-    pub e: Vec<f64>,
 }
 
 /// One measurement: time, channel index, value.
@@ -178,8 +171,10 @@ struct PreparedRun {
     params: Params,
     input: Sampled,
     meas: Vec<Meas>,
-    /// Noise variance per channel index (of [`CHANNELS`]).
+    /// Noise variance per channel index (of [`CHANNELS`]); NaN for a channel not used.
     r: [f64; 5],
+    /// Whether that noise was estimated from the samples (else from the settings).
+    estimated: [bool; 5],
     /// Process noise intensity on ω̇_m from the torque noise, (rad/s²)²·s.
     q_motor: f64,
     /// Extra intensity where the measured torque is not linear between its samples (a
@@ -206,31 +201,68 @@ pub fn estimate_noise(v: &[f64]) -> Option<f64> {
         .windows(4)
         .map(|w| (w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0]).abs())
         .collect();
-    let mid = d.len() / 2;
-    let med = *d.select_nth_unstable_by(mid, f64::total_cmp).1;
-    Some(med / 0.6745 / 20f64.sqrt())
+    Some(sandvib_model::signal::median(&mut d)? / 0.6745 / 20f64.sqrt())
 }
 
-/// The full parameter vector of the problem: the model's free parameters, then the
-/// surface's free ones.
-#[derive(Debug, Clone)]
-struct Layout {
-    rms_idx: Option<usize>,
-    wlmin_idx: Option<usize>,
-    wlmax_idx: Option<usize>,
+/// A surface parameter estimated beside the model's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SurfaceParam {
+    Rms,
+    WavelengthMin,
+    WavelengthMax,
+}
+
+impl SurfaceParam {
+    fn name(self) -> &'static str {
+        match self {
+            SurfaceParam::Rms => "surface_rms",
+            SurfaceParam::WavelengthMin => "surface_wavelength_min",
+            SurfaceParam::WavelengthMax => "surface_wavelength_max",
+        }
+    }
+
+    /// Bounds wide enough for any course: 10 µm to 10 cm of height, corners from 2 cm to
+    /// 200 m.
+    fn bounds(self) -> (f64, f64) {
+        match self {
+            SurfaceParam::Rms => (1e-5, 0.1),
+            SurfaceParam::WavelengthMin => (0.02, 20.0),
+            SurfaceParam::WavelengthMax => (0.5, 200.0),
+        }
+    }
+
+    fn get(self, s: &SurfaceModel) -> f64 {
+        match self {
+            SurfaceParam::Rms => s.rms,
+            SurfaceParam::WavelengthMin => s.wavelength_min,
+            SurfaceParam::WavelengthMax => s.wavelength_max,
+        }
+    }
+
+    fn set(self, s: &mut SurfaceModel, v: f64) {
+        match self {
+            SurfaceParam::Rms => s.rms = v,
+            SurfaceParam::WavelengthMin => s.wavelength_min = v,
+            SurfaceParam::WavelengthMax => s.wavelength_max = v,
+        }
+    }
 }
 
 /// The prediction-error problem in the optimizer's coordinates (logs of the positive
-/// parameters) for argmin.
+/// parameters) for argmin. Its parameter vector is the model's free parameters, then the
+/// surface's free ones.
 pub struct PemProblem<'a> {
     runs: Vec<PreparedRun>,
     fit: &'a FitSettings,
     pem: &'a PemSettings,
-    layout: Layout,
+    extra: Vec<SurfaceParam>,
+    /// Start and bounds of the whole parameter vector, physical values.
+    initial: Vec<f64>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
     log: Vec<bool>,
     pub evaluations: AtomicUsize,
     last: ResidualCache,
-    stats_noise: Vec<Vec<(f64, bool)>>,
 }
 
 impl std::fmt::Debug for PemProblem<'_> {
@@ -239,172 +271,79 @@ impl std::fmt::Debug for PemProblem<'_> {
     }
 }
 
-/// Per measurement in the likelihood: run, channel, time, innovation and its variance.
+/// Per measurement in the likelihood: time, channel, innovation and its variance.
 #[derive(Debug, Clone, Copy)]
 struct Innov {
     t: f64,
     ch: u8,
     e: f64,
     s: f64,
-    r: f64,
 }
 
 impl<'a> PemProblem<'a> {
     pub fn new(runs: &[FitRun], fit: &'a FitSettings, pem: &'a PemSettings) -> Result<Self, Error> {
-        let mut prepared = Vec::new();
-        let mut stats_noise = Vec::new();
-        for run in runs {
-            let d = &run.data;
-            let tq = d
-                .signal("motor_torque")
-                .ok_or_else(|| Error::msg(format!("run `{}` has no motor_torque", d.name)))?;
-            let input = Sampled::new(0.0, 1.0 / d.rate, tq.to_vec())?;
-            let mut meas = Vec::new();
-            let mut r = [f64::NAN; 5];
-            let mut noise_used = Vec::new();
-            for (ci, ch) in CHANNELS.iter().enumerate() {
-                if !pem.channels.iter().any(|c| c == ch) {
-                    continue;
-                }
-                let Some(s) = d.samples(ch) else {
-                    // A run without a channel simply has no such measurements.
-                    continue;
-                };
-                let (sigma, estimated) = match pem.noise.iter().find(|(c, _)| c == ch) {
-                    Some((_, s)) => (*s, false),
-                    None => (
-                        estimate_noise(&s.v).ok_or_else(|| {
-                            Error::msg(format!(
-                                "run `{}`, channel `{ch}`: too few samples ({}) to estimate its noise",
-                                d.name,
-                                s.v.len()
-                            ))
-                        })?,
-                        true,
-                    ),
-                };
-                if !(sigma.is_finite() && sigma > 0.0) {
-                    return Err(Error::msg(format!(
-                        "run `{}`, channel `{ch}`: measurement noise {sigma} must be positive",
-                        d.name
-                    )));
-                }
-                r[ci] = sigma * sigma;
-                noise_used.push((sigma, estimated));
-                let t_end = d.duration();
-                for (t, y) in s.t.iter().zip(&s.v) {
-                    if *t >= 0.0 && *t <= t_end {
-                        meas.push(Meas {
-                            t: *t,
-                            ch: ci as u8,
-                            y: *y,
-                        });
-                    }
-                }
-            }
-            // Stable sort: equal instants keep channel order, so the residuals are ordered
-            // the same way on every run of the program.
-            meas.sort_by(|a, b| a.t.total_cmp(&b.t));
-            let first = meas.partition_point(|m| m.t < pem.burn_in);
-            let (sig_t, dt_t) = match (
-                pem.noise.iter().find(|(c, _)| c == "motor_torque"),
-                d.samples("motor_torque"),
-            ) {
-                (Some((_, s)), Some(smp)) => (*s, median_interval(&smp.t)),
-                (Some((_, s)), None) => (*s, 1.0 / d.rate),
-                (None, Some(smp)) => (
-                    estimate_noise(&smp.v).unwrap_or(0.0),
-                    median_interval(&smp.t),
-                ),
-                (None, None) => (estimate_noise(tq).unwrap_or(0.0), 1.0 / d.rate),
-            };
-            let jm = run.params.vehicle.motor_inertia;
-            let q_input = input_uncertainty(d, jm, dt_t);
-            prepared.push(PreparedRun {
-                name: d.name.clone(),
-                params: run.params,
-                input,
-                meas,
-                r,
-                q_motor: (sig_t / jm).powi(2) * dt_t,
-                torque_sigma: sig_t,
-                q_input,
-                grid_rate: d.rate,
-                first,
-            });
-            stats_noise.push(noise_used);
+        let prepared = runs
+            .iter()
+            .map(|run| prepare(run, pem))
+            .collect::<Result<Vec<_>, Error>>()?;
+        let extra: Vec<SurfaceParam> = [
+            (pem.surface.rms_free, SurfaceParam::Rms),
+            (pem.surface.wavelength_min_free, SurfaceParam::WavelengthMin),
+            (pem.surface.wavelength_max_free, SurfaceParam::WavelengthMax),
+        ]
+        .into_iter()
+        .filter_map(|(free, p)| free.then_some(p))
+        .collect();
+        let mut initial = fit.initial.clone();
+        let (mut lower, mut upper) = (fit.lower.clone(), fit.upper.clone());
+        for p in &extra {
+            initial.push(p.get(&pem.surface));
+            lower.push(p.bounds().0);
+            upper.push(p.bounds().1);
         }
-        let n_model = fit.free.len();
-        let mut k = n_model;
-        let rms_idx = pem.surface.rms_free.then(|| {
-            k += 1;
-            k - 1
-        });
-        let wlmin_idx = pem.surface.wavelength_min_free.then(|| {
-            k += 1;
-            k - 1
-        });
         // Every parameter that cannot be negative is fitted in log space, also those that
         // may be zero (f0, c0, a0, a1): a sand parameter of exactly zero is not a sand, and
-        // an interval computed in log space never crosses zero.
-        let wlmax_idx = pem.surface.wavelength_max_free.then(|| {
-            k += 1;
-            k - 1
-        });
+        // an interval computed in log space never crosses zero. The surface's are positive.
         let mut log: Vec<bool> = fit
             .free
             .iter()
             .zip(&fit.lower)
             .map(|(id, lo)| id.info().positive || (id.info().min >= 0.0 && *lo > 0.0))
             .collect();
-        log.resize(k, true);
+        log.resize(initial.len(), true);
         Ok(PemProblem {
             runs: prepared,
             fit,
             pem,
-            layout: Layout {
-                rms_idx,
-                wlmin_idx,
-                wlmax_idx,
-            },
+            extra,
+            initial,
+            lower,
+            upper,
             log,
             evaluations: AtomicUsize::new(0),
             last: ResidualCache::default(),
-            stats_noise,
         })
     }
 
     pub fn to_opt(&self, v: &[f64]) -> Vec<f64> {
-        v.iter()
-            .zip(&self.log)
-            .map(|(x, l)| if *l { x.ln() } else { *x })
-            .collect()
+        to_log(v, &self.log)
     }
     pub fn from_opt(&self, z: &[f64]) -> Vec<f64> {
-        z.iter()
-            .zip(&self.log)
-            .map(|(x, l)| if *l { x.exp() } else { *x })
-            .collect()
+        from_log(z, &self.log)
     }
 
     /// The surface model for a full parameter vector.
     fn surface_of(&self, values: &[f64]) -> SurfaceModel {
         let mut s = self.pem.surface;
-        if let Some(i) = self.layout.rms_idx {
-            s.rms = values[i];
-        }
-        if let Some(i) = self.layout.wlmin_idx {
-            s.wavelength_min = values[i];
-        }
-        if let Some(i) = self.layout.wlmax_idx {
-            s.wavelength_max = values[i];
+        for (p, v) in self.extra.iter().zip(&values[self.fit.free.len()..]) {
+            p.set(&mut s, *v);
         }
         s
     }
 
-    /// Runs the filter over every run: the innovations in the likelihood, in run and time
+    /// Runs the filter over every run: per run, the innovations in the likelihood in time
     /// order. Runs go in parallel and are put together in order (thread-count independent).
-    fn innovations(&self, values: &[f64]) -> Result<Vec<RunOut>, Error> {
+    fn innovations(&self, values: &[f64]) -> Result<Vec<Vec<Innov>>, Error> {
         use rayon::prelude::*;
         self.evaluations.fetch_add(1, Ordering::Relaxed);
         let surface = self.surface_of(values);
@@ -428,41 +367,108 @@ impl<'a> PemProblem<'a> {
             .collect()
     }
 
-    /// Residuals whose squares sum to the negative log-likelihood (up to a constant).
-    fn residuals(&self, values: &[f64]) -> Result<Vec<f64>, Error> {
-        let outs = self.innovations(values)?;
-        let mut r = Vec::with_capacity(2 * outs.iter().map(|o| o.innov.len()).sum::<usize>());
-        for o in &outs {
-            for i in &o.innov {
-                r.push(i.e / i.s.sqrt());
-            }
-            for i in &o.innov {
-                r.push((i.s / i.r).ln().max(0.0).sqrt());
-            }
+    /// Residuals whose squares sum to the negative log-likelihood (up to a constant): per
+    /// run, first every `e/√S`, then every `√ln(S/R)`.
+    fn residuals_of(&self, outs: &[Vec<Innov>]) -> Vec<f64> {
+        let mut r = Vec::with_capacity(2 * outs.iter().map(Vec::len).sum::<usize>());
+        for (run, innov) in self.runs.iter().zip(outs) {
+            r.extend(innov.iter().map(|i| i.e / i.s.sqrt()));
+            r.extend(
+                innov
+                    .iter()
+                    .map(|i| (i.s / run.r[i.ch as usize]).ln().max(0.0).sqrt()),
+            );
         }
-        Ok(r)
+        r
+    }
+
+    fn residuals(&self, values: &[f64]) -> Result<Vec<f64>, Error> {
+        Ok(self.residuals_of(&self.innovations(values)?))
     }
 
     /// Names of the full parameter vector.
     pub fn names(&self) -> Vec<&'static str> {
         let mut n: Vec<&'static str> = self.fit.free.iter().map(|id| id.name()).collect();
-        if self.layout.rms_idx.is_some() {
-            n.push("surface_rms");
-        }
-        if self.layout.wlmin_idx.is_some() {
-            n.push("surface_wavelength_min");
-        }
-        if self.layout.wlmax_idx.is_some() {
-            n.push("surface_wavelength_max");
-        }
+        n.extend(self.extra.iter().map(|p| p.name()));
         n
     }
 }
 
-/// One run's filter output.
-#[derive(Debug)]
-struct RunOut {
-    innov: Vec<Innov>,
+/// A run's measurements in time order, its noise levels and its input.
+fn prepare(run: &FitRun, pem: &PemSettings) -> Result<PreparedRun, Error> {
+    let d = &run.data;
+    let tq = d
+        .signal("motor_torque")
+        .ok_or_else(|| Error::msg(format!("run `{}` has no motor_torque", d.name)))?;
+    let input = Sampled::new(0.0, 1.0 / d.rate, tq.to_vec())?;
+    let mut meas = Vec::new();
+    let mut r = [f64::NAN; 5];
+    let mut estimated = [false; 5];
+    for (ci, ch) in CHANNELS.iter().enumerate() {
+        if !pem.channels.iter().any(|c| c == ch) {
+            continue;
+        }
+        let Some(s) = d.samples(ch) else {
+            // A run without a channel simply has no such measurements.
+            continue;
+        };
+        let sigma = match pem.noise.iter().find(|(c, _)| c == ch) {
+            Some((_, s)) => *s,
+            None => {
+                estimated[ci] = true;
+                estimate_noise(&s.v).ok_or_else(|| {
+                    Error::msg(format!(
+                        "run `{}`, channel `{ch}`: too few samples ({}) to estimate its noise",
+                        d.name,
+                        s.v.len()
+                    ))
+                })?
+            }
+        };
+        if !(sigma.is_finite() && sigma > 0.0) {
+            return Err(Error::msg(format!(
+                "run `{}`, channel `{ch}`: measurement noise {sigma} must be positive",
+                d.name
+            )));
+        }
+        r[ci] = sigma * sigma;
+        let t_end = d.duration();
+        for (t, y) in s.t.iter().zip(&s.v) {
+            if *t >= 0.0 && *t <= t_end {
+                meas.push(Meas {
+                    t: *t,
+                    ch: ci as u8,
+                    y: *y,
+                });
+            }
+        }
+    }
+    // Stable sort: equal instants keep channel order, so the residuals are ordered the same
+    // way on every run of the program.
+    meas.sort_by(|a, b| a.t.total_cmp(&b.t));
+    let first = meas.partition_point(|m| m.t < pem.burn_in);
+    let torque = d.samples("motor_torque");
+    let dt_t = torque.map_or(1.0 / d.rate, |smp| {
+        median_interval(&smp.t).unwrap_or(1.0 / d.rate)
+    });
+    let sig_t = match pem.noise.iter().find(|(c, _)| c == "motor_torque") {
+        Some((_, s)) => *s,
+        None => estimate_noise(torque.map_or(tq, |smp| &smp.v)).unwrap_or(0.0),
+    };
+    let jm = run.params.vehicle.motor_inertia;
+    Ok(PreparedRun {
+        name: d.name.clone(),
+        params: run.params,
+        input,
+        meas,
+        r,
+        estimated,
+        q_motor: (sig_t / jm).powi(2) * dt_t,
+        torque_sigma: sig_t,
+        q_input: input_uncertainty(d, jm, dt_t),
+        grid_rate: d.rate,
+        first,
+    })
 }
 
 /// Per grid point, the process-noise intensity on ω̇_m that the torque's deviation from a
@@ -501,13 +507,10 @@ fn input_uncertainty(d: &sandvib_model::RunData, jm: f64, dt_t: f64) -> Vec<f64>
     q
 }
 
-fn median_interval(t: &[f64]) -> f64 {
+/// Median sample interval, s (`None` for fewer than two samples).
+fn median_interval(t: &[f64]) -> Option<f64> {
     let mut d: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
-    if d.is_empty() {
-        return 0.01;
-    }
-    let mid = d.len() / 2;
-    *d.select_nth_unstable_by(mid, f64::total_cmp).1
+    sandvib_model::signal::median(&mut d)
 }
 
 impl Operator for PemProblem<'_> {
@@ -523,51 +526,9 @@ impl Jacobian for PemProblem<'_> {
     type Param = Vec<f64>;
     type Jacobian = Mat<f64>;
     fn jacobian(&self, z: &Vec<f64>) -> Result<Mat<f64>, Error> {
-        let upper = self.to_opt(&self.upper());
+        let upper = self.to_opt(&self.upper);
         self.last
             .jacobian(z, &|x: &[f64]| self.residuals(&self.from_opt(x)), &upper)
-    }
-}
-
-impl PemProblem<'_> {
-    fn upper(&self) -> Vec<f64> {
-        let mut u = self.fit.upper.clone();
-        if self.layout.rms_idx.is_some() {
-            u.push(0.1);
-        }
-        if self.layout.wlmin_idx.is_some() {
-            u.push(20.0);
-        }
-        if self.layout.wlmax_idx.is_some() {
-            u.push(200.0);
-        }
-        u
-    }
-    fn lower(&self) -> Vec<f64> {
-        let mut l = self.fit.lower.clone();
-        if self.layout.rms_idx.is_some() {
-            l.push(1e-5);
-        }
-        if self.layout.wlmin_idx.is_some() {
-            l.push(0.02);
-        }
-        if self.layout.wlmax_idx.is_some() {
-            l.push(0.5);
-        }
-        l
-    }
-    fn initial(&self) -> Vec<f64> {
-        let mut x = self.fit.initial.clone();
-        if self.layout.rms_idx.is_some() {
-            x.push(self.pem.surface.rms);
-        }
-        if self.layout.wlmin_idx.is_some() {
-            x.push(self.pem.surface.wavelength_min);
-        }
-        if self.layout.wlmax_idx.is_some() {
-            x.push(self.pem.surface.wavelength_max);
-        }
-        x
     }
 }
 
@@ -765,7 +726,11 @@ fn update(s: &mut Vx, p: &mut Mx, hrow: &Vx, e: f64, r: f64) -> f64 {
 }
 
 /// Runs the filter over one run.
-fn filter_run(run: &PreparedRun, params: &Params, surface: &SurfaceModel) -> Result<RunOut, Error> {
+fn filter_run(
+    run: &PreparedRun,
+    params: &Params,
+    surface: &SurfaceModel,
+) -> Result<Vec<Innov>, Error> {
     let plant = Plant::new(params);
     let filt = Filt {
         plant: &plant,
@@ -853,19 +818,19 @@ fn filter_run(run: &PreparedRun, params: &Params, surface: &SurfaceModel) -> Res
                 ch: m.ch,
                 e,
                 s: sv,
-                r,
             });
         }
     }
-    Ok(RunOut { innov })
+    Ok(innov)
 }
 
 // ---------------------------------------------------------------------------------------
 // The fit.
 
 /// RMS of `h` over RMS of `h₁` for the surface model: the OU spectrum `2α/(α² + k²)`
-/// through the two low-passes `(β²/(β² + k²))²`, integrated numerically (a log-spaced
-/// trapezoid over six decades either side of the corners; relative error below 1e-6).
+/// through the two low-passes `(β²/(β² + k²))²` and the high-pass `k²/(α² + k²)`,
+/// integrated numerically (a log-spaced trapezoid over six decades either side of the
+/// corners).
 fn height_rms_ratio(s: &SurfaceModel) -> f64 {
     let alpha = std::f64::consts::TAU / s.wavelength_max;
     let beta = std::f64::consts::TAU / s.wavelength_min;
@@ -873,7 +838,8 @@ fn height_rms_ratio(s: &SurfaceModel) -> f64 {
     let n = 4000;
     let f = |k: f64| {
         let lp = beta * beta / (beta * beta + k * k);
-        2.0 * alpha / (alpha * alpha + k * k) * lp * lp * k
+        let hp = k * k / (alpha * alpha + k * k);
+        2.0 * alpha / (alpha * alpha + k * k) * lp * lp * hp * k
     };
     let h = (hi - lo) / n as f64;
     let integral: f64 = (0..=n)
@@ -917,20 +883,22 @@ fn erfc(x: f64) -> f64 {
 fn whiteness(x: &[f64], lags: usize) -> (f64, f64, f64, f64) {
     let n = x.len() as f64;
     let mean = x.iter().sum::<f64>() / n;
-    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-    let acf = |k: usize| {
-        x.windows(k + 1)
-            .map(|w| (w[0] - mean) * (w[k] - mean))
-            .sum::<f64>()
-            / (n * var)
-    };
+    let std = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let acf = crate::validate::autocorrelation(x, lags);
     let q = n
         * (n + 2.0)
-        * (1..=lags)
-            .map(|k| acf(k).powi(2) / (n - k as f64))
+        * acf
+            .iter()
+            .enumerate()
+            .skip(1)
+            .map(|(k, r)| r * r / (n - k as f64))
             .sum::<f64>();
-    (mean, var.sqrt(), acf(1), q)
+    (mean, std, acf.get(1).copied().unwrap_or(0.0), q)
 }
+
+/// The most free parameters (model and surface) the fit takes: the score of one
+/// innovation is a fixed-size array.
+const MAX_FREE: usize = 16;
 
 /// The prediction-error fit. `fit` gives the free model parameters, their start and bounds
 /// and the iteration limit (its window settings are used only for the windowed fit percent
@@ -944,226 +912,156 @@ pub fn fit(
 ) -> Result<FitResult, Error> {
     let problem = PemProblem::new(runs, fit, pem)?;
     let names = problem.names();
-    let x0 = problem.initial();
-    let (lo, hi) = (
-        problem.to_opt(&problem.lower()),
-        problem.to_opt(&problem.upper()),
-    );
-    for (i, n) in names.iter().enumerate() {
-        if !(problem.lower()[i] <= x0[i] && x0[i] <= problem.upper()[i]) {
+    let n = names.len();
+    if n > MAX_FREE {
+        return Err(Error::msg(format!(
+            "{n} free parameters: the prediction-error fit takes at most {MAX_FREE}"
+        )));
+    }
+    let (x0, lower, upper) = (&problem.initial, &problem.lower, &problem.upper);
+    for (i, name) in names.iter().enumerate() {
+        if !(lower[i] <= x0[i] && x0[i] <= upper[i]) {
             return Err(Error::msg(format!(
-                "the start of `{n}` ({}) is outside its bounds [{}, {}]",
-                x0[i],
-                problem.lower()[i],
-                problem.upper()[i]
+                "the start of `{name}` ({}) is outside its bounds [{}, {}]",
+                x0[i], lower[i], upper[i]
             )));
         }
     }
-    let z0 = problem.to_opt(&x0);
+    let z0 = problem.to_opt(x0);
     let r0 = problem.apply(&z0)?;
     let nll_initial = 0.5 * r0.iter().map(|v| v * v).sum::<f64>();
     // The negative log-likelihood is of the order of the number of samples (≈ 8e4 on the
     // open set); a relative decrease below 1e-8 is under 1e-3 of it, far below what moves
     // a parameter within its interval, and the last iterations of a 1e-10 tolerance were
     // a fifth of the fit's time there.
-    let mut lm = LevenbergMarquardt::new(lo, hi);
+    let mut lm = LevenbergMarquardt::new(problem.to_opt(lower), problem.to_opt(upper));
     lm.ftol = 1e-8;
-    let mut exec = Executor::new(PemProblem::new(runs, fit, pem)?, lm)
-        .configure(|s| s.param(z0.clone()).max_iters(fit.max_iters));
-    if let Some(report) = &progress {
-        exec = exec.add_observer(
-            ProgressObserver {
-                start: 0,
-                starts: 1,
-                report: report.clone(),
-            },
-            ObserverMode::Always,
-        );
-    }
-    let res = exec.run()?;
-    let z = res
-        .state
-        .get_best_param()
-        .ok_or_else(|| Error::msg("the fit produced no parameters"))?
-        .clone();
-    let iterations = res.state.get_iter();
-    let evals_solver = res
-        .problem
-        .problem
-        .as_ref()
-        .map_or(0, |p| p.evaluations.load(Ordering::Relaxed));
+    let observer = progress.map(|report| ProgressObserver {
+        start: 0,
+        starts: 1,
+        report,
+    });
+    let (z, _, iterations, solved) = crate::fit::solve(
+        PemProblem::new(runs, fit, pem)?,
+        lm,
+        z0,
+        fit.max_iters,
+        observer,
+    )?;
+    let evals_solver = solved.evaluations.load(Ordering::Relaxed);
     let estimate = problem.from_opt(&z);
-    let r = problem.apply(&z)?;
+    // One filter run at the estimate gives the innovations and the residuals; the cache
+    // makes them the base of the Jacobian.
+    let outs = problem.innovations(&estimate)?;
+    let r = problem
+        .last
+        .residuals(&z, |_| Ok(problem.residuals_of(&outs)))?;
     let j = problem.jacobian(&z)?;
     let nll_final = 0.5 * r.iter().map(|v| v * v).sum::<f64>();
-    let outs = problem.innovations(&estimate)?;
-    let n = z.len();
-    let m = r.len() / 2;
-    if n > 16 {
-        return Err(Error::msg(format!(
-            "{n} free parameters: the prediction-error fit takes at most 16"
-        )));
-    }
 
     // Fisher information in Gauss–Newton form: rows ∂(e/√S) and ∂(ln S)/√2, rebuilt from
     // the residual rows r1 = e/√S and r2 = √ln(S/R): ∂ln S = 2 r2 ∂r2 and
-    // ∂e/√S = ∂r1 + ½ r1 ∂ln S.
+    // ∂e/√S = ∂r1 + ½ r1 ∂ln S. The robust middle B sums the score of ½(e²/S + ln S),
+    // r1 ∂r1 + r2 ∂r2, over blocks of `block` seconds within each run.
     let mut info = Mat::<f64>::zeros(n, n);
-    let mut scores: Vec<[f64; 16]> = Vec::with_capacity(m);
-    let mut g1 = vec![0.0; n];
-    let mut g2 = vec![0.0; n];
-    // The innovations in the same order as the residuals.
-    let flat: Vec<(usize, &Innov)> = outs
-        .iter()
-        .enumerate()
-        .flat_map(|(ri, o)| o.innov.iter().map(move |i| (ri, i)))
-        .collect();
-    let mut offset = 0;
-    let mut row_of = Vec::with_capacity(m);
-    for o in &outs {
-        let len = o.innov.len();
-        for k in 0..len {
-            row_of.push((offset + k, offset + len + k));
+    let mut bmat = Mat::<f64>::zeros(n, n);
+    let add_outer = |m: &mut Mat<f64>, g: &[f64; MAX_FREE]| {
+        for c in 0..n {
+            for d in 0..n {
+                m[(c, d)] += g[c] * g[d];
+            }
         }
+    };
+    let mut offset = 0;
+    for innov in &outs {
+        let len = innov.len();
+        let mut block = [0.0; MAX_FREE];
+        let mut block_start = f64::NEG_INFINITY;
+        for (k, inn) in innov.iter().enumerate() {
+            if inn.t >= block_start + pem.block {
+                add_outer(&mut bmat, &block);
+                block = [0.0; MAX_FREE];
+                block_start = inn.t;
+            }
+            let (a, b) = (offset + k, offset + len + k);
+            let (r1, r2) = (r[a], r[b]);
+            let (mut g1, mut g2) = ([0.0; MAX_FREE], [0.0; MAX_FREE]);
+            for c in 0..n {
+                let dln = 2.0 * r2 * j[(b, c)];
+                g1[c] = j[(a, c)] + 0.5 * r1 * dln;
+                g2[c] = dln / std::f64::consts::SQRT_2;
+                block[c] += r1 * j[(a, c)] + r2 * j[(b, c)];
+            }
+            add_outer(&mut info, &g1);
+            add_outer(&mut info, &g2);
+        }
+        add_outer(&mut bmat, &block);
         offset += 2 * len;
     }
-    for &(a, b) in &row_of {
-        let (r1, r2) = (r[a], r[b]);
-        let mut score = [0.0; 16];
-        for c in 0..n {
-            let dln = 2.0 * r2 * j[(b, c)];
-            g1[c] = j[(a, c)] + 0.5 * r1 * dln;
-            g2[c] = dln / std::f64::consts::SQRT_2;
-            // The score of ½(e²/S + ln S): r1 ∂r1 + r2 ∂r2.
-            score[c] = r1 * j[(a, c)] + r2 * j[(b, c)];
-        }
-        for c in 0..n {
-            for d in 0..n {
-                info[(c, d)] += g1[c] * g1[d] + g2[c] * g2[d];
-            }
-        }
-        scores.push(score);
-    }
-    // Robust middle: the score summed over blocks of `block` seconds, per run.
-    let mut bmat = Mat::<f64>::zeros(n, n);
-    let mut acc = [0.0; 16];
-    let mut block_start = f64::NEG_INFINITY;
-    let mut block_run = usize::MAX;
-    let flush = |acc: &mut [f64; 16], bmat: &mut Mat<f64>| {
-        for c in 0..n {
-            for d in 0..n {
-                bmat[(c, d)] += acc[c] * acc[d];
-            }
-        }
-        *acc = [0.0; 16];
-    };
-    for (k, (ri, inn)) in flat.iter().enumerate() {
-        if *ri != block_run || inn.t >= block_start + pem.block {
-            flush(&mut acc, &mut bmat);
-            block_run = *ri;
-            block_start = inn.t;
-        }
-        for c in 0..n {
-            acc[c] += scores[k][c];
-        }
-    }
-    flush(&mut acc, &mut bmat);
     let inv_info = crate::fit::invert(&info);
-    let cov_z = inv_info.as_ref().map(|ii| {
-        let s = ii * &bmat * ii;
-        // Never narrower than the likelihood's own information says.
-        Mat::from_fn(n, n, |a, b| {
-            if a == b {
-                s[(a, a)].max(ii[(a, a)])
-            } else {
-                s[(a, b)]
-            }
-        })
-    });
-    let mut std_error = vec![f64::NAN; n];
-    let mut std_fisher = vec![f64::NAN; n];
-    let mut ci95 = vec![(f64::NAN, f64::NAN); n];
-    let mut correlation = vec![vec![f64::NAN; n]; n];
     let mut warnings = Vec::new();
-    match (&cov_z, &inv_info) {
-        (Some(c), Some(ii)) => {
-            for a in 0..n {
-                let sz = c[(a, a)].max(0.0).sqrt();
-                let back = |v: f64| if problem.log[a] { v.exp() } else { v };
-                ci95[a] = (back(z[a] - 1.96 * sz), back(z[a] + 1.96 * sz));
-                std_error[a] = if problem.log[a] { estimate[a] * sz } else { sz };
-                let sf = ii[(a, a)].max(0.0).sqrt();
-                std_fisher[a] = if problem.log[a] { estimate[a] * sf } else { sf };
-                for b in 0..n {
-                    correlation[a][b] = c[(a, b)] / (c[(a, a)] * c[(b, b)]).sqrt();
+    let (unc, fisher) = match &inv_info {
+        Some(ii) => {
+            let sw = ii * &bmat * ii;
+            // Never narrower than the likelihood's own information says.
+            let cov = Mat::from_fn(n, n, |a, b| {
+                if a == b {
+                    sw[(a, a)].max(ii[(a, a)])
+                } else {
+                    sw[(a, b)]
                 }
-            }
+            });
+            (
+                Uncertainty::from_cov(&z, &estimate, &problem.log, &cov),
+                Uncertainty::from_cov(&z, &estimate, &problem.log, ii),
+            )
         }
-        _ => warnings.push(
-            "the Fisher information is singular: the data cannot identify every free parameter"
-                .into(),
-        ),
-    }
-    for a in 0..n {
-        for b in a + 1..n {
-            if correlation[a][b].abs() > 0.95 {
-                warnings.push(format!(
-                    "{} and {} are correlated ({:.3}): the data hardly separate them",
-                    names[a], names[b], correlation[a][b]
-                ));
-            }
+        None => {
+            warnings.push(
+                "the Fisher information is singular: the data cannot identify every free parameter"
+                    .into(),
+            );
+            (Uncertainty::unknown(n), Uncertainty::unknown(n))
         }
-        let (l, h) = ci95[a];
-        if h > estimate[a] * 1.5 || l < estimate[a] * 0.5 || !(l.is_finite() && h.is_finite()) {
-            warnings.push(format!(
-                "{}: the 95 % interval [{l:.4e}, {h:.4e}] is wider than ±50 % of the estimate {:.4e}: the data hardly determine it",
-                names[a], estimate[a]
-            ));
-        }
-    }
-    // Innovation statistics and traces.
+    };
+    warnings.extend(unc.warnings(&names, |a, (l, h)| {
+        let x = estimate[a];
+        (h > x * 1.5 || l < x * 0.5 || !(l.is_finite() && h.is_finite())).then(|| {
+            format!(
+                "{}: the 95 % interval [{l:.4e}, {h:.4e}] is wider than ±50 % of the estimate {x:.4e}: the data hardly determine it",
+                names[a]
+            )
+        })
+    }));
+    // Innovation statistics per run and channel.
     let mut innovations = Vec::new();
-    let mut traces = Vec::new();
-    for (ri, o) in outs.iter().enumerate() {
-        let run = &problem.runs[ri];
-        let mut used = problem.stats_noise[ri].iter();
+    for (run, innov) in problem.runs.iter().zip(&outs) {
         for (ci, ch) in CHANNELS.iter().enumerate() {
             if run.r[ci].is_nan() {
                 continue;
             }
-            let (noise, estimated) = used.next().copied().unwrap_or((f64::NAN, false));
-            let (t, e): (Vec<f64>, Vec<f64>) = o
-                .innov
+            let e: Vec<f64> = innov
                 .iter()
                 .filter(|i| i.ch as usize == ci)
-                .map(|i| (i.t, i.e / i.s.sqrt()))
-                .unzip();
+                .map(|i| i.e / i.s.sqrt())
+                .collect();
+            let lags = 20;
             if e.len() < 30 {
                 continue;
             }
-            let lags = 20;
             let (mean, std, lag1, q) = whiteness(&e, lags);
-            let p_value = chi2_sf(q, lags);
             innovations.push(InnovationStats {
                 run: run.name.clone(),
                 channel: ch.to_string(),
-                noise,
-                noise_estimated: estimated,
+                noise: run.r[ci].sqrt(),
+                noise_estimated: run.estimated[ci],
                 samples: e.len(),
                 mean,
                 std,
                 lag1,
                 ljung_box: q,
                 lags,
-                p_value,
-            });
-            let span = t.last().unwrap_or(&0.0) - t.first().unwrap_or(&0.0);
-            let every = ((e.len() as f64 / (span * 100.0).max(1.0)).ceil() as usize).max(1);
-            traces.push(InnovationTrace {
-                run: run.name.clone(),
-                channel: ch.to_string(),
-                t: t.iter().step_by(every).copied().collect(),
-                e: e.iter().step_by(every).copied().collect(),
+                p_value: chi2_sf(q, lags),
             });
         }
     }
@@ -1180,34 +1078,26 @@ pub fn fit(
             coloured.join(", ")
         ));
     }
+    let n_model = fit.free.len();
     // The windowed fit percent at the estimate, as the output-error fit reports it.
-    let fit_percent = {
-        let wp = crate::fit::FitProblem::new(runs, fit)?;
-        let mut rec = Vec::new();
-        wp.evaluate(&estimate[..fit.free.len()], Some(&mut rec))?;
-        rec.iter()
-            .map(|chs| {
-                chs.iter()
-                    .map(|(meas, sim)| sandvib_model::signal::fit_percent(meas, sim))
-                    .collect()
-            })
-            .collect()
-    };
+    let fit_percent = crate::fit::FitProblem::new(runs, fit)?.fit_percent(&estimate[..n_model])?;
     let sm = problem.surface_of(&estimate);
     let h_scale = height_rms_ratio(&sm);
     let surface_rms_ci95 = problem
-        .layout
-        .rms_idx
-        .map(|i| (ci95[i].0 * h_scale, ci95[i].1 * h_scale));
-    let torque_noise = problem.runs.first().map_or(0.0, |r| r.torque_sigma);
+        .extra
+        .iter()
+        .position(|p| *p == SurfaceParam::Rms)
+        .map(|i| {
+            let (l, h) = unc.ci95[n_model + i];
+            (l * h_scale, h * h_scale)
+        });
     let evaluations = evals_solver + problem.evaluations.load(Ordering::Relaxed);
-    let n_model = fit.free.len();
     Ok(FitResult {
         names: names[..n_model].to_vec(),
         estimate: estimate[..n_model].to_vec(),
-        std_error: std_error[..n_model].to_vec(),
-        ci95: ci95[..n_model].to_vec(),
-        correlation: correlation[..n_model]
+        std_error: unc.std_error[..n_model].to_vec(),
+        ci95: unc.ci95[..n_model].to_vec(),
+        correlation: unc.correlation[..n_model]
             .iter()
             .map(|row| row[..n_model].to_vec())
             .collect(),
@@ -1229,12 +1119,40 @@ pub fn fit(
             surface_rms_ci95,
             wavelength_min: sm.wavelength_min,
             wavelength_max: sm.wavelength_max,
-            torque_noise,
+            torque_noise: problem.runs.first().map_or(0.0, |r| r.torque_sigma),
             nll_initial,
             nll_final,
             innovations,
-            traces,
-            std_error_fisher: std_fisher[..n_model].to_vec(),
+            std_error_fisher: fisher.std_error[..n_model].to_vec(),
         }),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Without the low-passes (corner far below any wavelength) the OU process through the
+    /// high-pass at its own corner keeps half its variance: ∫ 2α k²/(α² + k²)² dk / π = ½.
+    #[test]
+    fn height_rms_ratio_matches_the_closed_form() {
+        let s = SurfaceModel {
+            rms: 0.004,
+            rms_free: true,
+            wavelength_min: 1e-4,
+            wavelength_min_free: false,
+            wavelength_max: 10.0,
+            wavelength_max_free: false,
+        };
+        let r = height_rms_ratio(&s);
+        assert!((r - 0.5f64.sqrt()).abs() < 1e-4, "{r}");
+    }
+
+    /// The χ² tail at the 1 % point of 20 degrees of freedom (37.566, tables).
+    #[test]
+    fn chi2_tail_at_the_one_percent_point() {
+        let p = chi2_sf(37.566, 20);
+        assert!((p - 0.01).abs() < 0.0005, "{p}");
+        assert!((chi2_sf(19.337, 20) - 0.5).abs() < 0.01);
+    }
 }

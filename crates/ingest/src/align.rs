@@ -20,19 +20,11 @@ fn polars_err(file: &str, e: PolarsError) -> IngestError {
 /// Median sample interval, s.
 fn median_dt(t: &[f64]) -> f64 {
     let mut d: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
-    if d.is_empty() {
-        return f64::INFINITY;
-    }
-    let mid = d.len() / 2;
-    *d.select_nth_unstable_by(mid, f64::total_cmp).1
+    sandvib_model::signal::median(&mut d).unwrap_or(f64::INFINITY)
 }
 
 /// The aligned table: column `t` (s from the first grid point) and one column per signal.
-pub fn align(
-    file: &str,
-    series: Vec<CleanSeries>,
-    opts: &IngestOptions,
-) -> Result<(DataFrame, f64)> {
+pub fn align(file: &str, series: &[CleanSeries], opts: &IngestOptions) -> Result<(DataFrame, f64)> {
     let run_err = |message: String| IngestError::Run {
         file: file.to_string(),
         message,
@@ -69,17 +61,20 @@ pub fn align(
     for s in series {
         let name = s.signal.name();
         let values = if s.signal.is_flag() {
-            hold(file, &grid_col, &s)?
+            hold(file, &grid_col, s)?
         } else {
-            let mut v = s.v;
             let native = 1.0 / median_dt(&s.t);
             if native > 1.05 * opts.rate {
                 // Anti-alias before decimating: two Butterworth sections at 0.4 of the grid
-                // rate, run forward and backward so that the signal is not delayed.
+                // rate, run forward and backward so that the signal is not delayed. The
+                // series itself stays as sampled (identification uses it).
                 let lp = Biquad::butterworth_lowpass(0.4 * opts.rate, native);
+                let mut v = s.v.clone();
                 filtfilt(&[lp, lp], &mut v);
+                interpolate(file, &grid, &s.t, &v)?
+            } else {
+                interpolate(file, &grid, &s.t, &s.v)?
             }
-            interpolate(file, &grid, &s.t, &v)?
         };
         columns.push(Column::new(name.into(), values));
     }

@@ -108,21 +108,7 @@ pub fn ingest(
             &mut warnings,
         )?);
     }
-    // The samples at their own instants, kept for the prediction-error fit (it must not see
-    // interpolated noise); flags are not measurements and stay on the grid only.
-    let own: Vec<(String, Vec<f64>, Vec<f64>)> = cleaned
-        .iter()
-        .filter(|c| !c.signal.is_flag())
-        .map(|c| (c.signal.name().to_string(), c.t.clone(), c.v.clone()))
-        .collect();
-    let (frame, start) = align::align(&file, cleaned, opts)?;
-    let samples = own
-        .into_iter()
-        .map(|(name, t, v)| {
-            let t = t.into_iter().map(|ti| ti - start).collect();
-            (name, sandvib_model::Samples { t, v })
-        })
-        .collect();
+    let (frame, start) = align::align(&file, &cleaned, opts)?;
     let t = align::column(&frame, "t").expect("align writes t");
     let signals = align::signals(&frame)
         .into_iter()
@@ -130,6 +116,19 @@ pub fn ingest(
             (
                 c.name().to_string(),
                 align::column(&frame, c.name()).expect("listed column"),
+            )
+        })
+        .collect();
+    // The samples at their own instants, kept for the prediction-error fit (it must not see
+    // interpolated noise); flags are not measurements and stay on the grid only.
+    let samples = cleaned
+        .into_iter()
+        .filter(|c| !c.signal.is_flag())
+        .map(|c| {
+            let t = c.t.into_iter().map(|ti| ti - start).collect();
+            (
+                c.signal.name().to_string(),
+                sandvib_model::Samples { t, v: c.v },
             )
         })
         .collect();

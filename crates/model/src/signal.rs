@@ -97,6 +97,16 @@ impl Spectrum {
 
 /// Fit percent as MATLAB's `compare` (SPEC §7): `100 (1 − ‖y − ŷ‖ / ‖y − mean(y)‖)`.
 /// `None` when the lengths differ or the measured signal is constant.
+/// The median of `v` (the upper one of the two middle values for an even count), found in
+/// place in linear time; `None` when `v` is empty.
+pub fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    Some(*v.select_nth_unstable_by(mid, f64::total_cmp).1)
+}
+
 pub fn fit_percent(measured: &[f64], simulated: &[f64]) -> Option<f64> {
     if measured.len() != simulated.len() || measured.is_empty() {
         return None;

@@ -10,7 +10,7 @@
 //! - a sampled-data controller closes the loop: [`Simulator::advance_hold`] integrates over one
 //!   control period with the torque held (zero-order hold).
 
-use crate::dual::Scalar;
+use crate::dual::{Dual, Scalar};
 use crate::error::{ModelError, Result};
 use crate::params::Params;
 use crate::surface::Surface;
@@ -189,23 +189,18 @@ impl Plant {
     }
 
     /// The smooth traction law of SPEC §3 (completion 2): steady-state traction for slip `s`
-    /// at wheel load `f_z`, and its slope `∂F_ss/∂s`.
+    /// at wheel load `f_z`, and its slope `∂F_ss/∂s` (exact, through a dual number, from the
+    /// one law in [`Plant::traction_t`]).
     #[inline]
     pub fn traction(&self, slip: f64, f_z: f64) -> (f64, f64) {
-        // A lifted wheel (F_z ≤ 0) has no peak traction; the floor keeps s_k away from zero.
-        let f_max = self.mu_p * f_z.max(0.0);
-        let s_k = (f_max * self.inv_kt).max(1e-9);
-        let th = tanh(slip / s_k);
-        let plateau = f_max - self.k_slip * s_k;
-        (
-            self.k_slip * slip + plateau * th,
-            self.k_slip + plateau / s_k * (1.0 - th * th),
-        )
+        let d = self.traction_t(Dual::<1>::var(slip, 0), Dual::cst(f_z));
+        (d.v, d.d[0])
     }
 
-    /// [`Plant::traction`]'s value, generic over the scalar.
+    /// The steady-state traction, generic over the scalar.
     #[inline(always)]
     fn traction_t<T: Scalar>(&self, slip: T, f_z: T) -> T {
+        // A lifted wheel (F_z ≤ 0) has no peak traction; the floor keeps s_k away from zero.
         let f_max = f_z.max_f(0.0) * self.mu_p;
         let s_k = (f_max * self.inv_kt).max_f(1e-9);
         (slip * self.k_slip) + (f_max - s_k * self.k_slip) * (slip / s_k).tanh()
