@@ -84,7 +84,7 @@ pub struct SurfaceConfig {
     pub rms: f64,
     #[serde(default = "default_true")]
     pub rms_free: bool,
-    /// Starting corner wavelength of the model's low-passes (at shorter wavelengths the
+    /// Starting corner wavelength of the model's low-pass (at shorter wavelengths the
     /// model's surface has little height), m; estimated unless `wavelength_min_free = false`.
     #[serde(default = "default_wl_min")]
     pub wavelength_min: f64,

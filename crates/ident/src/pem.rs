@@ -10,28 +10,36 @@
 //! likelihood of the innovations `Σ ln S_k + e_k²/S_k`.
 //!
 //! The surface model: an Ornstein–Uhlenbeck process in distance (corner at the wavelength
-//! λ_max, stationary RMS σ_h) through two first-order low-passes in distance at the corner
-//! wavelength λ_c (`wavelength_min`), less its slow part (a first-order high-pass at
-//! λ_max). Its displacement spectrum rises below 1/λ_max, is ∝ n⁻² over the band (ISO
-//! 8608, waviness 2) and ∝ n⁻⁶ above 1/λ_c: a course with undulations of metres and little
-//! short-wavelength texture. In time, with `dx = V dt`:
+//! λ_max, stationary RMS σ_h) through a fourth-order Butterworth low-pass in distance at the
+//! corner wavelength λ_c (`wavelength_min`; two second-order sections with damping ratios
+//! ζ₁ = 0.924, ζ₂ = 0.383), less its slow part (a first-order high-pass at λ_max). Its
+//! displacement spectrum rises below 1/λ_max, is ∝ n⁻² over the band (ISO 8608, waviness 2)
+//! and falls as n⁻¹⁰ above 1/λ_c: a course with undulations of metres whose shortest
+//! wavelengths the tyre's contact patch does not follow. In time, with `dx = V dt` and each
+//! section written as height `y` and slope `u = dy/dx`:
 //!
 //! ```text
-//! ḣ₁ = −α V h₁ + σ_h √(2αV) w(t)     α = 2π/λ_max
-//! ḣ₂ =  β V (h₁ − h₂)                 β = 2π/λ_c
-//! ḣ₃ =  β V (h₂ − h₃)
-//! ṁ  =  α V (h₃ − m)                  h = h₃ − m
+//! ḣ₁ = −α V h₁ + σ_h √(2αV) w(t)               α = 2π/λ_max
+//! ẏ₁ = V u₁,  u̇₁ = V (β² (h₁ − y₁) − 2ζ₁β u₁)    β = 2π/λ_c
+//! ẏ₂ = V u₂,  u̇₂ = V (β² (y₁ − y₂) − 2ζ₂β u₂)
+//! ṁ  =  α V (y₂ − m)                           h = y₂ − m
 //! ```
 //!
-//! Why this shape, measured on the open set (run 01 alone, datasheet noise, truth start),
-//! negative log-likelihood at the optimum: with one low-pass at a fixed 0.3 m, 2.85e4 (c0
-//! +27 %, e0 −23 %, knuckle innovations' lag-1 autocorrelation 0.71); with that corner
-//! estimated, 2.43e4 (every parameter within 11.1 %); with two low-passes, 1.93e4 (the
-//! body-acceleration innovations white at 1 %, the knuckle's lag-1 0.37). The cascade also
-//! makes `ḣ` a smooth function of the state, which `z̈_t` needs. The high-pass (no mean
-//! height over a run) keeps the surface from standing in for the static sinkage: on runs
-//! 01–04 it took a1 off its lower bound. λ_c is estimated by default: it is a property of
-//! the course, not of the sand.
+//! Why this shape, measured on the open set (runs 01–04, datasheet noise, published start,
+//! λ_max = 6 m). The knuckle accelerometer sees `z̈_t ≈ e₀V ḣ` at tens of Hz, so the
+//! likelihood is decided by how well the model's slope spectrum matches the course's near
+//! its shortest wavelengths (the open set's is flat in slope up to 2.5 cycles/m and then
+//! drops by 10³ within 0.1 cycles/m). Two first-order low-passes (a soft knee), λ_c fixed at
+//! 0.8 m: NLL 8.07e4, knuckle innovations' lag-1 autocorrelation 0.36–0.51, c0 +9 %, e0
+//! −9 %; with λ_c and λ_max estimated the surface took a large long-wavelength height that
+//! stood in for the static sinkage (λ_max 81 m, a1 to its bound, a0 +81 %). One
+//! second-order section with its damping and λ_c estimated went to ζ = 0.1 (a resonance
+//! instead of a sharp knee): NLL 7.20e4, c0 +11 %, e0 −11 %. The fourth-order Butterworth
+//! with λ_c estimated (0.59 m): NLL 6.25e4, the knuckle's lag-1 0.01–0.14, every parameter
+//! within 1.1 % and inside its interval (λ_max = 10 m: within 2.4 %). The sections also make
+//! `ḣ = V u₂ − αV(y₂ − m)` a smooth function of the state, which `z̈_t` needs. The high-pass
+//! (no mean height over a run) keeps the surface from standing in for the static sinkage.
+//! λ_c is estimated by default: it is a property of the course, not of the sand.
 //!
 //! The filter, per run: the mean is integrated by RK4 (steps ≤ 0.5 ms) on the measured
 //! torque, the covariance by `P ← Φ P Φᵀ + Q_d` with `Φ` the third-order Taylor series of
@@ -64,12 +72,18 @@ use sandvib_model::{Params, Plant};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Filter states: the eight model states without the distance, then the surface chain
-/// `h₁`, `h₂`, `h₃` and the slow part `m` that the high-pass removes (`h = h₃ − m`).
-pub const NX: usize = 12;
+/// `h₁`, the two low-pass sections' height and slope `y₁, u₁, y₂, u₂`, and the slow part
+/// `m` that the high-pass removes (`h = y₂ − m`).
+pub const NX: usize = 14;
 const H1: usize = 8;
-const H2: usize = 9;
-const H3: usize = 10;
-const M: usize = 11;
+const Y1: usize = 9;
+const U1: usize = 10;
+const Y: usize = 11;
+const U: usize = 12;
+const M: usize = 13;
+/// Damping ratios of the two second-order sections of the fourth-order Butterworth
+/// low-pass.
+const BUTTERWORTH: [f64; 2] = [0.923_879_532_511_286_7, 0.382_683_432_365_089_8];
 
 type Vx = [f64; NX];
 type Mx = [[f64; NX]; NX];
@@ -557,14 +571,21 @@ impl Filt<'_> {
     #[inline(always)]
     fn f<T: Scalar>(&self, s: &[T; NX], t_m: f64) -> [T; NX] {
         let x = model_state(s);
-        let ev = self.plant.eval_t(&x, T::cst(t_m), s[H3] - s[M]);
+        let ev = self.plant.eval_t(&x, T::cst(t_m), s[Y] - s[M]);
         let v = s[idx::V].abs();
         let mut out = [T::cst(0.0); NX];
         out[..8].copy_from_slice(&ev.dx[..8]);
         out[H1] = -(v * self.alpha) * s[H1];
-        out[H2] = v * self.beta * (s[H1] - s[H2]);
-        out[H3] = v * self.beta * (s[H2] - s[H3]);
-        out[M] = v * self.alpha * (s[H3] - s[M]);
+        let (b2, z1, z2) = (
+            self.beta * self.beta,
+            2.0 * BUTTERWORTH[0] * self.beta,
+            2.0 * BUTTERWORTH[1] * self.beta,
+        );
+        out[Y1] = v * s[U1];
+        out[U1] = v * ((s[H1] - s[Y1]) * b2 - s[U1] * z1);
+        out[Y] = v * s[U];
+        out[U] = v * ((s[Y1] - s[Y]) * b2 - s[U] * z2);
+        out[M] = v * self.alpha * (s[Y] - s[M]);
         out
     }
 
@@ -577,12 +598,12 @@ impl Filt<'_> {
             2 => s[idx::V],
             _ => {
                 let x = model_state(s);
-                let ev = self.plant.eval_t(&x, T::cst(t_m), s[H3] - s[M]);
+                let ev = self.plant.eval_t(&x, T::cst(t_m), s[Y] - s[M]);
                 if ch == 3 {
                     -ev.dx[idx::V_M2]
                 } else {
                     let v = s[idx::V].abs();
-                    let h_dot = v * self.beta * (s[H2] - s[H3]) - v * self.alpha * (s[H3] - s[M]);
+                    let h_dot = v * s[U] - v * self.alpha * (s[Y] - s[M]);
                     self.plant.a_tire_t(&x, &ev, h_dot)
                 }
             }
@@ -758,7 +779,9 @@ fn filter_run(
         0.01f64.powi(2),
         filt.sigma2,
         filt.sigma2,
+        filt.sigma2 * filt.beta * filt.alpha,
         filt.sigma2,
+        filt.sigma2 * filt.beta * filt.alpha,
         filt.sigma2,
     ];
     for i in 0..NX {
@@ -767,11 +790,11 @@ fn filter_run(
     // The sinkage and the surface start correlated: z_t = z_0 + h.
     for &(a, b) in &[
         (5usize, 6usize),
-        (H1, H2),
-        (H2, H3),
-        (H1, H3),
-        (H3, M),
-        (H2, M),
+        (H1, Y1),
+        (H1, Y),
+        (Y1, Y),
+        (Y1, M),
+        (Y, M),
         (H1, M),
     ] {
         let c = 0.9 * (p[a][a] * p[b][b]).sqrt();
@@ -828,7 +851,8 @@ fn filter_run(
 // The fit.
 
 /// RMS of `h` over RMS of `h₁` for the surface model: the OU spectrum `2α/(α² + k²)`
-/// through the two low-passes `(β²/(β² + k²))²` and the high-pass `k²/(α² + k²)`,
+/// through the Butterworth sections `Π β⁴/((β² − k²)² + (2ζβk)²)` and the high-pass
+/// `k²/(α² + k²)`,
 /// integrated numerically (a log-spaced trapezoid over six decades either side of the
 /// corners).
 fn height_rms_ratio(s: &SurfaceModel) -> f64 {
@@ -837,9 +861,12 @@ fn height_rms_ratio(s: &SurfaceModel) -> f64 {
     let (lo, hi) = ((alpha.min(beta) * 1e-6).ln(), (alpha.max(beta) * 1e6).ln());
     let n = 4000;
     let f = |k: f64| {
-        let lp = beta * beta / (beta * beta + k * k);
+        let lp2: f64 = BUTTERWORTH
+            .iter()
+            .map(|z| beta.powi(4) / ((beta * beta - k * k).powi(2) + (2.0 * z * beta * k).powi(2)))
+            .product();
         let hp = k * k / (alpha * alpha + k * k);
-        2.0 * alpha / (alpha * alpha + k * k) * lp * lp * hp * k
+        2.0 * alpha / (alpha * alpha + k * k) * lp2 * hp * k
     };
     let h = (hi - lo) / n as f64;
     let integral: f64 = (0..=n)

@@ -75,7 +75,7 @@ fn settings(start: &Params, max_iters: u64) -> (FitSettings, PemSettings) {
 }
 
 /// One EV run alone (one static load), from the published start: the longitudinal and
-/// sinkage-rate parameters are found, the truth is inside their intervals, and the fit says
+/// sinkage-rate parameters are found, the truth is inside every interval, and the fit says
 /// that a0 and a1 are not determined by one load (their intervals are wide and hold the
 /// truth).
 #[test]
@@ -83,6 +83,73 @@ fn one_run_finds_the_traction_and_says_what_it_cannot_separate() {
     let runs = runs(&[("run01_ev_protobuf.mcap", "ev.toml")]);
     let (fit_s, pem) = settings(&runs[0].params, 30);
     let res = fit(&runs, &fit_s, &pem, None).unwrap();
+    report(&res);
+    // k_slip and tau_kt within 5 %, f0, c0 and e0 within 10 % (at one static load f0 trades
+    // with the static sinkage, SPEC §6), and every interval holds the truth, a0's and a1's too.
+    for (i, tol) in [(0usize, 0.10), (1, 0.10), (4, 0.10), (5, 0.05), (6, 0.05)] {
+        let rel = res.estimate[i] / TRUTH[i] - 1.0;
+        assert!(rel.abs() < tol, "{}: {:+.1} %", res.names[i], 100.0 * rel);
+    }
+    for (i, name) in res.names.iter().enumerate() {
+        let (lo, hi) = res.ci95[i];
+        assert!(
+            lo <= TRUTH[i] && TRUTH[i] <= hi,
+            "{name}: truth outside [{lo}, {hi}]"
+        );
+    }
+    // Intervals computed in log space never cross zero.
+    assert!(res.ci95.iter().all(|(lo, _)| *lo > 0.0));
+    // a0 and a1 are not determined by one static load: the fit says so for both.
+    for p in ["a0", "a1"] {
+        assert!(
+            res.warnings.iter().any(|w| w.starts_with(p)),
+            "{p}: {:?}",
+            res.warnings
+        );
+    }
+    let pem = res.pem.as_ref().unwrap();
+    assert_eq!(
+        pem.innovations.len(),
+        5,
+        "every channel is in the likelihood"
+    );
+    assert!(pem.nll_final < pem.nll_initial);
+}
+
+/// The pipeline's fit runs (01–04: the EV, loaded and heavy, so three static loads), from
+/// the published start, every noise estimated: all seven parameters within 10 % of the
+/// published truth, the truth inside every 95 % interval, and no warning that the data do
+/// not determine a parameter.
+#[test]
+fn three_loads_determine_all_seven() {
+    let runs = runs(&[
+        ("run01_ev_protobuf.mcap", "ev.toml"),
+        ("run02_ev_json.mcap", "ev.toml"),
+        ("run03_evloaded_protobuf.mcap", "ev-loaded.toml"),
+        ("run04_evheavy_protobuf.mcap", "ev-heavy.toml"),
+    ]);
+    let (fit_s, pem) = settings(&runs[0].params, 60);
+    let res = fit(&runs, &fit_s, &pem, None).unwrap();
+    report(&res);
+    for (i, name) in res.names.iter().enumerate() {
+        let rel = res.estimate[i] / TRUTH[i] - 1.0;
+        assert!(rel.abs() < 0.10, "{name}: {:+.1} %", 100.0 * rel);
+        let (lo, hi) = res.ci95[i];
+        assert!(
+            lo <= TRUTH[i] && TRUTH[i] <= hi,
+            "{name}: truth {} outside [{lo}, {hi}]",
+            TRUTH[i]
+        );
+    }
+    let undetermined: Vec<&String> = res
+        .warnings
+        .iter()
+        .filter(|w| w.contains("hardly"))
+        .collect();
+    assert!(undetermined.is_empty(), "{undetermined:?}");
+}
+
+fn report(res: &sandvib_ident::fit::FitResult) {
     for (i, name) in res.names.iter().enumerate() {
         eprintln!(
             "{name:8} est {:12.5e} ({:+6.1} %) ci [{:.4e}, {:.4e}]",
@@ -93,32 +160,6 @@ fn one_run_finds_the_traction_and_says_what_it_cannot_separate() {
         );
     }
     eprintln!("{:#?}", res.warnings);
-    // f0, k_slip and tau_kt within 5 %, c0 and e0 within 15 %, each interval holding the truth.
-    for (i, tol) in [(0usize, 0.05), (1, 0.15), (4, 0.15), (5, 0.05), (6, 0.05)] {
-        let rel = res.estimate[i] / TRUTH[i] - 1.0;
-        assert!(rel.abs() < tol, "{}: {:+.1} %", res.names[i], 100.0 * rel);
-        let (lo, hi) = res.ci95[i];
-        assert!(
-            lo <= TRUTH[i] && TRUTH[i] <= hi,
-            "{}: truth outside [{lo}, {hi}]",
-            res.names[i]
-        );
-    }
-    // Intervals computed in log space never cross zero.
-    assert!(res.ci95.iter().all(|(lo, _)| *lo > 0.0));
-    // a1 is not determined by one static load: the fit says so.
-    assert!(
-        res.warnings.iter().any(|w| w.starts_with("a1")),
-        "{:?}",
-        res.warnings
-    );
-    let pem = res.pem.as_ref().unwrap();
-    assert_eq!(
-        pem.innovations.len(),
-        5,
-        "every channel is in the likelihood"
-    );
-    assert!(pem.nll_final < pem.nll_initial);
 }
 
 /// Runs and Jacobian columns are parallel tasks collected in a fixed order: a few iterations
