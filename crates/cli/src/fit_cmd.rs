@@ -90,7 +90,8 @@ pub struct SurfaceConfig {
     pub wavelength_min: f64,
     #[serde(default = "default_true")]
     pub wavelength_min_free: bool,
-    /// The longest wavelength (the corner below which the spectrum is flat), m.
+    /// The longest wavelength (the corner of the process and of the high-pass), m;
+    /// estimated when `wavelength_max_free = true`.
     #[serde(default = "default_wl_max")]
     pub wavelength_max: f64,
     #[serde(default)]
@@ -113,8 +114,12 @@ fn default_true() -> bool {
 fn default_wl_min() -> f64 {
     2.0
 }
+/// 6 m, measured: on the open set (independent data, runs 01–04) the likelihood prefers it
+/// to 10 m by 132 (NLL 5.6554e4 against 5.6686e4) and a1 moves from −2.7 % to −0.9 %; on
+/// generated test days (`examples/coverage`, 20 days) a1's median error falls from 13.5 %
+/// to 4.3 % and its interval holds the truth on 17 of 20 days instead of 2.
 fn default_wl_max() -> f64 {
-    10.0
+    6.0
 }
 fn default_block() -> f64 {
     1.0

@@ -40,6 +40,12 @@
 //! `ḣ = V u₂ − αV(y₂ − m)` a smooth function of the state, which `z̈_t` needs. The high-pass
 //! (no mean height over a run) keeps the surface from standing in for the static sinkage.
 //! λ_c is estimated by default: it is a property of the course, not of the sand.
+//! λ_max is 6 m by default and fixed: the long-wavelength end of the model's spectrum is where
+//! surface height can stand in for the static sinkage, so it decides the split of
+//! `a0 F_z + a1`. With 10 m, generated test days (`examples/coverage`, one other load of
+//! +200 kg) put a1 at −13.5 % (median) with the truth inside 2 of 20 intervals; with 6 m,
+//! −4.3 % and 17 of 20; estimated, −2 % on 3 days, but on the open set the estimate (4.4 m)
+//! correlates f0 with c0 at −0.995.
 //!
 //! The filter, per run: the mean is integrated by RK4 (steps ≤ 0.5 ms) on the measured
 //! torque, the covariance by `P ← Φ P Φᵀ + Q_d` with `Φ` the third-order Taylor series of
@@ -665,8 +671,12 @@ fn matmul(a: &Mx, b: &Mx) -> Mx {
 
 /// `P ← Φ P Φᵀ + Q_d` over `dt` with `A` the Jacobian at the interval's start and `q` the
 /// diagonal of the continuous process-noise intensity.
+///
+/// `Φ = I + AΔ(I + AΔ/2 + (AΔ)²/6)`, the third-order Taylor series of `exp(AΔ)` in Horner
+/// form (two products with the sparse `AΔ` on the left instead of a dense cube), and `Q_d`
+/// summed over the few states that carry process noise (the motor and the surface's
+/// driving state): together a third less work per interval than the plain series.
 fn propagate_cov(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
-    // Φ = I + AΔ + (AΔ)²/2 + (AΔ)³/6.
     let mut ad = *a;
     for row in &mut ad {
         for v in row.iter_mut() {
@@ -674,13 +684,16 @@ fn propagate_cov(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
         }
     }
     let ad2 = matmul(&ad, &ad);
-    let ad3 = matmul(&ad2, &ad);
-    let mut phi = [[0.0; NX]; NX];
+    let mut inner = [[0.0; NX]; NX];
     for i in 0..NX {
         for j in 0..NX {
-            phi[i][j] = ad[i][j] + ad2[i][j] / 2.0 + ad3[i][j] / 6.0;
+            inner[i][j] = ad[i][j] / 2.0 + ad2[i][j] / 6.0;
         }
-        phi[i][i] += 1.0;
+        inner[i][i] += 1.0;
+    }
+    let mut phi = matmul(&ad, &inner);
+    for (i, row) in phi.iter_mut().enumerate() {
+        row[i] += 1.0;
     }
     let pp = matmul(&phi, p);
     // Φ P Φᵀ, symmetric by construction of the sum order below.
@@ -696,18 +709,26 @@ fn propagate_cov(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
         }
     }
     // Q_d = QΔ + (AQ + QAᵀ)Δ²/2 + AQAᵀΔ³/3 for diagonal Q.
+    let noisy: [usize; NX] = std::array::from_fn(|k| k);
+    let noisy = noisy.iter().copied().filter(|&k| q[k] != 0.0);
+    let mut aqa = [[0.0; NX]; NX];
+    for k in noisy {
+        for i in 0..NX {
+            let w = ad[i][k] * q[k];
+            if w != 0.0 {
+                for j in 0..=i {
+                    aqa[i][j] += w * ad[j][k];
+                }
+            }
+        }
+    }
     for i in 0..NX {
         for j in 0..=i {
-            let mut v = 0.0;
+            let mut v = aqa[i][j] * dt / 3.0;
             if i == j {
                 v += q[i] * dt;
             }
             v += 0.5 * dt * (ad[i][j] * q[j] + q[i] * ad[j][i]);
-            let mut acc = 0.0;
-            for k in 0..NX {
-                acc += ad[i][k] * q[k] * ad[j][k];
-            }
-            v += acc * dt / 3.0;
             out[i][j] += v;
             if i != j {
                 out[j][i] += v;

@@ -62,7 +62,7 @@ fn settings(start: &Params, max_iters: u64) -> (FitSettings, PemSettings) {
             rms_free: true,
             wavelength_min: 2.0,
             wavelength_min_free: true,
-            wavelength_max: 10.0,
+            wavelength_max: 6.0,
             wavelength_max_free: false,
         },
         channels: CHANNELS.iter().map(|c| c.to_string()).collect(),

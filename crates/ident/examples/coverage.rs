@@ -1,0 +1,235 @@
+//! Coverage study of the prediction-error fit (a benchmark, not a test: it takes minutes).
+//!
+//! Do the reported 95 % intervals hold the truth as often as they claim? Generated test days
+//! with a fixed truth (`data-samples/sand/dry-sand.toml`) and, per day, new surfaces and new
+//! sensor noise: three 12 s runs (the EV at two torque levels, the loaded EV at one), each on
+//! its own in-band surface (ISO 8608-like, waviness 2, 0.4–6 m, 4 mm RMS), written as MCAP by
+//! the sample logger and read back through `ingest` with the sample pipeline's channel map.
+//! Each day is fitted from the recovery start (f0 ×0.5, c0 ×1.6, a0 ×0.7, a1 ×1.4, e0 ×0.6,
+//! k_slip ×1.8, tau_kt ×0.75) with the defaults of `sandvib fit` (every noise estimated).
+//!
+//! ```text
+//! cargo run --release -p sandvib-ident --example coverage -- [DAYS] [FIRST_SEED] [MAX_ITERATIONS]
+//! ```
+//!
+//! Prints one line per day and, per parameter, how many intervals held the truth and the
+//! median |error|. Reported in BENCHMARKS.md. The variants there are set by environment
+//! variables: `COVERAGE_WLMAX=M` (the surface model's longest wavelength, default 6 m, as
+//! `sandvib fit`), `COVERAGE_WLMAX_FREE=1` (estimate it), `COVERAGE_OTHER_LOAD=vehicles/…`
+//! (the third run's vehicle), `COVERAGE_SAND=FILE` (another truth), `COVERAGE_PROFILE=1`
+//! (also refit with a0, a1 held at the truth and print the likelihood difference),
+//! `COVERAGE_VERBOSE=1` (every warning).
+
+use sandvib_ident::fit::{FitRun, FitSettings, Loss};
+use sandvib_ident::pem::{CHANNELS, PemSettings, SurfaceModel, fit};
+use sandvib_ingest::synth::{Recording, to_mcap};
+use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
+use sandvib_model::{ParamId, Params, Plant, Sand, Simulator, Surface, SurfaceSpec, Vehicle};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+const FACTORS: [f64; 7] = [0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75];
+const DURATION: f64 = 12.0;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn params(vehicle: &str) -> Params {
+    let read = |p: &str| std::fs::read_to_string(root().join("data-samples").join(p)).unwrap();
+    let (v, _) = Vehicle::from_toml(&read(vehicle), vehicle).unwrap();
+    let sand = std::env::var("COVERAGE_SAND").map_or_else(
+        |_| read("sand/dry-sand.toml"),
+        |p| std::fs::read_to_string(p).unwrap(),
+    );
+    let (s, _) = Sand::from_toml(&sand, "sand").unwrap();
+    Params::new(v, s)
+}
+
+/// One run: simulate on its own surface, log as MCAP, ingest.
+fn run(
+    dir: &Path,
+    map: &ChannelMap,
+    name: &str,
+    p: &Params,
+    torque_high: f64,
+    seed: u64,
+) -> FitRun {
+    let plant = Plant::new(p);
+    let surface = Surface::new(&SurfaceSpec::band(0.004, 0.4, 6.0, seed)).unwrap();
+    let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();
+    let torque = move |t: f64| if t < 1.0 { 20.0 } else { torque_high };
+    let x0 = plant.rolling_state(2.0, 20.0, surface.eval(0.0).0);
+    let n = (DURATION * 1000.0) as usize + 1;
+    let truth = sim.simulate(&torque, x0, 0.0, 1e-3, n).unwrap();
+    let request: Vec<f64> = truth.t.iter().map(|t| torque(*t)).collect();
+    let rec = Recording {
+        truth: &truth,
+        torque_request: &request,
+        vib_control: false,
+        tire_radius: p.vehicle.tire_radius,
+        seed: seed ^ 0x5eed,
+        metadata: BTreeMap::from([("run".to_string(), name.to_string())]),
+        attachments: Vec::new(),
+    };
+    let path = dir.join(format!("{name}.mcap"));
+    std::fs::write(&path, to_mcap(&rec, true).unwrap()).unwrap();
+    let ing = ingest(name, &path, "testrig", map, &IngestOptions::default()).unwrap();
+    FitRun {
+        data: ing.run,
+        params: *p,
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let days: u64 = args.get(1).map_or(20, |s| s.parse().expect("DAYS"));
+    let first: u64 = args.get(2).map_or(1, |s| s.parse().expect("FIRST_SEED"));
+    let max_iters: u64 = args
+        .get(3)
+        .map_or(60, |s| s.parse().expect("MAX_ITERATIONS"));
+    let text = std::fs::read_to_string(root().join("pipelines/sample.toml")).unwrap();
+    let table: toml::Table = text.parse().unwrap();
+    let map =
+        ChannelMap::try_from(table["channels"]["testrig"].as_table().unwrap().clone()).unwrap();
+    let ev = params("vehicles/ev-csuv.toml");
+    let other = std::env::var("COVERAGE_OTHER_LOAD")
+        .unwrap_or_else(|_| "vehicles/ev-csuv-loaded.toml".to_string());
+    let loaded = params(&other);
+    let free = ParamId::SAND.to_vec();
+    let truth: Vec<f64> = free.iter().map(|id| ev.get(*id)).collect();
+    let initial: Vec<f64> = truth.iter().zip(FACTORS).map(|(t, f)| t * f).collect();
+    let fs = FitSettings {
+        lower: initial.iter().map(|v| v / 20.0).collect(),
+        upper: initial.iter().map(|v| v * 20.0).collect(),
+        initial: initial.clone(),
+        free: free.clone(),
+        window: 4.0,
+        burn_in: 1.5,
+        residual_rate: 100.0,
+        channels: vec![
+            ("motor_speed".into(), 1.0),
+            ("wheel_speed".into(), 1.0),
+            ("vehicle_speed".into(), 1.0),
+        ],
+        max_iters,
+        loss: Loss::Linear,
+        starts: 1,
+    };
+    let pem = PemSettings {
+        surface: SurfaceModel {
+            rms: 0.004,
+            rms_free: true,
+            wavelength_min: 2.0,
+            wavelength_min_free: true,
+            wavelength_max: std::env::var("COVERAGE_WLMAX").map_or(6.0, |v| v.parse().unwrap()),
+            wavelength_max_free: std::env::var_os("COVERAGE_WLMAX_FREE").is_some(),
+        },
+        channels: CHANNELS.iter().map(|c| c.to_string()).collect(),
+        noise: Vec::new(),
+        block: 1.0,
+        burn_in: 0.2,
+    };
+    let dir = std::env::temp_dir().join(format!("sandvib-coverage-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut inside = vec![0usize; free.len()];
+    let mut errors: Vec<Vec<f64>> = vec![Vec::new(); free.len()];
+    let mut warned = vec![0usize; free.len()];
+    let mut times = Vec::new();
+    let names: Vec<&str> = free.iter().map(|id| id.info().name).collect();
+    println!("day  {}  time", names.join("  "));
+    for day in first..first + days {
+        let s = 1000 * day;
+        let runs = vec![
+            run(&dir, &map, "ev-190", &ev, 190.0, s + 1),
+            run(&dir, &map, "ev-225", &ev, 225.0, s + 2),
+            run(&dir, &map, "loaded-210", &loaded, 210.0, s + 3),
+        ];
+        let t = Instant::now();
+        let res = match fit(&runs, &fs, &pem, None) {
+            Ok(r) => r,
+            Err(e) => {
+                println!("{day:3}  fit failed: {e}");
+                continue;
+            }
+        };
+        times.push(t.elapsed().as_secs_f64());
+        let mut line = format!("{day:3} ");
+        for i in 0..free.len() {
+            let rel = res.estimate[i] / truth[i] - 1.0;
+            let (lo, hi) = res.ci95[i];
+            let ok = lo <= truth[i] && truth[i] <= hi;
+            inside[i] += usize::from(ok);
+            errors[i].push(rel.abs());
+            if res.warnings.iter().any(|w| w.starts_with(names[i])) {
+                warned[i] += 1;
+            }
+            line += &format!(" {:+6.1}%{}", 100.0 * rel, if ok { " " } else { "*" });
+        }
+        if std::env::var_os("COVERAGE_PROFILE").is_some() {
+            // The likelihood with a0 and a1 held at the truth and the rest refitted: how
+            // much worse than the estimate's is it?
+            let keep: Vec<usize> = (0..free.len())
+                .filter(|i| !matches!(free[*i], ParamId::A0 | ParamId::A1))
+                .collect();
+            let pick = |v: &[f64]| keep.iter().map(|i| v[*i]).collect::<Vec<f64>>();
+            let fs2 = FitSettings {
+                free: keep.iter().map(|i| free[*i]).collect(),
+                initial: pick(&res.estimate),
+                lower: pick(&fs.lower),
+                upper: pick(&fs.upper),
+                ..fs.clone()
+            };
+            let res2 = fit(&runs, &fs2, &pem, None).unwrap();
+            let (a, b) = (
+                res.pem.as_ref().unwrap().nll_final,
+                res2.pem.as_ref().unwrap().nll_final,
+            );
+            println!(
+                "      NLL at the estimate {a:.3}, with a0, a1 at the truth {b:.3} (+{:.3})",
+                b - a
+            );
+        }
+        println!(
+            "{line}  {:.1} s, {} iterations",
+            times.last().unwrap(),
+            res.iterations
+        );
+        if std::env::var_os("COVERAGE_VERBOSE").is_some() {
+            for w in &res.warnings {
+                println!("      {w}");
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let n = times.len();
+    println!("\n{n} days fitted; * = truth outside the 95 % interval");
+    println!("| parameter | truth | inside 95 % | median abs error | flagged |");
+    println!("|---|---|---|---|---|");
+    for i in 0..free.len() {
+        let mut e = errors[i].clone();
+        e.sort_by(f64::total_cmp);
+        let med = if e.is_empty() {
+            f64::NAN
+        } else {
+            e[e.len() / 2]
+        };
+        println!(
+            "| {} | {} | {}/{n} | {:.2} % | {} |",
+            names[i],
+            truth[i],
+            inside[i],
+            100.0 * med,
+            warned[i]
+        );
+    }
+    times.sort_by(f64::total_cmp);
+    if n > 0 {
+        println!(
+            "fit time: median {:.1} s, max {:.1} s",
+            times[n / 2],
+            times[n - 1]
+        );
+    }
+}
