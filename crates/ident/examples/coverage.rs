@@ -20,24 +20,24 @@
 //! (also refit with a0, a1 held at the truth and print the likelihood difference),
 //! `COVERAGE_VERBOSE=1` (every warning).
 
-use sandvib_ident::fit::{FitRun, FitSettings, Loss};
-use sandvib_ident::pem::{CHANNELS, PemSettings, SurfaceModel, fit};
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use sandvib_ident::fit::{FitRun, FitSettings};
+use sandvib_ident::pem::fit;
 use sandvib_ingest::synth::{Recording, to_mcap};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{ParamId, Params, Plant, Sand, Simulator, Surface, SurfaceSpec, Vehicle};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 const FACTORS: [f64; 7] = [0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75];
 const DURATION: f64 = 12.0;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 fn params(vehicle: &str) -> Params {
-    let read = |p: &str| std::fs::read_to_string(root().join("data-samples").join(p)).unwrap();
+    let read =
+        |p: &str| std::fs::read_to_string(common::root().join("data-samples").join(p)).unwrap();
     let (v, _) = Vehicle::from_toml(&read(vehicle), vehicle).unwrap();
     let sand = std::env::var("COVERAGE_SAND").map_or_else(
         |_| read("sand/dry-sand.toml"),
@@ -89,7 +89,7 @@ fn main() {
     let max_iters: u64 = args
         .get(3)
         .map_or(60, |s| s.parse().expect("MAX_ITERATIONS"));
-    let text = std::fs::read_to_string(root().join("pipelines/sample.toml")).unwrap();
+    let text = std::fs::read_to_string(common::root().join("pipelines/sample.toml")).unwrap();
     let table: toml::Table = text.parse().unwrap();
     let map =
         ChannelMap::try_from(table["channels"]["testrig"].as_table().unwrap().clone()).unwrap();
@@ -99,38 +99,14 @@ fn main() {
     let loaded = params(&other);
     let free = ParamId::SAND.to_vec();
     let truth: Vec<f64> = free.iter().map(|id| ev.get(*id)).collect();
-    let initial: Vec<f64> = truth.iter().zip(FACTORS).map(|(t, f)| t * f).collect();
-    let fs = FitSettings {
-        lower: initial.iter().map(|v| v / 20.0).collect(),
-        upper: initial.iter().map(|v| v * 20.0).collect(),
-        initial: initial.clone(),
-        free: free.clone(),
-        window: 4.0,
-        burn_in: 1.5,
-        residual_rate: 100.0,
-        channels: vec![
-            ("motor_speed".into(), 1.0),
-            ("wheel_speed".into(), 1.0),
-            ("vehicle_speed".into(), 1.0),
-        ],
-        max_iters,
-        loss: Loss::Linear,
-        starts: 1,
-    };
-    let pem = PemSettings {
-        surface: SurfaceModel {
-            rms: 0.004,
-            rms_free: true,
-            wavelength_min: 2.0,
-            wavelength_min_free: true,
-            wavelength_max: std::env::var("COVERAGE_WLMAX").map_or(6.0, |v| v.parse().unwrap()),
-            wavelength_max_free: std::env::var_os("COVERAGE_WLMAX_FREE").is_some(),
-        },
-        channels: CHANNELS.iter().map(|c| c.to_string()).collect(),
-        noise: Vec::new(),
-        block: 1.0,
-        burn_in: 0.2,
-    };
+    let mut fs = common::settings_from(&ev, &FACTORS, max_iters);
+    // The windowed fit percent beside the likelihood compares the speeds only.
+    fs.channels.retain(|(c, _)| c != "accel_body");
+    let mut pem = common::pem_defaults();
+    if let Ok(v) = std::env::var("COVERAGE_WLMAX") {
+        pem.surface.wavelength_max = v.parse().expect("COVERAGE_WLMAX");
+    }
+    pem.surface.wavelength_max_free = std::env::var_os("COVERAGE_WLMAX_FREE").is_some();
     let dir = std::env::temp_dir().join(format!("sandvib-coverage-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let mut inside = vec![0usize; free.len()];

@@ -7,7 +7,7 @@ mod common;
 
 use common::root;
 use sandvib_ident::fit::{FitRun, FitSettings};
-use sandvib_ident::pem::{CHANNELS, PemSettings, SurfaceModel, fit};
+use sandvib_ident::pem::{PemSettings, fit};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{Params, Sand, Vehicle};
 
@@ -56,21 +56,8 @@ fn settings(start: &Params, max_iters: u64) -> (FitSettings, PemSettings) {
     let mut fit = common::settings_from(start, &factors, max_iters);
     // The windowed fit percent beside the likelihood compares the speeds only.
     fit.channels.retain(|(c, _)| c != "accel_body");
-    let pem = PemSettings {
-        surface: SurfaceModel {
-            rms: 0.004,
-            rms_free: true,
-            wavelength_min: 2.0,
-            wavelength_min_free: true,
-            wavelength_max: 6.0,
-            wavelength_max_free: false,
-        },
-        channels: CHANNELS.iter().map(|c| c.to_string()).collect(),
-        // Every noise is estimated from the samples: nothing from the set's README.
-        noise: Vec::new(),
-        block: 1.0,
-        burn_in: 0.2,
-    };
+    // Every noise is estimated from the samples: nothing from the set's README.
+    let pem = common::pem_defaults();
     (fit, pem)
 }
 

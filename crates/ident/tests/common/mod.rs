@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 use sandvib_ident::fit::{FitRun, FitSettings, Loss};
+use sandvib_ident::pem::{CHANNELS, PemSettings, SurfaceModel};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{ParamId, Params, Sand, Vehicle};
 use std::path::PathBuf;
@@ -77,5 +78,25 @@ pub fn settings_from(truth: &Params, factors: &[f64; 7], max_iters: u64) -> FitS
         max_iters,
         loss: Loss::Linear,
         starts: 1,
+    }
+}
+
+/// The prediction-error settings of `sandvib fit`'s defaults: every channel in the
+/// likelihood, every noise estimated from the samples, the surface's RMS and shortest
+/// wavelength estimated, its longest fixed at 6 m.
+pub fn pem_defaults() -> PemSettings {
+    PemSettings {
+        surface: SurfaceModel {
+            rms: 0.004,
+            rms_free: true,
+            wavelength_min: 2.0,
+            wavelength_min_free: true,
+            wavelength_max: 6.0,
+            wavelength_max_free: false,
+        },
+        channels: CHANNELS.iter().map(|c| c.to_string()).collect(),
+        noise: Vec::new(),
+        block: 1.0,
+        burn_in: 0.2,
     }
 }
