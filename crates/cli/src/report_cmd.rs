@@ -8,6 +8,7 @@ use crate::validate_cmd::{RunOutcome, Validation};
 use anyhow::{Context, Result};
 use sandvib_calib::Calibration;
 use sandvib_ident::fit::FitProblem;
+use sandvib_ident::pem::InnovationStats;
 use sandvib_ident::validate::{FreeRun, autocorrelation};
 use sandvib_ingest::Ingested;
 use sandvib_model::control::{Design, FILTER_NAMES};
@@ -19,13 +20,6 @@ use sandvib_report::{
 };
 use std::collections::BTreeMap;
 use std::path::Path;
-
-/// Time series are drawn at 250 Hz: enough for the 3 Hz vibration, and SVG files stay small.
-const PLOT_EVERY: usize = 4;
-
-fn every<T: Copy>(v: &[T]) -> Vec<T> {
-    v.iter().step_by(PLOT_EVERY).copied().collect()
-}
 
 fn lines(title: &str, x_label: &str, y_label: &str, series: Vec<Series>) -> Panel {
     Panel::Lines(LinePanel {
@@ -50,7 +44,7 @@ fn time_panels(
     d: &sandvib_model::RunData,
     extra: Option<(&str, &FreeRun)>,
 ) -> Vec<Panel> {
-    let t = every(&d.t);
+    let t = d.t.clone();
     TIME_CHANNELS
         .iter()
         .map(|(ch, label, k)| {
@@ -59,22 +53,21 @@ fn time_panels(
                 series.push(Series::new(
                     "measured",
                     t.clone(),
-                    every(m).iter().map(|v| v * k).collect(),
+                    m.iter().map(|v| v * k).collect(),
                 ));
             }
             if let Some(s) = run.free.channel(ch) {
                 series.push(Series::new(
                     "simulated",
-                    every(&run.free.t),
-                    every(s).iter().map(|v| v * k).collect(),
+                    run.free.t.clone(),
+                    s.iter().map(|v| v * k).collect(),
                 ));
             }
             if let Some((name, fr)) = extra
                 && let Some(s) = fr.channel(ch)
             {
                 series.push(
-                    Series::new(name, every(&fr.t), every(s).iter().map(|v| v * k).collect())
-                        .dashed(),
+                    Series::new(name, fr.t.clone(), s.iter().map(|v| v * k).collect()).dashed(),
                 );
             }
             let state = match run.control {
@@ -192,52 +185,11 @@ pub fn write_report(
         ],
     });
 
-    // Residuals of the fit and their autocorrelation.
-    let problem =
-        FitProblem::new(&fit.runs, &fit.settings).map_err(|e| anyhow::anyhow!("{e:#}"))?;
-    let mut rec = Vec::new();
-    problem
-        .evaluate(&res.estimate, Some(&mut rec))
-        .map_err(|e| anyhow::anyhow!("{e:#}"))?;
-    let rate = fit.settings.residual_rate;
-    let mut panels = Vec::new();
-    let mut acf_series = Vec::new();
-    for (c, (ch, _)) in fit.settings.channels.iter().enumerate() {
-        let mut series = Vec::new();
-        let mut all = Vec::new();
-        for (r, run) in rec.iter().zip(&fit.runs) {
-            let Some((m, s)) = r.get(c) else { continue };
-            let resid: Vec<f64> = m.iter().zip(s).map(|(a, b)| a - b).collect();
-            let x: Vec<f64> = (0..resid.len()).map(|k| k as f64 / rate).collect();
-            all.extend(&resid);
-            series.push(Series::new(run.data.name.clone(), x, resid));
-        }
-        let acf = autocorrelation(&all, rate as usize);
-        acf_series.push(Series::new(
-            ch.clone(),
-            (0..acf.len()).map(|k| k as f64 / rate).collect(),
-            acf,
-        ));
-        panels.push(lines(
-            &format!("residuals: {ch}"),
-            "time in the compared windows (s)",
-            &format!("measured − simulated ({})", unit_of(ch)),
-            series,
-        ));
-    }
-    panels.push(lines(
-        "autocorrelation of the residuals",
-        "lag (s)",
-        "autocorrelation",
-        acf_series,
-    ));
-    figures.push(Figure {
-        name: "residuals".into(),
-        title: "Fit residuals and their autocorrelation".into(),
-        caption: "Residuals over the compared part of every window, one line per fit run. The autocorrelation shows how long residuals stay correlated; the intervals account for it through an effective sample size.".into(),
-        columns: 3,
-        panel_size: (520, 340),
-        panels,
+    // Residuals of the fit and their autocorrelation: the filter's innovations for a
+    // prediction-error fit, the windows' residuals for an output-error one.
+    figures.push(match &res.pem {
+        Some(pem) => innovations_figure(&pem.innovations),
+        None => residuals_figure(fit)?,
     });
 
     // Time series: each on-run beside its off-run (paper Fig. 13/14), then any other
@@ -436,7 +388,7 @@ pub fn write_report(
                 label,
                 scenarios
                     .iter()
-                    .map(|s| Series::new(s.name.clone(), every(&s.t), every(pick(s))))
+                    .map(|s| Series::new(s.name.clone(), s.t.clone(), pick(s).to_vec()))
                     .collect(),
             )
         };
@@ -598,5 +550,189 @@ fn unit_of(ch: &str) -> &'static str {
         "accel_body" | "accel_tire" => "m/s²",
         "motor_torque" => "Nm",
         _ => "-",
+    }
+}
+
+/// The windowed output-error fit's residuals over the compared part of every window, and
+/// their autocorrelation.
+fn residuals_figure(fit: &FitStage) -> Result<Figure> {
+    let res = &fit.result;
+    let problem =
+        FitProblem::new(&fit.runs, &fit.settings).map_err(|e| anyhow::anyhow!("{e:#}"))?;
+    let mut rec = Vec::new();
+    problem
+        .evaluate(&res.estimate, Some(&mut rec))
+        .map_err(|e| anyhow::anyhow!("{e:#}"))?;
+    let rate = fit.settings.residual_rate;
+    let mut panels = Vec::new();
+    let mut acf_series = Vec::new();
+    for (c, (ch, _)) in fit.settings.channels.iter().enumerate() {
+        let mut series = Vec::new();
+        let mut all = Vec::new();
+        for (r, run) in rec.iter().zip(&fit.runs) {
+            let Some((m, s)) = r.get(c) else { continue };
+            let resid: Vec<f64> = m.iter().zip(s).map(|(a, b)| a - b).collect();
+            let x: Vec<f64> = (0..resid.len()).map(|k| k as f64 / rate).collect();
+            all.extend(&resid);
+            series.push(Series::new(run.data.name.clone(), x, resid));
+        }
+        let acf = autocorrelation(&all, rate as usize);
+        acf_series.push(Series::new(
+            ch.clone(),
+            (0..acf.len()).map(|k| k as f64 / rate).collect(),
+            acf,
+        ));
+        panels.push(lines(
+            &format!("residuals: {ch}"),
+            "time in the compared windows (s)",
+            &format!("measured − simulated ({})", unit_of(ch)),
+            series,
+        ));
+    }
+    panels.push(lines(
+        "autocorrelation of the residuals",
+        "lag (s)",
+        "autocorrelation",
+        acf_series,
+    ));
+    Ok(Figure {
+        name: "residuals".into(),
+        title: "Fit residuals and their autocorrelation".into(),
+        caption: "Residuals over the compared part of every window, one line per fit run. The autocorrelation shows how long residuals stay correlated; the intervals account for it through an effective sample size.".into(),
+        columns: 3,
+        panel_size: (520, 340),
+        panels,
+    })
+}
+
+/// The prediction-error fit's normalized innovations `e/√S`, per likelihood channel one
+/// panel with a line per run, and their autocorrelation per channel (lags in samples of
+/// that channel, shown in seconds at its mean sample interval).
+fn innovations_figure(stats: &[InnovationStats]) -> Figure {
+    let mut channels: Vec<&str> = Vec::new();
+    for s in stats {
+        if !channels.contains(&s.channel.as_str()) {
+            channels.push(&s.channel);
+        }
+    }
+    let mut panels = Vec::new();
+    let mut acf_series = Vec::new();
+    for ch in &channels {
+        let of_ch: Vec<&InnovationStats> = stats.iter().filter(|s| s.channel == *ch).collect();
+        let series = of_ch
+            .iter()
+            .map(|s| Series::new(s.run.clone(), s.t.clone(), s.normalized.clone()))
+            .collect();
+        panels.push(lines(
+            &format!("innovations: {ch}"),
+            "time (s)",
+            "e / √S",
+            series,
+        ));
+        let all: Vec<f64> = of_ch
+            .iter()
+            .flat_map(|s| s.normalized.iter().copied())
+            .collect();
+        let (span, count) = of_ch.iter().fold((0.0, 0usize), |(sp, n), s| {
+            match (s.t.first(), s.t.last()) {
+                (Some(a), Some(b)) if s.t.len() > 1 => (sp + (b - a), n + s.t.len() - 1),
+                _ => (sp, n),
+            }
+        });
+        let dt = if count > 0 { span / count as f64 } else { 1.0 };
+        let max_lag = ((0.5 / dt) as usize).clamp(1, all.len().saturating_sub(1).max(1));
+        let acf = autocorrelation(&all, max_lag);
+        acf_series.push(Series::new(
+            (*ch).to_string(),
+            (0..acf.len()).map(|k| k as f64 * dt).collect(),
+            acf,
+        ));
+    }
+    panels.push(lines(
+        "autocorrelation of the innovations",
+        "lag (s)",
+        "autocorrelation",
+        acf_series,
+    ));
+    Figure {
+        name: "innovations".into(),
+        title: "Innovations of the Kalman filter and their autocorrelation".into(),
+        caption: "Normalized innovations e/√S (measurement minus the filter's prediction, over its predicted standard deviation), one line per fit run. When the model explains the data they are white with unit variance: the autocorrelation falls to zero after lag 0. fit.json gives each channel's Ljung–Box p-value; a channel below 1 % means the intervals must be read with care.".into(),
+        columns: 3,
+        panel_size: (520, 340),
+        panels,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Stats of one run and channel with innovations `e` at `rate` Hz.
+    fn stats(run: &str, channel: &str, rate: f64, e: Vec<f64>) -> InnovationStats {
+        InnovationStats {
+            run: run.into(),
+            channel: channel.into(),
+            noise: 0.1,
+            noise_estimated: true,
+            samples: e.len(),
+            mean: 0.0,
+            std: 1.0,
+            lag1: 0.0,
+            ljung_box: 0.0,
+            lags: 20,
+            p_value: 1.0,
+            t: (0..e.len()).map(|k| k as f64 / rate).collect(),
+            normalized: e,
+        }
+    }
+
+    /// A prediction-error fit's figure shows the innovations, one panel per channel with
+    /// a line per run, and one autocorrelation per channel over half a second of lags at
+    /// that channel's own rate: 1 at lag 0, near 0 after it for white innovations, and a
+    /// slowly decaying one for coloured innovations.
+    #[test]
+    fn innovations_figure_has_a_panel_per_channel_and_their_autocorrelation() {
+        let mut g = sandvib_ident::validate::Gaussian::new(7);
+        let white = |g: &mut sandvib_ident::validate::Gaussian, n: usize| {
+            (0..n).map(|_| g.sample()).collect::<Vec<f64>>()
+        };
+        // A first-order autoregression with coefficient 0.9: lag-1 autocorrelation 0.9.
+        let mut x = 0.0;
+        let coloured: Vec<f64> = (0..2000)
+            .map(|_| {
+                x = 0.9 * x + g.sample();
+                x
+            })
+            .collect();
+        let all = vec![
+            stats("a", "motor_speed", 100.0, white(&mut g, 1500)),
+            stats("b", "motor_speed", 100.0, white(&mut g, 1500)),
+            stats("a", "accel_tire", 500.0, coloured),
+        ];
+        let fig = innovations_figure(&all);
+        assert_eq!(fig.name, "innovations");
+        assert_eq!(fig.panels.len(), 3, "two channels and the autocorrelation");
+        let Panel::Lines(speed) = &fig.panels[0] else {
+            panic!("a line panel")
+        };
+        assert_eq!(speed.series.len(), 2, "one line per run");
+        let Panel::Lines(acf) = &fig.panels[2] else {
+            panic!("a line panel")
+        };
+        let (m, t) = (&acf.series[0], &acf.series[1]);
+        assert_eq!(
+            (m.name.as_str(), t.name.as_str()),
+            ("motor_speed", "accel_tire")
+        );
+        // Half a second of lags: 50 at 100 Hz, 250 at 500 Hz, in seconds on the x axis.
+        assert_eq!((m.y.len(), t.y.len()), (51, 251));
+        assert!((m.x[50] - 0.5).abs() < 1e-9 && (t.x[250] - 0.5).abs() < 1e-9);
+        assert!(
+            (m.y[0] - 1.0).abs() < 1e-12 && m.y[1].abs() < 0.1,
+            "{}",
+            m.y[1]
+        );
+        assert!((t.y[1] - 0.9).abs() < 0.05, "{}", t.y[1]);
     }
 }

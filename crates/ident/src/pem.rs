@@ -156,6 +156,10 @@ pub struct InnovationStats {
     pub ljung_box: f64,
     pub lags: usize,
     pub p_value: f64,
+    /// The normalized innovations themselves and their instants (s on the run's clock),
+    /// for the report's figure.
+    pub t: Vec<f64>,
+    pub normalized: Vec<f64>,
 }
 
 /// What the prediction-error fit adds to a [`FitResult`].
@@ -1088,11 +1092,11 @@ pub fn fit(
             if run.r[ci].is_nan() {
                 continue;
             }
-            let e: Vec<f64> = innov
+            let (t, e): (Vec<f64>, Vec<f64>) = innov
                 .iter()
                 .filter(|i| i.ch as usize == ci)
-                .map(|i| i.e / i.s.sqrt())
-                .collect();
+                .map(|i| (i.t, i.e / i.s.sqrt()))
+                .unzip();
             let lags = 20;
             if e.len() < 30 {
                 continue;
@@ -1110,6 +1114,8 @@ pub fn fit(
                 ljung_box: q,
                 lags,
                 p_value: chi2_sf(q, lags),
+                t,
+                normalized: e,
             });
         }
     }

@@ -158,6 +158,7 @@ fn lines<DB: DrawingBackend>(
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(|e| err(fig, e))?;
+    let columns = chart.plotting_area().dim_in_pixel().0 as usize;
     for (i, s) in p.series.iter().enumerate() {
         let color = COLORS[i % COLORS.len()];
         let pts: Vec<(f64, f64)> =
@@ -166,7 +167,11 @@ fn lines<DB: DrawingBackend>(
                 .filter(|(x, y)| x.is_finite() && y.is_finite())
                 .map(|(x, y)| (*x, *y))
                 .collect();
-        let style = color.stroke_width(if s.dashed { 1 } else { 2 });
+        let dense = pts.len() > 2 * columns;
+        let pts = decimate(&pts, (x0, x1), columns);
+        // A dense trace is drawn one pixel wide: wider strokes put miter spikes at every
+        // reversal of a zig-zag, far beyond the data.
+        let style = color.stroke_width(if s.dashed || dense { 1 } else { 2 });
         let drawn = if s.dashed {
             chart.draw_series(DashedLineSeries::new(pts, 6, 4, style))
         } else {
@@ -194,6 +199,53 @@ fn lines<DB: DrawingBackend>(
         legend(fig, &mut chart)?;
     }
     Ok(())
+}
+
+/// Min/max decimation per pixel column: of the points that fall into one of `columns`
+/// columns over `x0..x1`, the first, the lowest, the highest and the last, in the order they
+/// occur. Drawn as one line, the trace keeps every extreme and is continuous from column to
+/// column (no gaps, no vertical strokes standing alone), with at most four points per
+/// column whatever the sample count. Series whose x is not ascending, or that are not
+/// denser than two points per column, are returned as they are.
+pub(crate) fn decimate(
+    pts: &[(f64, f64)],
+    (x0, x1): (f64, f64),
+    columns: usize,
+) -> Vec<(f64, f64)> {
+    if columns == 0
+        || pts.len() <= 2 * columns
+        || x1 <= x0
+        || !pts.windows(2).all(|w| w[1].0 >= w[0].0)
+    {
+        return pts.to_vec();
+    }
+    let scale = columns as f64 / (x1 - x0);
+    let column = |x: f64| ((x - x0) * scale).floor();
+    let mut out = Vec::with_capacity(4 * columns + 4);
+    let mut i = 0;
+    while i < pts.len() {
+        let (start, col) = (i, column(pts[i].0));
+        let (mut lo, mut hi) = (i, i);
+        while i < pts.len() && column(pts[i].0) == col {
+            if pts[i].1 < pts[lo].1 {
+                lo = i;
+            }
+            if pts[i].1 > pts[hi].1 {
+                hi = i;
+            }
+            i += 1;
+        }
+        let mut idx = [start, lo, hi, i - 1];
+        idx.sort_unstable();
+        let mut last = usize::MAX;
+        for k in idx {
+            if k != last {
+                out.push(pts[k]);
+                last = k;
+            }
+        }
+    }
+    out
 }
 
 /// The legend box, the same on every panel.

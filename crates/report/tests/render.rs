@@ -119,3 +119,69 @@ fn page_puts_verdicts_first_and_embeds_images() {
     assert!(page.contains("data:image/png;base64,iVBORw0KGgo"));
     assert!(!page.contains("http://") && !page.contains("https://"));
 }
+
+/// A dense trace (a 40 Hz sine sampled at 10 kHz over 2 s, 50 samples per pixel column)
+/// renders as one unbroken line: every pixel column between the trace's first and last
+/// has ink of the series' colour, and the ink reaches the sine's crests and troughs (the
+/// min/max decimation keeps the extremes).
+#[test]
+fn a_dense_sine_renders_without_gaps() {
+    let x: Vec<f64> = (0..20_000).map(|i| i as f64 * 1e-4).collect();
+    let y: Vec<f64> = x
+        .iter()
+        .map(|t| (std::f64::consts::TAU * 40.0 * t).sin())
+        .collect();
+    let fig = Figure {
+        name: "sine".into(),
+        title: "dense sine".into(),
+        caption: "no gaps".into(),
+        columns: 1,
+        panels: vec![Panel::Lines(LinePanel {
+            title: "sine".into(),
+            x_label: "time (s)".into(),
+            y_label: "value".into(),
+            // A second line high above keeps the legend box (upper right) off the sine.
+            series: vec![
+                Series::new("sine", x, y),
+                Series::new("ceiling", vec![0.0, 2.0], vec![4.0, 4.0]),
+            ],
+            markers: Vec::new(),
+            log10_x: false,
+        })],
+        panel_size: (500, 300),
+    };
+    let png = render_png(&fig).unwrap();
+    if let Some(path) = std::env::var_os("SANDVIB_SAVE_PNG") {
+        std::fs::write(path, &png).unwrap();
+    }
+    let img = image::load_from_memory(&png).unwrap().to_rgb8();
+    // The first series' colour (draw.rs COLORS[0]), with some tolerance for anti-aliasing.
+    let ink = |p: &image::Rgb<u8>| {
+        let [r, g, b] = p.0;
+        (r as i32) < 60 && (g as i32 - 114).abs() < 60 && (b as i32 - 178).abs() < 60
+    };
+    let (w, h) = img.dimensions();
+    // Columns with ink below the title and above the x labels, and the inked rows.
+    let mut cols = Vec::new();
+    let (mut top, mut bottom) = (h, 0);
+    for xp in 0..w {
+        let mut any = false;
+        for yp in 30..h - 45 {
+            if ink(img.get_pixel(xp, yp)) {
+                any = true;
+                top = top.min(yp);
+                bottom = bottom.max(yp);
+            }
+        }
+        if any {
+            cols.push(xp);
+        }
+    }
+    assert!(cols.len() > 300, "{} inked columns", cols.len());
+    let (first, last) = (cols[0], *cols.last().unwrap());
+    let missing: Vec<u32> = (first..=last).filter(|c| !cols.contains(c)).collect();
+    assert!(missing.is_empty(), "columns without ink: {missing:?}");
+    // The trace spans the sine's height (a third of the plot's): crests and troughs are
+    // drawn.
+    assert!(bottom - top > 60, "ink spans rows {top}..{bottom}");
+}
