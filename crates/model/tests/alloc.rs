@@ -4,36 +4,10 @@
 #![allow(unsafe_code)]
 
 mod common;
+mod counting;
 
+use counting::allocations;
 use sandvib_model::{Plant, Simulator, Surface};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-struct Counting;
-
-// Counted per thread: the test harness's own threads may allocate while the simulation
-// runs (a CI run once saw 4 such allocations), and only the simulating thread is under test.
-// A const-initialized `Cell` needs no allocation and no destructor.
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(Cell::get)
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn fifteen_seconds_without_allocating() {
