@@ -233,51 +233,98 @@ pub fn write_report(
         });
     }
 
-    // Body-acceleration spectra with f_p1.
-    let spectra: Vec<Panel> = validation
-        .runs
-        .iter()
-        .filter(|r| r.role == Role::Validate || r.control == Control::On || shown[r.index])
-        .map(|r| {
-            let d = &ingested[r.index].1.run;
-            let tail = |x: &[f64]| r.spectral.tail(x, d.rate).to_vec();
-            let seg = r.spectral.segment;
-            let (fm, pm) = psd_db(&tail(d.signal("accel_body").unwrap_or(&[])), d.rate, seg);
-            let (fs, ps) = psd_db(
-                &tail(r.free.channel("accel_body").unwrap_or(&[])),
-                d.rate,
-                seg,
+    // Body-acceleration spectra: each off/on pair in one panel (off and on in their own
+    // colours, measured solid, simulated dashed), the band of the reductions shaded and the
+    // reductions in the title; every other held-out run on its own.
+    let psd_of = |r: &RunOutcome, x: &[f64]| {
+        let d = &ingested[r.index].1.run;
+        psd_db(r.spectral.tail(x, d.rate), d.rate, r.spectral.segment)
+    };
+    let measured_body = |r: &RunOutcome| {
+        ingested[r.index]
+            .1
+            .run
+            .signal("accel_body")
+            .unwrap_or(&[])
+            .to_vec()
+    };
+    let simulated_body = |r: &RunOutcome| r.free.channel("accel_body").unwrap_or(&[]).to_vec();
+    let mut spectra: Vec<Panel> = Vec::new();
+    let mut in_pair = vec![false; validation.runs.len()];
+    for pair in &validation.pairs {
+        let (off, on) = (&validation.runs[pair.off], &validation.runs[pair.on]);
+        in_pair[pair.off] = true;
+        in_pair[pair.on] = true;
+        let mut series = Vec::new();
+        for (k, (r, what)) in [(off, "off"), (on, "on")].into_iter().enumerate() {
+            let (f, p) = psd_of(r, &measured_body(r));
+            series.push(Series::new(format!("{what}, measured"), f, p).color(k));
+            let (f, p) = psd_of(r, &simulated_body(r));
+            series.push(
+                Series::new(format!("{what}, simulated"), f, p)
+                    .color(k)
+                    .dashed(),
             );
-            Panel::Lines(LinePanel {
-                title: format!(
-                    "{} ({})",
-                    r.name,
-                    if r.control == Control::On {
-                        "on"
-                    } else {
-                        "off"
-                    }
+        }
+        spectra.push(Panel::Lines(LinePanel {
+            title: format!(
+                "{} vs {}: −{:.1} dB measured, −{:.1} dB simulated",
+                on.name, off.name, pair.measured_db.0, pair.simulated_db.0
+            ),
+            x_label: "frequency (Hz)".into(),
+            y_label: "PSD (dB re 1 (m/s²)²/Hz)".into(),
+            series,
+            markers: vec![(
+                off.spectral.f_p1,
+                format!(" f_p1 {:.2} Hz", off.spectral.f_p1),
+            )],
+            log10_x: false,
+            band: Some(off.spectral.band()),
+        }));
+    }
+    for r in validation.runs.iter().filter(|r| {
+        !in_pair[r.index]
+            && (r.role == Role::Validate || r.control == Control::On || shown[r.index])
+    }) {
+        let (fm, pm) = psd_of(r, &measured_body(r));
+        let (fs, ps) = psd_of(r, &simulated_body(r));
+        spectra.push(Panel::Lines(LinePanel {
+            title: format!(
+                "{} ({})",
+                r.name,
+                if r.control == Control::On {
+                    "on"
+                } else {
+                    "off"
+                }
+            ),
+            x_label: "frequency (Hz)".into(),
+            y_label: "PSD (dB re 1 (m/s²)²/Hz)".into(),
+            series: vec![
+                Series::new("measured", fm, pm),
+                Series::new("simulated", fs, ps).dashed(),
+            ],
+            markers: vec![(r.spectral.f_p1, format!(" f_p1 {:.2} Hz", r.spectral.f_p1))],
+            log10_x: false,
+            band: Some(r.spectral.band()),
+        }));
+    }
+    if let Some(first) = validation.runs.first() {
+        let d = &ingested[first.index].1.run;
+        let resolution = d.rate / first.spectral.segment as f64;
+        if !spectra.is_empty() {
+            figures.push(Figure {
+                name: "spectra".into(),
+                title: "Body-acceleration spectra (Welch)".into(),
+                caption: format!(
+                    "Power spectral density of the body acceleration after the start-up (Welch, {} samples per segment: resolution {resolution:.3} Hz). Each off/on pair shares a panel: controller off and on in their own colours, measured solid, simulated dashed. The shaded band [f_p1/√2, f_p1·√2] is where the reductions in the titles (band RMS, off over on) are computed; the dashed line marks f_p1.",
+                    first.spectral.segment
                 ),
-                x_label: "frequency (Hz)".into(),
-                y_label: "PSD (dB re 1 (m/s²)²/Hz)".into(),
-                series: vec![
-                    Series::new("measured", fm, pm),
-                    Series::new("simulated", fs, ps),
-                ],
-                markers: vec![(r.spectral.f_p1, format!(" f_p1 {:.2} Hz", r.spectral.f_p1))],
-                log10_x: false,
-            })
-        })
-        .collect();
-    if !spectra.is_empty() {
-        figures.push(Figure {
-            name: "spectra".into(),
-            title: "Body-acceleration spectra (Welch)".into(),
-            caption: "Measured and simulated power spectral density of the body acceleration after the start-up; the dashed line marks f_p1, the centre of the band whose RMS the reductions compare.".into(),
-            columns: 3,
-            panel_size: (480, 320),
-            panels: spectra,
-        });
+                columns: 3,
+                panel_size: (480, 320),
+                panels: spectra,
+            });
+        }
     }
 
     // Bode plots of G_p (paper Fig. 9) and of the controller filters.
@@ -317,6 +364,7 @@ pub fn write_report(
                     " f_p1".into(),
                 )],
                 log10_x: true,
+                band: None,
             }),
             Panel::Lines(LinePanel {
                 title: "phase".into(),
@@ -325,6 +373,7 @@ pub fn write_report(
                 series: phase,
                 markers: vec![],
                 log10_x: true,
+                band: None,
             }),
         ],
     });
@@ -367,6 +416,7 @@ pub fn write_report(
                 ],
                 markers: vec![((0.25 / cal.ts).log10(), " fs/4".into())],
                 log10_x: true,
+                band: None,
             })
         })
         .collect();

@@ -158,9 +158,17 @@ fn lines<DB: DrawingBackend>(
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(|e| err(fig, e))?;
+    if let Some((a, b)) = p.band {
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(a.max(x0), y0), (b.min(x1), y1)],
+                RGBColor(0, 0, 0).mix(0.08).filled(),
+            )))
+            .map_err(|e| err(fig, e))?;
+    }
     let columns = chart.plotting_area().dim_in_pixel().0 as usize;
     for (i, s) in p.series.iter().enumerate() {
-        let color = COLORS[i % COLORS.len()];
+        let color = COLORS[s.color.unwrap_or(i) % COLORS.len()];
         let pts: Vec<(f64, f64)> =
             s.x.iter()
                 .zip(&s.y)
@@ -178,8 +186,14 @@ fn lines<DB: DrawingBackend>(
             chart.draw_series(LineSeries::new(pts, style))
         }
         .map_err(|e| err(fig, e))?;
+        // A dashed series' legend entry is two short strokes, one pixel wide, like its line.
+        let dashed = s.dashed;
         drawn.label(&s.name).legend(move |(x, y)| {
-            PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            let (gap, width) = if dashed { (4, 1) } else { (0, 2) };
+            let style = color.stroke_width(width);
+            EmptyElement::at((x, y))
+                + PathElement::new(vec![(0, 0), (9 - gap / 2, 0)], style)
+                + PathElement::new(vec![(9 + gap / 2, 0), (18, 0)], style)
         });
     }
     for (x, label) in &p.markers {

@@ -32,6 +32,9 @@ pub struct Series {
     pub y: Vec<f64>,
     /// Dashed lines mark references (a continuous response, a measurement's twin).
     pub dashed: bool,
+    /// Index into the palette; by default the series' position in its panel. Two series
+    /// with one colour (measured solid, simulated dashed) read as one quantity.
+    pub color: Option<usize>,
 }
 
 impl Series {
@@ -41,10 +44,15 @@ impl Series {
             x,
             y,
             dashed: false,
+            color: None,
         }
     }
     pub fn dashed(mut self) -> Series {
         self.dashed = true;
+        self
+    }
+    pub fn color(mut self, index: usize) -> Series {
+        self.color = Some(index);
         self
     }
 }
@@ -60,6 +68,8 @@ pub struct LinePanel {
     pub markers: Vec<(f64, String)>,
     /// x values are log10 of the quantity; ticks are labelled with the quantity.
     pub log10_x: bool,
+    /// An x interval shaded behind the lines (for example the band a figure is read in).
+    pub band: Option<(f64, f64)>,
 }
 
 /// Estimates with intervals, one per name, drawn relative to a reference value per name.

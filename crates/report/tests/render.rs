@@ -25,6 +25,7 @@ fn lines() -> Panel {
         ],
         markers: vec![(1.0, "f_p1".into())],
         log10_x: false,
+        band: None,
     })
 }
 
@@ -147,6 +148,7 @@ fn a_dense_sine_renders_without_gaps() {
             ],
             markers: Vec::new(),
             log10_x: false,
+            band: None,
         })],
         panel_size: (500, 300),
     };
@@ -184,4 +186,53 @@ fn a_dense_sine_renders_without_gaps() {
     // The trace spans the sine's height (a third of the plot's): crests and troughs are
     // drawn.
     assert!(bottom - top > 60, "ink spans rows {top}..{bottom}");
+}
+
+/// A panel's band is shaded behind its lines: along a row through the middle of the plot
+/// the pixels inside the band are darker than those either side of it, and a series with
+/// an explicit colour is drawn in that palette entry (the second: orange).
+#[test]
+fn a_band_is_shaded_and_a_colour_can_be_chosen() {
+    let fig = Figure {
+        name: "band".into(),
+        title: "band".into(),
+        caption: "shaded".into(),
+        columns: 1,
+        panels: vec![Panel::Lines(LinePanel {
+            title: "band".into(),
+            x_label: "frequency (Hz)".into(),
+            y_label: "value".into(),
+            series: vec![
+                Series::new("low", vec![0.0, 1.0], vec![0.0, 0.0]).color(1),
+                Series::new("high", vec![0.0, 1.0], vec![1.0, 1.0]),
+            ],
+            band: Some((0.25, 0.75)),
+            ..Default::default()
+        })],
+        panel_size: (500, 300),
+    };
+    let img = image::load_from_memory(&render_png(&fig).unwrap())
+        .unwrap()
+        .to_rgb8();
+    let (w, h) = img.dimensions();
+    // The "low" line (y = 0): the lowest row with orange ink.
+    let orange = |p: &image::Rgb<u8>| {
+        let [r, g, b] = p.0;
+        r > 170 && (60..130).contains(&g) && b < 60
+    };
+    let low_row = (0..h)
+        .rev()
+        .find(|y| (0..w).any(|x| orange(img.get_pixel(x, *y))))
+        .expect("the orange line is drawn");
+    // Halfway between the two lines, left to right.
+    let row = low_row - 60;
+    let shade: Vec<u32> = (0..w)
+        .map(|x| {
+            let [r, g, b] = img.get_pixel(x, row).0;
+            r as u32 + g as u32 + b as u32
+        })
+        .collect();
+    // The plot spans roughly 70..490 px; a quarter and three quarters in, and the middle.
+    let (left, mid, right) = (shade[110], shade[280], shade[460]);
+    assert!(mid + 10 < left && mid + 10 < right, "{left} {mid} {right}");
 }
