@@ -368,6 +368,8 @@ fn print_progress(p: &Progress) {
 #[derive(Debug)]
 pub struct FitStage {
     pub settings: FitSettings,
+    /// The prediction-error settings, when that was the method.
+    pub pem: Option<PemSettings>,
     pub result: FitResult,
     pub runs: Vec<FitRun>,
     pub doc: serde_json::Value,
@@ -434,12 +436,13 @@ pub fn fit_stage(
     );
     let t = std::time::Instant::now();
     let progress: sandvib_ident::fit::ProgressFn = std::sync::Arc::new(print_progress);
-    let res = match cfg.method {
-        Method::OutputError => fit_with_progress(&runs, &settings, Some(progress)),
-        Method::PredictionError => {
-            let pem = pem_settings(&cfg, p, &origin)?;
-            sandvib_ident::pem::fit(&runs, &settings, &pem, Some(progress))
-        }
+    let pem = match cfg.method {
+        Method::OutputError => None,
+        Method::PredictionError => Some(pem_settings(&cfg, p, &origin)?),
+    };
+    let res = match &pem {
+        None => fit_with_progress(&runs, &settings, Some(progress)),
+        Some(pem) => sandvib_ident::pem::fit(&runs, &settings, pem, Some(progress)),
     }
     .map_err(|e| anyhow::anyhow!("{e:#}"))
     .context("the fit failed")?;
@@ -534,6 +537,7 @@ pub fn fit_stage(
     eprintln!("wrote {0}/fit.json and {0}/sand-fitted.toml", out.display());
     Ok(FitStage {
         settings,
+        pem,
         result: res,
         runs,
         doc,

@@ -332,11 +332,11 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
             pipeline.simulate.len()
         ),
     );
-    // The free runs' surface: the pipeline's `[validation.surface]`, else the course the
-    // prediction-error fit estimated (its RMS and band, ISO 8608 waviness), so that the
-    // simulated vibration has the measured runs' excitation. Measured on the open set's
-    // held-out run: body-acceleration peak 3.09 Hz on a flat surface against 3.43 Hz
-    // measured; 3.27, 3.35 and 3.39 Hz on three realizations of the fitted course.
+    // The free runs' fallback surface (validation replays every run the filter tracked on
+    // its own estimated surface): the pipeline's `[validation.surface]`, else the course the
+    // prediction-error fit estimated (its RMS and band, ISO 8608 waviness). Measured on the
+    // open set's held-out run: body-acceleration peak 3.09 Hz on a flat surface against
+    // 3.43 Hz measured; 3.27, 3.35 and 3.39 Hz on three realizations of the fitted course.
     let validation_cfg = pipeline.validation.get_or_insert_with(Default::default);
     if let (None, Some(pem)) = (&validation_cfg.surface, &fit.result.pem) {
         validation_cfg.surface = Some(sandvib_model::SurfaceSpec::band(
@@ -352,14 +352,8 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
             pem.wavelength_max
         );
     }
-    let mut validation = crate::validate_cmd::validate(
-        pipeline_path,
-        &pipeline,
-        &runs,
-        &params,
-        &fit.settings,
-        &cal,
-    )?;
+    let mut validation =
+        crate::validate_cmd::validate(pipeline_path, &pipeline, &runs, &params, &fit, &cal)?;
     validation.verdicts.insert(
         0,
         sandvib_report::Verdict {

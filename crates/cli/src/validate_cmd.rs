@@ -8,7 +8,7 @@ use crate::files::relative_to;
 use crate::run::{Control, Pipeline, Role};
 use anyhow::{Context, Result, bail};
 use sandvib_calib::{Calibration, from_dcm, from_json};
-use sandvib_ident::fit::{FitProblem, FitRun, FitSettings};
+use sandvib_ident::fit::{FitProblem, FitRun};
 use sandvib_ident::validate::{
     ClosedLoop, FREE_RUN_CHANNELS, FreeRun, SensorModel, SpectralFigures, SpectralSettings,
     free_run, free_run_fit, measured_slip, reduction_db, sense,
@@ -196,7 +196,7 @@ pub fn validate(
     p: &Pipeline,
     ingested: &[(String, Ingested)],
     params: &BTreeMap<String, Params>,
-    fit_settings: &FitSettings,
+    fit: &crate::fit_cmd::FitStage,
     new_cal: &Calibration,
 ) -> Result<Validation> {
     let cfg = p.validation.clone().unwrap_or_default();
@@ -221,6 +221,36 @@ pub fn validate(
             .with_context(|| format!("{}: [validation.surface]", pipeline_path.display()))?,
         None => Surface::flat(),
     };
+    let fit_settings = &fit.settings;
+    // After a prediction-error fit every run is replayed on the surface the filter estimated
+    // under it (its own, not another realization of the course): with an in-band course the
+    // measured body-acceleration peak and band RMS depend on the realization, so only the
+    // replayed surface makes a run's simulated figures comparable with its measured ones.
+    // A run the filter cannot track falls back to `surface`.
+    let replayed: Vec<Option<Surface>> = match (&fit.pem, &fit.result.pem) {
+        (Some(pem), Some(report)) => p
+            .runs
+            .iter()
+            .zip(ingested)
+            .map(|(entry, (_, ing))| {
+                let run = FitRun {
+                    data: ing.run.clone(),
+                    params: params[&entry.vehicle],
+                };
+                sandvib_ident::pem::surface_track(
+                    &run,
+                    fit_settings,
+                    pem,
+                    &fit.result.estimate,
+                    &report.model,
+                )
+                .ok()
+                .and_then(|t| Surface::from_profile(&t.x, &t.h, 0.01).ok())
+            })
+            .collect(),
+        _ => vec![None; p.runs.len()],
+    };
+    let surface_of = |i: usize| replayed[i].as_ref().unwrap_or(&surface);
     let mut runs = Vec::new();
     let mut verdicts = Vec::new();
     let mut runs_json = serde_json::Map::new();
@@ -247,7 +277,7 @@ pub fn validate(
                 )
             }
         };
-        let free = free_run(&par, d, &surface, controller.as_ref())
+        let free = free_run(&par, d, surface_of(i), controller.as_ref())
             .with_context(|| format!("free run of `{}`", entry.name))?;
         let fits = free_run_fit(d, &par, &free, cfg.skip)?;
         let body_meas = d
@@ -368,6 +398,7 @@ pub fn validate(
             json!({
                 "role": entry.role, "control": entry.control, "vehicle": entry.vehicle,
                 "calibration": outcome.calibration_source,
+                "surface": if replayed[i].is_some() { "estimated under the run" } else if cfg.surface.is_some() { "the course's statistics" } else { "flat" },
                 "fit_percent_free_run": fits.iter().map(|(c, v)| ((*c).to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
                 "fit_percent_windows": if windows.is_empty() { serde_json::Value::Null } else { windows.into() },
                 "band_hz": [outcome.spectral.band().0, outcome.spectral.band().1],
@@ -438,7 +469,7 @@ pub fn validate(
         let predicted = free_run(
             &on.params,
             d,
-            &surface,
+            surface_of(on_i),
             Some(&ClosedLoop {
                 coefficients: new_cal.coefficients,
                 ts: new_cal.ts,

@@ -165,6 +165,8 @@ pub struct InnovationStats {
 /// What the prediction-error fit adds to a [`FitResult`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct PemReport {
+    /// The surface model at the estimate, as the filter uses it ([`surface_track`]).
+    pub model: SurfaceModel,
     /// The surface model at the estimate (RMS of `h`, not `h₁`, and the band).
     pub surface_rms: f64,
     pub surface_rms_ci95: Option<(f64, f64)>,
@@ -378,7 +380,7 @@ impl<'a> PemProblem<'a> {
                 for (id, v) in self.fit.free.iter().zip(values) {
                     p.set(*id, *v);
                 }
-                filter_run(run, &p, &surface).map_err(|e| {
+                filter_run(run, &p, &surface, None).map_err(|e| {
                     let named: Vec<String> = self
                         .names()
                         .iter()
@@ -772,10 +774,13 @@ fn update(s: &mut Vx, p: &mut Mx, hrow: &Vx, e: f64, r: f64) -> f64 {
 }
 
 /// Runs the filter over one run.
+/// Runs the filter over one run; with `track`, also records the filtered surface height
+/// `(distance, h)` after every measurement update.
 fn filter_run(
     run: &PreparedRun,
     params: &Params,
     surface: &SurfaceModel,
+    mut track: Option<&mut SurfaceTrack>,
 ) -> Result<Vec<Innov>, Error> {
     let plant = Plant::new(params);
     let filt = Filt {
@@ -830,6 +835,7 @@ fn filter_run(
     q[idx::OMEGA_M] = run.q_motor;
     let mut innov = Vec::with_capacity(run.meas.len() - run.first.min(run.meas.len()));
     let mut t = 0.0;
+    let mut distance = 0.0;
     const MAX_DT: f64 = 2e-3;
     for (k, m) in run.meas.iter().enumerate() {
         // Propagate to the measurement in intervals of at most 2 ms, each with its own A.
@@ -840,7 +846,9 @@ fn filter_run(
             let gi = ((t * run.grid_rate) as usize).min(run.q_input.len().saturating_sub(1));
             q[idx::OMEGA_M] = run.q_motor + run.q_input.get(gi).copied().unwrap_or(0.0);
             propagate_cov(&mut p, &a, &q, dt);
+            let v_before = s[idx::V];
             filt.advance_mean(&mut s, t, dt, &run.input);
+            distance += 0.5 * (v_before + s[idx::V]) * dt;
             t += dt;
             if !s.iter().all(|v| v.is_finite()) {
                 return Err(Error::msg(format!(
@@ -860,6 +868,16 @@ fn filter_run(
                 m.t
             )));
         }
+        if let Some(tr) = track.as_deref_mut() {
+            // One point per distinct distance: measurements at one instant update in turn.
+            match tr.x.last() {
+                Some(&x) if x >= distance => *tr.h.last_mut().expect("as long as x") = s[Y] - s[M],
+                _ => {
+                    tr.x.push(distance);
+                    tr.h.push(s[Y] - s[M]);
+                }
+            }
+        }
         if k >= run.first {
             innov.push(Innov {
                 t: m.t,
@@ -870,6 +888,35 @@ fn filter_run(
         }
     }
     Ok(innov)
+}
+
+/// The surface height the filter estimated along a run: `h` at distance `x` (m from the
+/// run's start, integrated from the filter's speed), after each measurement update.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SurfaceTrack {
+    pub x: Vec<f64>,
+    pub h: Vec<f64>,
+}
+
+/// The surface under `run` as the filter estimates it with the fitted `values` (the free
+/// parameters of `fit`, then the free surface parameters, as [`FitResult::estimate`] and
+/// [`PemReport`] give them). Validation replays a run on it, so that a free run sees the
+/// excitation the measured run saw instead of another realization of the course.
+pub fn surface_track(
+    run: &FitRun,
+    fit: &FitSettings,
+    pem: &PemSettings,
+    estimate: &[f64],
+    surface: &SurfaceModel,
+) -> Result<SurfaceTrack, Error> {
+    let prepared = prepare(run, pem)?;
+    let mut p = run.params;
+    for (id, v) in fit.free.iter().zip(estimate) {
+        p.set(*id, *v);
+    }
+    let mut track = SurfaceTrack::default();
+    filter_run(&prepared, &p, surface, Some(&mut track))?;
+    Ok(track)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1169,6 +1216,7 @@ pub fn fit(
         })],
         method: crate::fit::Method::PredictionError,
         pem: Some(PemReport {
+            model: sm,
             surface_rms: sm.rms * h_scale,
             surface_rms_ci95,
             wavelength_min: sm.wavelength_min,

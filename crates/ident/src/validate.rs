@@ -11,9 +11,15 @@
 //! self-excited (slip in the non-linear traction region), so its frequency shows on a flat
 //! surface too; but with the controller on, what is left in the band is the response to the
 //! surface, and a flat-surface simulation would predict a far larger on/off reduction than
-//! any measurement can show. Free runs are therefore simulated on a surface with the course's
-//! statistics (the pipeline's `[validation.surface]`), the same realization for the off and
-//! the on run of a pair, so that a simulated reduction compares like with like.
+//! any measurement can show. Free runs are therefore simulated on a surface: after a
+//! prediction-error fit, the one the Kalman filter estimated under that very run
+//! ([`crate::pem::surface_track`], replayed with [`sandvib_model::Surface::from_profile`]), so
+//! that the simulated body acceleration and its band RMS answer to the measured run's own
+//! excitation (on an in-band course they depend on the realization: generated off-runs
+//! showed body peaks 0.1–2.3 Hz off on another realization, 0–0.9 Hz replayed); otherwise
+//! one with the course's statistics (the pipeline's `[validation.surface]`), the same
+//! realization for the off and the on run of a pair, so that a simulated reduction compares
+//! like with like.
 
 use crate::IdentError;
 use crate::fit::start_state;

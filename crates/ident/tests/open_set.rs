@@ -7,7 +7,7 @@ mod common;
 
 use common::root;
 use sandvib_ident::fit::{FitRun, FitSettings};
-use sandvib_ident::pem::{PemSettings, fit};
+use sandvib_ident::pem::{PemSettings, SurfaceModel, fit, surface_track};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{Params, Sand, Vehicle};
 
@@ -169,4 +169,59 @@ fn estimates_do_not_depend_on_the_thread_count() {
     assert_eq!(one.estimate, two.estimate);
     assert_eq!(one.std_error, two.std_error);
     assert_eq!(one.cost_final, two.cost_final);
+}
+
+/// The surface the filter tracks under a run is the course's: on run 01, with the published
+/// sand, the tracked height follows the truth's `h_road` (../shared/open-set/truth, the
+/// noise-free surface under the wheel) with a correlation above 0.97 and an RMS error under
+/// a quarter of the course's RMS (measured: 0.991, 0.59 mm against 4.28 mm). Validation
+/// replays runs on this track.
+#[test]
+fn the_tracked_surface_is_the_course() {
+    let runs = runs(&[("run01_ev_protobuf.mcap", "ev.toml")]);
+    let (fit_s, pem) = settings(&runs[0].params, 1);
+    let model = SurfaceModel {
+        rms: 0.01,
+        wavelength_min: 0.6,
+        ..pem.surface
+    };
+    let track = surface_track(&runs[0], &fit_s, &pem, &TRUTH, &model).unwrap();
+    let text = std::fs::read_to_string(open_set().join("truth/run01_ev_truth_100hz.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (cx, ch, ct) = (col("x[m]"), col("h_road[m]"), col("time_s"));
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    let mut j = 0;
+    for line in lines {
+        let f: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+        // After the filter's first second, where the track has settled.
+        if f[ct] < 1.0 || f[cx] > *track.x.last().unwrap() {
+            continue;
+        }
+        while track.x[j + 1] < f[cx] {
+            j += 1;
+        }
+        a.push(track.h[j]);
+        b.push(f[ch]);
+    }
+    let n = a.len() as f64;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / n;
+    let (ma, mb) = (mean(&a), mean(&b));
+    let cov: f64 = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - ma) * (y - mb))
+        .sum::<f64>()
+        / n;
+    let sd = |v: &[f64], m: f64| (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt();
+    let corr = cov / (sd(&a, ma) * sd(&b, mb));
+    let rms_err = (a.iter().zip(&b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / n).sqrt();
+    eprintln!(
+        "{} points, correlation {corr:.3}, rms error {rms_err:.5} m, course rms {:.5} m",
+        a.len(),
+        sd(&b, mb)
+    );
+    assert!(corr > 0.97, "correlation {corr}");
+    assert!(rms_err < 0.25 * sd(&b, mb), "rms error {rms_err}");
 }

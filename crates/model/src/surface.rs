@@ -92,6 +92,9 @@ pub struct Surface {
     inv_dx: f64,
     /// Height and slope at each grid point.
     table: Vec<(f64, f64)>,
+    /// A measured profile ends: beyond its last point the height stays (a generated
+    /// surface repeats instead).
+    ends: bool,
 }
 
 /// SplitMix64: a tiny, fully specified generator, so that a seed gives the same surface on
@@ -233,6 +236,75 @@ impl Surface {
         Ok(Surface {
             inv_dx: 1.0 / dx,
             table,
+            ends: false,
+        })
+    }
+
+    /// A surface from a profile: heights `h` at distances `x` (ascending, from 0), for
+    /// example the height a Kalman filter estimated under a measured run. Tabulated every
+    /// `dx` m by linear interpolation, the slope by central differences; before the first
+    /// and after the last point the height stays at its end value.
+    pub fn from_profile(x: &[f64], h: &[f64], dx: f64) -> Result<Surface> {
+        let bad = |name: &str, value: String, reason: &str| ModelError::BadOption {
+            name: format!("surface profile {name}"),
+            value,
+            reason: reason.to_string(),
+        };
+        if x.len() != h.len() || x.len() < 2 {
+            return Err(bad(
+                "length",
+                format!("{} distances, {} heights", x.len(), h.len()),
+                "needs at least two points, as many heights as distances",
+            ));
+        }
+        if let Some(i) = (0..x.len()).find(|&i| !(x[i].is_finite() && h[i].is_finite())) {
+            return Err(bad(
+                "point",
+                format!("{i}: x = {}, h = {}", x[i], h[i]),
+                "must be finite",
+            ));
+        }
+        if let Some(i) = (1..x.len()).find(|&i| x[i] < x[i - 1]) {
+            return Err(bad(
+                "distance",
+                format!("{} after {}", x[i], x[i - 1]),
+                "must not decrease",
+            ));
+        }
+        if !(dx.is_finite() && dx > 0.0) {
+            return Err(bad("dx", dx.to_string(), "must be positive"));
+        }
+        let span = x[x.len() - 1].max(dx);
+        let n = ((span / dx).ceil() as usize).clamp(1, 10_000_000);
+        let dx = span / n as f64;
+        let mut j = 0;
+        let heights: Vec<f64> = (0..=n)
+            .map(|k| {
+                let xk = k as f64 * dx;
+                while j + 2 < x.len() && x[j + 1] < xk {
+                    j += 1;
+                }
+                let (x0, x1) = (x[j], x[j + 1]);
+                if xk <= x0 {
+                    h[j]
+                } else if xk >= x1 {
+                    h[j + 1]
+                } else {
+                    h[j] + (h[j + 1] - h[j]) * (xk - x0) / (x1 - x0)
+                }
+            })
+            .collect();
+        let table = (0..=n)
+            .map(|k| {
+                let (a, b) = (k.saturating_sub(1), (k + 1).min(n));
+                let slope = (heights[b] - heights[a]) / ((b - a) as f64 * dx);
+                (heights[k], slope)
+            })
+            .collect();
+        Ok(Surface {
+            inv_dx: 1.0 / dx,
+            table,
+            ends: true,
         })
     }
 
@@ -241,6 +313,7 @@ impl Surface {
         Surface {
             inv_dx: 1.0,
             table: vec![(0.0, 0.0), (0.0, 0.0)],
+            ends: false,
         }
     }
 
@@ -249,8 +322,12 @@ impl Surface {
     pub fn eval(&self, x: f64) -> (f64, f64) {
         let n = self.table.len() - 1;
         let mut pos = x * self.inv_dx;
-        // The remainder is costly; a run rarely leaves the first period.
         if !(0.0..n as f64).contains(&pos) {
+            if self.ends {
+                let (h, _) = self.table[if pos < 0.0 { 0 } else { n }];
+                return (h, 0.0);
+            }
+            // The remainder is costly; a run rarely leaves the first period.
             pos = pos.rem_euclid(n as f64);
         }
         let i = (pos as usize).min(n - 1);
@@ -258,5 +335,42 @@ impl Surface {
         let (h0, d0) = self.table[i];
         let (h1, d1) = self.table[i + 1];
         (h0 + w * (h1 - h0), d0 + w * (d1 - d0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A profile of a 2 m sine sampled every 5 cm, tabulated every centimetre: the height
+    /// and slope between the samples are the sine's to the interpolation error (A(kΔ)²/8 and
+    /// AkΔ/2 with Δ = 5 cm), and past the end the height stays.
+    #[test]
+    fn a_profile_is_followed_and_ends() {
+        let k = std::f64::consts::TAU / 2.0;
+        let x: Vec<f64> = (0..=200).map(|i| i as f64 * 0.05).collect();
+        let h: Vec<f64> = x.iter().map(|x| 0.004 * (k * x).sin()).collect();
+        let s = Surface::from_profile(&x, &h, 0.01).unwrap();
+        for xi in [0.33, 1.27, 4.91, 9.5] {
+            let (hv, dh) = s.eval(xi);
+            assert!((hv - 0.004 * (k * xi).sin()).abs() < 2e-5, "h at {xi}");
+            assert!(
+                (dh - 0.004 * k * (k * xi).cos()).abs() < 2e-4,
+                "slope at {xi}"
+            );
+        }
+        let end = 0.004 * (k * 10.0).sin();
+        assert_eq!(s.eval(12.0), (end, 0.0));
+        assert_eq!(s.eval(-1.0).1, 0.0);
+    }
+
+    #[test]
+    fn a_bad_profile_is_an_error_that_names_the_point() {
+        let e = Surface::from_profile(&[0.0, 1.0, 0.5], &[0.0; 3], 0.01).unwrap_err();
+        assert!(e.to_string().contains("0.5 after 1"), "{e}");
+        let e = Surface::from_profile(&[0.0, 1.0], &[0.0], 0.01).unwrap_err();
+        assert!(e.to_string().contains("2 distances, 1 heights"), "{e}");
+        let e = Surface::from_profile(&[0.0, f64::NAN], &[0.0, 0.0], 0.01).unwrap_err();
+        assert!(e.to_string().contains("1: x = NaN"), "{e}");
     }
 }
