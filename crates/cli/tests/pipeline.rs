@@ -72,7 +72,7 @@ fn run_writes_every_output_and_the_verdicts_pass() {
     }
     for fig in [
         "parameters",
-        "residuals",
+        "innovations",
         "spectra",
         "bode-plant",
         "bode-controller",

@@ -2,31 +2,40 @@
 
 mod common;
 
-use common::{params, root, sample_runs, settings_from};
-use sandvib_ident::fit::{FitRun, FitSettings, fit};
+use common::{params, pem_defaults, root, sample_runs, settings_from};
+use sandvib_ident::fit::{FitResult, FitRun, FitSettings, fit};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{ParamId, Params};
+use std::sync::OnceLock;
 
-/// The fit from the starting factors of issue 4 (f0 ×0.5, c0 ×1.6, a0 ×0.7, a1 ×1.4, e0 ×0.6,
-/// k_slip ×1.8, tau_kt ×0.75) on the seven fit runs of the sample pipeline: the cost falls,
-/// every estimate stays in its bounds and ends within 10 % of the truth, and every truth lies
-/// inside its 95 % interval.
+/// The recovery start of issue 4 (f0 ×0.5, c0 ×1.6, a0 ×0.7, a1 ×1.4, e0 ×0.6, k_slip ×1.8,
+/// tau_kt ×0.75).
+const RECOVERY: [f64; 7] = [0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75];
+
+/// The default (prediction-error) fit of the seven fit runs of the sample pipeline from the
+/// recovery start, made once for the tests that need it.
+fn recovered() -> &'static (FitSettings, FitResult) {
+    static FIT: OnceLock<(FitSettings, FitResult)> = OnceLock::new();
+    FIT.get_or_init(|| {
+        let truth = params("vehicles/ev-csuv.toml");
+        let mut settings = settings_from(&truth, &RECOVERY, 60);
+        settings.channels.retain(|(c, _)| c != "accel_body");
+        let t = std::time::Instant::now();
+        let res =
+            sandvib_ident::pem::fit(&sample_runs(), &settings, &pem_defaults(), None).unwrap();
+        eprintln!("{:?}, {} iterations", t.elapsed(), res.iterations);
+        (settings, res)
+    })
+}
+
+/// From the recovery start on the seven fit runs of the sample pipeline (in-band course,
+/// the surface unmeasured): the likelihood falls, every estimate stays in its bounds and
+/// ends within 10 % of the truth, and every truth lies inside its 95 % interval.
 #[test]
 fn all_seven_parameters_are_recovered() {
-    let runs = sample_runs();
     let truth = params("vehicles/ev-csuv.toml");
     let free = ParamId::SAND.to_vec();
-    let settings = settings_from(&truth, &[0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75], 60);
-    let t = std::time::Instant::now();
-    let res = fit(&runs, &settings).unwrap();
-    eprintln!(
-        "{:?} iterations {} sims {} cost {} -> {}",
-        t.elapsed(),
-        res.iterations,
-        res.simulations,
-        res.cost_initial,
-        res.cost_final
-    );
+    let (settings, res) = recovered();
     for (i, id) in free.iter().enumerate() {
         eprintln!(
             "{:8} truth {:12.5e} est {:12.5e} ({:+6.1} %) ci [{:.4e}, {:.4e}]",
@@ -38,7 +47,7 @@ fn all_seven_parameters_are_recovered() {
             res.ci95[i].1
         );
     }
-    eprintln!("warnings {:?}\nfit% {:?}", res.warnings, res.fit_percent);
+    eprintln!("warnings {:?}", res.warnings);
     assert!(
         res.cost_final < 0.6 * res.cost_initial,
         "cost {} -> {}",
@@ -109,17 +118,18 @@ fn fixed_parameters_stay_and_divergence_names_the_values() {
     );
 }
 
+/// The held-out CSV run, never seen by the fit: the fitted model follows its speeds over the
+/// fit's windows (≥ 90 %), and replayed on the surface the filter estimated under it, the
+/// free run's body acceleration peaks where the measured one does (within 0.2 Hz).
 #[test]
 fn validation_run_is_reproduced() {
     use sandvib_ident::fit::FitProblem;
+    use sandvib_ident::pem::surface_track;
     use sandvib_model::signal::welch;
     use sandvib_model::sim::Sampled;
     use sandvib_model::{Plant, Simulator, Surface};
-    let runs = sample_runs();
     let truth = params("vehicles/ev-csuv.toml");
-    let mut settings = quick_settings(&truth);
-    settings.max_iters = 30;
-    let res = fit(&runs, &settings).unwrap();
+    let (settings, res) = recovered();
     // The held-out CSV run, never seen by the fit.
     let text = std::fs::read_to_string(root().join("pipelines/sample.toml")).unwrap();
     let table: toml::Table = text.parse().unwrap();
@@ -141,7 +151,7 @@ fn validation_run_is_reproduced() {
         data: ing.run.clone(),
         params: fitted,
     }];
-    let problem = FitProblem::new(&validate, &settings).unwrap();
+    let problem = FitProblem::new(&validate, settings).unwrap();
     let mut rec = Vec::new();
     let values: Vec<f64> = settings.free.iter().map(|id| fitted.get(*id)).collect();
     problem.evaluate(&values, Some(&mut rec)).unwrap();
@@ -150,11 +160,21 @@ fn validation_run_is_reproduced() {
         eprintln!("{name}: fit {fp:.1} %");
         assert!(fp >= 90.0, "{name}: fit {fp:.1} % on the validation run");
     }
-    // The vibration frequency: a free run of the fitted model driven by the measured torque,
-    // against the measured body acceleration, after a 2 s start-up.
+    // The vibration frequency: a free run of the fitted model driven by the measured torque
+    // on the surface the filter tracked under this run, against the measured body
+    // acceleration, after a 2 s start-up.
     let d = &ing.run;
+    let model = res.pem.as_ref().unwrap().model;
+    let track = surface_track(
+        &validate[0],
+        settings,
+        &pem_defaults(),
+        &res.estimate,
+        &model,
+    )
+    .unwrap();
+    let surface = Surface::from_profile(&track.x, &track.h, 0.01).unwrap();
     let plant = Plant::new(&fitted);
-    let surface = Surface::flat();
     let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();
     let tq = d.signal("motor_torque").unwrap();
     let input = Sampled::new(0.0, 1.0 / d.rate, tq.to_vec()).unwrap();
