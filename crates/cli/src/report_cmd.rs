@@ -197,6 +197,7 @@ pub fn write_report(
     let mut shown = vec![false; validation.runs.len()];
     for pair in &validation.pairs {
         let (off, on) = (&validation.runs[pair.off], &validation.runs[pair.on]);
+        figures.push(band_passed_figure(off, on, ingested)?);
         let left = time_panels(off, &ingested[off.index].1.run, None);
         let right = time_panels(
             on,
@@ -280,6 +281,7 @@ pub fn write_report(
             )],
             log10_x: false,
             band: Some(off.spectral.band()),
+            y_range: None,
         }));
     }
     for r in validation.runs.iter().filter(|r| {
@@ -307,6 +309,7 @@ pub fn write_report(
             markers: vec![(r.spectral.f_p1, format!(" f_p1 {:.2} Hz", r.spectral.f_p1))],
             log10_x: false,
             band: Some(r.spectral.band()),
+            y_range: None,
         }));
     }
     if let Some(first) = validation.runs.first() {
@@ -365,6 +368,7 @@ pub fn write_report(
                 )],
                 log10_x: true,
                 band: None,
+                y_range: None,
             }),
             Panel::Lines(LinePanel {
                 title: "phase".into(),
@@ -374,6 +378,7 @@ pub fn write_report(
                 markers: vec![],
                 log10_x: true,
                 band: None,
+                y_range: None,
             }),
         ],
     });
@@ -417,6 +422,7 @@ pub fn write_report(
                 markers: vec![((0.25 / cal.ts).log10(), " fs/4".into())],
                 log10_x: true,
                 band: None,
+                y_range: None,
             })
         })
         .collect();
@@ -712,6 +718,90 @@ fn innovations_figure(stats: &[InnovationStats]) -> Figure {
         panel_size: (520, 340),
         panels,
     }
+}
+
+/// The paper's Fig. 14 view of an off/on pair: body acceleration and slip speed band-passed
+/// to `[f_p1/√2, f_p1·√2]` (zero-phase: a second-order band-pass forward and backward, so
+/// the measured and simulated traces keep their timing), measured solid and simulated
+/// dashed, after the start-up; off left, on right, each row on one y axis.
+fn band_passed_figure(
+    off: &RunOutcome,
+    on: &RunOutcome,
+    ingested: &[(String, sandvib_ingest::Ingested)],
+) -> Result<Figure> {
+    use sandvib_model::signal::{Biquad, filtfilt};
+    let band = |r: &RunOutcome, x: &[f64]| -> Series {
+        let rate = ingested[r.index].1.run.rate;
+        let bp = Biquad::bandpass(r.spectral.f_p1, std::f64::consts::SQRT_2, rate);
+        let mut y = x.to_vec();
+        filtfilt(&[bp], &mut y);
+        let skip = ((r.spectral.skip * rate) as usize).min(y.len());
+        let t = (skip..y.len()).map(|k| k as f64 / rate).collect();
+        Series::new("", t, y.split_off(skip))
+    };
+    let named = |s: Series, name: &str| Series {
+        name: name.into(),
+        ..s
+    };
+    let mut rows: Vec<[Vec<Series>; 2]> = Vec::new();
+    for ch in ["accel_body", "slip_speed"] {
+        let mut row: [Vec<Series>; 2] = [Vec::new(), Vec::new()];
+        for (k, r) in [off, on].into_iter().enumerate() {
+            let d = &ingested[r.index].1.run;
+            let measured = if ch == "slip_speed" {
+                sandvib_ident::validate::measured_slip(d, &r.params)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?
+            } else {
+                d.signal(ch).unwrap_or(&[]).to_vec()
+            };
+            row[k].push(named(band(r, &measured), "measured"));
+            if let Some(sim) = r.free.channel(ch) {
+                row[k].push(named(band(r, sim), "simulated").dashed());
+            }
+        }
+        rows.push(row);
+    }
+    let mut panels = Vec::new();
+    for (row, (ch, label)) in rows.into_iter().zip([
+        ("body acceleration", "band-passed (m/s²)"),
+        ("slip speed", "band-passed (m/s)"),
+    ]) {
+        let peak = row
+            .iter()
+            .flatten()
+            .flat_map(|s| s.y.iter())
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        let y_range = (peak > 0.0).then_some((-1.05 * peak, 1.05 * peak));
+        for (r, series) in [off, on].into_iter().zip(row) {
+            let state = if r.control == Control::On {
+                "on"
+            } else {
+                "off"
+            };
+            panels.push(Panel::Lines(LinePanel {
+                title: format!("{} ({state}): {ch}", r.name),
+                x_label: "time (s)".into(),
+                y_label: label.into(),
+                series,
+                y_range,
+                ..Default::default()
+            }));
+        }
+    }
+    let (lo, hi) = off.spectral.band();
+    Ok(Figure {
+        name: format!("bandpass-{}-{}", off.name, on.name),
+        title: format!(
+            "{} (off) and {} (on) around f_p1: the vibration and its reduction",
+            off.name, on.name
+        ),
+        caption: format!(
+            "Body acceleration and slip speed band-passed to {lo:.2}–{hi:.2} Hz (f_p1/√2 … f_p1·√2, zero-phase), after the start-up: measured solid, simulated dashed. Left: controller off, right: on; each row shares its y axis, so the reduction reads as the change of amplitude."
+        ),
+        columns: 2,
+        panel_size: (600, 260),
+        panels,
+    })
 }
 
 #[cfg(test)]

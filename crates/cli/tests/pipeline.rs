@@ -78,6 +78,8 @@ fn run_writes_every_output_and_the_verdicts_pass() {
         "bode-controller",
         "ev-vs-conventional",
         "timeseries-ev-off-220-ev-on-220",
+        "bandpass-ev-off-220-ev-on-220",
+        "bandpass-ev-off-180-ev-on-180",
         "timeseries-ev-off-180-ev-on-180",
         "timeseries-conventional-off-150",
     ] {

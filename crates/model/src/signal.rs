@@ -145,6 +145,19 @@ impl Biquad {
         }
     }
 
+    /// Band-pass centred at `f0` Hz with quality factor `q` (peak gain 1) for sample rate
+    /// `fs` Hz (bilinear transform, RBJ cookbook form). For the band `[f0/√2, f0·√2]`,
+    /// `q = √2`.
+    pub fn bandpass(f0: f64, q: f64, fs: f64) -> Biquad {
+        let w0 = std::f64::consts::TAU * f0 / fs;
+        let alpha = w0.sin() / (2.0 * q);
+        let a0 = 1.0 + alpha;
+        Biquad {
+            b: [alpha / a0, 0.0, -alpha / a0],
+            a: [-2.0 * w0.cos() / a0, (1.0 - alpha) / a0],
+        }
+    }
+
     /// Filters `x` in place, starting from the steady state for a constant input `x[0]`
     /// (so that a signal that starts away from zero has no start-up transient).
     pub fn filter_in_place(&self, x: &mut [f64]) {
@@ -175,4 +188,41 @@ pub fn filtfilt(sections: &[Biquad], x: &mut [f64]) {
         s.filter_in_place(x);
     }
     x.reverse();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The zero-phase band-pass around 3 Hz at 1 kHz: a 3 Hz sine passes unchanged in
+    /// amplitude and phase (filtfilt squares a unit peak gain and cancels the phase), a
+    /// 30 Hz one is attenuated by more than 30 dB.
+    #[test]
+    fn zero_phase_band_pass_keeps_the_band_and_its_phase() {
+        let fs = 1000.0;
+        let bp = Biquad::bandpass(3.0, std::f64::consts::SQRT_2, fs);
+        let sine = |f: f64| -> Vec<f64> {
+            (0..20_000)
+                .map(|i| (std::f64::consts::TAU * f * i as f64 / fs).sin())
+                .collect()
+        };
+        let mut x = sine(3.0);
+        filtfilt(&[bp], &mut x);
+        let orig = sine(3.0);
+        // Away from the ends, where the forward and backward start-ups have died out.
+        let mid = 5000..15_000;
+        let err = mid
+            .clone()
+            .map(|i| (x[i] - orig[i]).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-3, "largest deviation {err}");
+        let mut y = sine(30.0);
+        filtfilt(&[bp], &mut y);
+        let peak = mid.map(|i| y[i].abs()).fold(0.0, f64::max);
+        assert!(
+            20.0 * peak.log10() < -30.0,
+            "30 Hz at {} dB",
+            20.0 * peak.log10()
+        );
+    }
 }

@@ -134,7 +134,10 @@ fn lines<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
 ) -> Result<(), ReportError> {
     let (x0, x1) = range(p.series.iter().flat_map(|s| s.x.iter().copied()), 0.0);
-    let (y0, y1) = range(p.series.iter().flat_map(|s| s.y.iter().copied()), 0.05);
+    let (y0, y1) = match p.y_range {
+        Some((a, b)) if a.is_finite() && b.is_finite() && b > a => (a, b),
+        _ => range(p.series.iter().flat_map(|s| s.y.iter().copied()), 0.05),
+    };
     let mut chart = ChartBuilder::on(area)
         .caption(&p.title, ("sans-serif", 16))
         .margin(8)

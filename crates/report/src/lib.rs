@@ -70,6 +70,9 @@ pub struct LinePanel {
     pub log10_x: bool,
     /// An x interval shaded behind the lines (for example the band a figure is read in).
     pub band: Option<(f64, f64)>,
+    /// The y axis's range; by default that of the data. Panels meant to be compared side
+    /// by side (controller off and on) share one.
+    pub y_range: Option<(f64, f64)>,
 }
 
 /// Estimates with intervals, one per name, drawn relative to a reference value per name.

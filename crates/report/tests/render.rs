@@ -26,6 +26,7 @@ fn lines() -> Panel {
         markers: vec![(1.0, "f_p1".into())],
         log10_x: false,
         band: None,
+        y_range: None,
     })
 }
 
@@ -149,6 +150,7 @@ fn a_dense_sine_renders_without_gaps() {
             markers: Vec::new(),
             log10_x: false,
             band: None,
+            y_range: None,
         })],
         panel_size: (500, 300),
     };
@@ -207,6 +209,7 @@ fn a_band_is_shaded_and_a_colour_can_be_chosen() {
                 Series::new("high", vec![0.0, 1.0], vec![1.0, 1.0]),
             ],
             band: Some((0.25, 0.75)),
+            y_range: None,
             ..Default::default()
         })],
         panel_size: (500, 300),
