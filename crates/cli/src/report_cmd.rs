@@ -730,18 +730,14 @@ fn band_passed_figure(
     ingested: &[(String, sandvib_ingest::Ingested)],
 ) -> Result<Figure> {
     use sandvib_model::signal::{Biquad, filtfilt};
-    let band = |r: &RunOutcome, x: &[f64]| -> Series {
+    let band = |r: &RunOutcome, x: &[f64], name: &str| -> Series {
         let rate = ingested[r.index].1.run.rate;
         let bp = Biquad::bandpass(r.spectral.f_p1, std::f64::consts::SQRT_2, rate);
         let mut y = x.to_vec();
         filtfilt(&[bp], &mut y);
         let skip = ((r.spectral.skip * rate) as usize).min(y.len());
         let t = (skip..y.len()).map(|k| k as f64 / rate).collect();
-        Series::new("", t, y.split_off(skip))
-    };
-    let named = |s: Series, name: &str| Series {
-        name: name.into(),
-        ..s
+        Series::new(name, t, y.split_off(skip))
     };
     let mut rows: Vec<[Vec<Series>; 2]> = Vec::new();
     for ch in ["accel_body", "slip_speed"] {
@@ -754,9 +750,9 @@ fn band_passed_figure(
             } else {
                 d.signal(ch).unwrap_or(&[]).to_vec()
             };
-            row[k].push(named(band(r, &measured), "measured"));
+            row[k].push(band(r, &measured, "measured"));
             if let Some(sim) = r.free.channel(ch) {
-                row[k].push(named(band(r, sim), "simulated").dashed());
+                row[k].push(band(r, sim, "simulated").dashed());
             }
         }
         rows.push(row);
@@ -815,7 +811,6 @@ mod tests {
             channel: channel.into(),
             noise: 0.1,
             noise_estimated: true,
-            samples: e.len(),
             mean: 0.0,
             std: 1.0,
             lag1: 0.0,

@@ -223,7 +223,7 @@ impl Stages {
 
 pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
     let total = std::time::Instant::now();
-    let mut pipeline = load(pipeline_path)?;
+    let pipeline = load(pipeline_path)?;
     prepare_out_dir(out, force)?;
     let sand_path = relative_to(pipeline_path, &pipeline.sand);
     let mut params = BTreeMap::new();
@@ -332,26 +332,6 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
             pipeline.simulate.len()
         ),
     );
-    // The free runs' fallback surface (validation replays every run the filter tracked on
-    // its own estimated surface): the pipeline's `[validation.surface]`, else the course the
-    // prediction-error fit estimated (its RMS and band, ISO 8608 waviness). Measured on the
-    // open set's held-out run: body-acceleration peak 3.09 Hz on a flat surface against
-    // 3.43 Hz measured; 3.27, 3.35 and 3.39 Hz on three realizations of the fitted course.
-    let validation_cfg = pipeline.validation.get_or_insert_with(Default::default);
-    if let (None, Some(pem)) = (&validation_cfg.surface, &fit.result.pem) {
-        validation_cfg.surface = Some(sandvib_model::SurfaceSpec::band(
-            pem.surface_rms,
-            pem.wavelength_min,
-            pem.wavelength_max,
-            1,
-        ));
-        eprintln!(
-            "      free runs on the fitted course: {:.2} mm RMS, {:.2}–{:.1} m",
-            1e3 * pem.surface_rms,
-            pem.wavelength_min,
-            pem.wavelength_max
-        );
-    }
     let mut validation =
         crate::validate_cmd::validate(pipeline_path, &pipeline, &runs, &params, &fit, &cal)?;
     validation.verdicts.insert(

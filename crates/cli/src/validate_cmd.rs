@@ -25,8 +25,9 @@ use std::path::Path;
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ValidationConfig {
-    /// The course's surface statistics for the free runs (see the module docs of
-    /// `sandvib_ident::validate`); none: a flat surface.
+    /// The course's surface statistics for the free runs that are not replayed on a tracked
+    /// surface (see the module docs of `sandvib_ident::validate`); none: the course a
+    /// prediction-error fit estimated, else a flat surface.
     #[serde(default)]
     pub surface: Option<SurfaceSpec>,
     /// Sensor noise models (SI units) for `accel_body`, `wheel_speed` and `vehicle_speed`:
@@ -216,9 +217,24 @@ pub fn validate(
             );
         }
     }
-    let surface = match &cfg.surface {
+    // The free runs' surface where a run is not replayed (below): the pipeline's
+    // `[validation.surface]`, else the course a prediction-error fit estimated (its RMS and
+    // band, ISO 8608 waviness), else flat. Measured on the open set's held-out run before the
+    // replay: body-acceleration peak 3.09 Hz on a flat surface against 3.43 Hz measured,
+    // 3.26 Hz on the fitted course.
+    let spec = cfg.surface.or_else(|| {
+        fit.result.pem.as_ref().map(|pem| {
+            SurfaceSpec::band(
+                pem.surface_rms,
+                pem.model.wavelength_min,
+                pem.model.wavelength_max,
+                1,
+            )
+        })
+    });
+    let surface = match &spec {
         Some(spec) => Surface::new(spec)
-            .with_context(|| format!("{}: [validation.surface]", pipeline_path.display()))?,
+            .with_context(|| format!("{}: the validation surface", pipeline_path.display()))?,
         None => Surface::flat(),
     };
     let fit_settings = &fit.settings;
@@ -237,15 +253,25 @@ pub fn validate(
                     data: ing.run.clone(),
                     params: params[&entry.vehicle],
                 };
-                sandvib_ident::pem::surface_track(
+                let track = sandvib_ident::pem::surface_track(
                     &run,
                     fit_settings,
                     pem,
                     &fit.result.estimate,
                     &report.model,
                 )
-                .ok()
-                .and_then(|t| Surface::from_profile(&t.x, &t.h, 0.01).ok())
+                .map_err(|e| anyhow::anyhow!("{e:#}"))
+                .and_then(|t| Ok(Surface::from_profile(&t.x, &t.h, 0.01)?));
+                match track {
+                    Ok(s) => Some(s),
+                    Err(e) => {
+                        eprintln!(
+                            "  {}: not replayed on a tracked surface ({e:#}); the free run takes the course's statistics",
+                            entry.name
+                        );
+                        None
+                    }
+                }
             })
             .collect(),
         _ => vec![None; p.runs.len()],
@@ -398,7 +424,7 @@ pub fn validate(
             json!({
                 "role": entry.role, "control": entry.control, "vehicle": entry.vehicle,
                 "calibration": outcome.calibration_source,
-                "surface": if replayed[i].is_some() { "estimated under the run" } else if cfg.surface.is_some() { "the course's statistics" } else { "flat" },
+                "surface": if replayed[i].is_some() { "estimated under the run" } else if spec.is_some() { "the course's statistics" } else { "flat" },
                 "fit_percent_free_run": fits.iter().map(|(c, v)| ((*c).to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
                 "fit_percent_windows": if windows.is_empty() { serde_json::Value::Null } else { windows.into() },
                 "band_hz": [outcome.spectral.band().0, outcome.spectral.band().1],
@@ -551,7 +577,7 @@ pub fn validate(
     let doc = json!({
         "tool": format!("sandvib {}", env!("CARGO_PKG_VERSION")),
         "pipeline": pipeline_path.display().to_string(),
-        "surface": cfg.surface,
+        "surface": spec,
         "channels": FREE_RUN_CHANNELS,
         "runs": runs_json,
         "pairs": pairs_json,

@@ -145,7 +145,6 @@ pub struct InnovationStats {
     pub noise: f64,
     /// Whether the noise was estimated from the samples (else from the settings).
     pub noise_estimated: bool,
-    pub samples: usize,
     /// Mean and standard deviation of the normalized innovations `e/√S` (0 and 1 when the
     /// model explains the data).
     pub mean: f64,
@@ -156,8 +155,8 @@ pub struct InnovationStats {
     pub ljung_box: f64,
     pub lags: usize,
     pub p_value: f64,
-    /// The normalized innovations themselves and their instants (s on the run's clock),
-    /// for the report's figure.
+    /// The normalized innovations themselves, one per sample of the channel in the
+    /// likelihood, and their instants (s on the run's clock), for the report's figure.
     pub t: Vec<f64>,
     pub normalized: Vec<f64>,
 }
@@ -167,11 +166,9 @@ pub struct InnovationStats {
 pub struct PemReport {
     /// The surface model at the estimate, as the filter uses it ([`surface_track`]).
     pub model: SurfaceModel,
-    /// The surface model at the estimate (RMS of `h`, not `h₁`, and the band).
+    /// RMS of the model's height `h` at the estimate (not of `h₁`, which `model.rms` is).
     pub surface_rms: f64,
     pub surface_rms_ci95: Option<(f64, f64)>,
-    pub wavelength_min: f64,
-    pub wavelength_max: f64,
     /// Input (torque) noise used for the first fit run, Nm.
     pub torque_noise: f64,
     /// Negative log-likelihood at the start and the estimate (without the constant).
@@ -715,10 +712,8 @@ fn propagate_cov(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
         }
     }
     // Q_d = QΔ + (AQ + QAᵀ)Δ²/2 + AQAᵀΔ³/3 for diagonal Q.
-    let noisy: [usize; NX] = std::array::from_fn(|k| k);
-    let noisy = noisy.iter().copied().filter(|&k| q[k] != 0.0);
     let mut aqa = [[0.0; NX]; NX];
-    for k in noisy {
+    for k in (0..NX).filter(|&k| q[k] != 0.0) {
         for i in 0..NX {
             let w = ad[i][k] * q[k];
             if w != 0.0 {
@@ -1154,7 +1149,6 @@ pub fn fit(
                 channel: ch.to_string(),
                 noise: run.r[ci].sqrt(),
                 noise_estimated: run.estimated[ci],
-                samples: e.len(),
                 mean,
                 std,
                 lag1,
@@ -1219,8 +1213,6 @@ pub fn fit(
             model: sm,
             surface_rms: sm.rms * h_scale,
             surface_rms_ci95,
-            wavelength_min: sm.wavelength_min,
-            wavelength_max: sm.wavelength_max,
             torque_noise: problem.runs.first().map_or(0.0, |r| r.torque_sigma),
             nll_initial,
             nll_final,

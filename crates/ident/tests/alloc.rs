@@ -104,7 +104,7 @@ fn a_likelihood_evaluation_allocates_the_same_for_any_run_length() {
         evaluation_allocations(&pool, &full),
     );
     // Some allocations per evaluation (the innovations, the residual vector), none per step:
-    // the full run has twice the ~9000 filter steps of the half.
+    // the full run has twice the ~9000 measurement updates of the half.
     assert_eq!(a, b, "allocations: {a} for 7.5 s, {b} for 15 s");
     assert!(0 < a && a < 100, "{a} allocations per evaluation");
 }

@@ -13,6 +13,18 @@ fn figure(panels: Vec<Panel>) -> Figure {
     }
 }
 
+/// A one-panel figure of 500 × 300 px, for the tests that read pixels back.
+fn single(name: &str, panel: Panel) -> Figure {
+    Figure {
+        name: name.into(),
+        title: name.into(),
+        caption: name.into(),
+        columns: 1,
+        panels: vec![panel],
+        panel_size: (500, 300),
+    }
+}
+
 fn lines() -> Panel {
     let x: Vec<f64> = (0..200).map(|i| i as f64 * 0.01).collect();
     Panel::Lines(LinePanel {
@@ -133,12 +145,9 @@ fn a_dense_sine_renders_without_gaps() {
         .iter()
         .map(|t| (std::f64::consts::TAU * 40.0 * t).sin())
         .collect();
-    let fig = Figure {
-        name: "sine".into(),
-        title: "dense sine".into(),
-        caption: "no gaps".into(),
-        columns: 1,
-        panels: vec![Panel::Lines(LinePanel {
+    let fig = single(
+        "sine",
+        Panel::Lines(LinePanel {
             title: "sine".into(),
             x_label: "time (s)".into(),
             y_label: "value".into(),
@@ -151,9 +160,8 @@ fn a_dense_sine_renders_without_gaps() {
             log10_x: false,
             band: None,
             y_range: None,
-        })],
-        panel_size: (500, 300),
-    };
+        }),
+    );
     let png = render_png(&fig).unwrap();
     if let Some(path) = std::env::var_os("SANDVIB_SAVE_PNG") {
         std::fs::write(path, &png).unwrap();
@@ -195,12 +203,9 @@ fn a_dense_sine_renders_without_gaps() {
 /// an explicit colour is drawn in that palette entry (the second: orange).
 #[test]
 fn a_band_is_shaded_and_a_colour_can_be_chosen() {
-    let fig = Figure {
-        name: "band".into(),
-        title: "band".into(),
-        caption: "shaded".into(),
-        columns: 1,
-        panels: vec![Panel::Lines(LinePanel {
+    let fig = single(
+        "band",
+        Panel::Lines(LinePanel {
             title: "band".into(),
             x_label: "frequency (Hz)".into(),
             y_label: "value".into(),
@@ -211,9 +216,8 @@ fn a_band_is_shaded_and_a_colour_can_be_chosen() {
             band: Some((0.25, 0.75)),
             y_range: None,
             ..Default::default()
-        })],
-        panel_size: (500, 300),
-    };
+        }),
+    );
     let img = image::load_from_memory(&render_png(&fig).unwrap())
         .unwrap()
         .to_rgb8();
