@@ -54,6 +54,11 @@ impl Dcm {
                 if let Some((name, hash)) = v.rsplit_once(" sha256=") {
                     p.logs.insert(name.to_string(), hash.to_string());
                 }
+            } else if let Some(v) = c.strip_prefix("label: ") {
+                if let Some((name, ecu)) = v.split_once(" = ") {
+                    p.labels
+                        .insert(name.trim().to_string(), ecu.trim().to_string());
+                }
             } else if let Some(v) = c.strip_prefix("fit: ")
                 && let Some((name, x)) = v.split_once(" = ")
                 && let Ok(x) = x.trim().parse()

@@ -1,5 +1,6 @@
 //! ECU calibration files: the vibration controller as DCM (`KONSERVIERUNG_FORMAT 2.0`, read
-//! by INCA, CANape and similar tools) and as JSON, with provenance (SPEC §8).
+//! by INCA, CANape and similar tools), as ASAM CDF 2.0 (`.cdfx`, [`to_cdfx`], [`from_cdfx`])
+//! and as JSON, with provenance (SPEC §8).
 //!
 //! [`Calibration`] is what sandvib ships: the eq (13) plant values, the band-pass gain, the
 //! control period and the four `f32` biquads. [`to_dcm`] and [`from_dcm`] write and read it;
@@ -7,8 +8,12 @@
 //! per `WERT` line, blocks split over lines) into generic entries with line numbers, and
 //! [`diff`] lists what changed between two files. This crate does no IO: text in, text out.
 
+mod a2l;
+mod cdfx;
 mod dcm;
 
+pub use a2l::{A2l, Characteristic, check_a2l, own_labels, parse_a2l};
+pub use cdfx::{from_cdfx, parse_cdfx, to_cdfx};
 pub use dcm::{Dcm, Entry, EntryKind, parse_dcm};
 
 use sandvib_model::control::{BiquadF32, Coefficients, Design};
@@ -26,6 +31,12 @@ pub enum CalibError {
     },
     #[error("{origin}: {message}")]
     Content { origin: String, message: String },
+    /// The ECU description refuses the calibration; one line per problem.
+    #[error("{origin}: the calibration does not fit the ECU description:\n  {}", problems.join("\n  "))]
+    Refused {
+        origin: String,
+        problems: Vec<String>,
+    },
 }
 
 pub type Result<T, E = CalibError> = std::result::Result<T, E>;
@@ -41,6 +52,17 @@ pub struct Provenance {
     pub logs: BTreeMap<String, String>,
     /// Fit quality figures (fit percent per channel), by name.
     pub fit_quality: BTreeMap<String, f64>,
+    /// The ECU's label for each of sandvib's own (`[calibration.labels]`); the files are
+    /// written with the ECU's names, and read back through this map, which they carry.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub labels: BTreeMap<String, String>,
+}
+
+impl Provenance {
+    /// The label written for sandvib's `name`.
+    pub fn label<'a>(&'a self, name: &'a str) -> &'a str {
+        self.labels.get(name).map_or(name, String::as_str)
+    }
 }
 
 /// The vibration controller's calibration.
@@ -191,10 +213,14 @@ pub fn to_dcm(c: &Calibration) -> String {
     for (name, v) in &p.fit_quality {
         let _ = writeln!(s, "* fit: {name} = {v:?}");
     }
+    for (name, ecu) in &p.labels {
+        let _ = writeln!(s, "* label: {name} = {ecu}");
+    }
     s += "*\n* Filters are direct form II transposed biquads, y = (B0 + B1 z^-1 + B2 z^-2) / (1 + A1 z^-1 + A2 z^-2) x,\n";
     s += "* f32, run at VIBCTL_TS: T_m = FF(T_req) - (OBS2(OBS1(omega_m)) - BP(T_m previous)).\n\n";
     s += "KONSERVIERUNG_FORMAT 2.0\n\n";
     for (name, unit, long, get, _) in SCALARS {
+        let name = p.label(name);
         let _ = writeln!(
             s,
             "FESTWERT {name}\n  LANGNAME \"{}\"\n  EINHEIT_W \"{unit}\"\n  WERT {:?}\nEND\n",
@@ -204,9 +230,11 @@ pub fn to_dcm(c: &Calibration) -> String {
     }
     for (stem, long, get, _) in FILTERS {
         let f = get(&c.coefficients);
+        let (b_name, a_name) = (format!("{stem}_B"), format!("{stem}_A"));
         let _ = writeln!(
             s,
-            "FESTWERTEBLOCK {stem}_B 3\n  LANGNAME \"{} numerator B0 B1 B2\"\n  EINHEIT_W \"-\"\n  WERT {:?} {:?} {:?}\nEND\n",
+            "FESTWERTEBLOCK {} 3\n  LANGNAME \"{} numerator B0 B1 B2\"\n  EINHEIT_W \"-\"\n  WERT {:?} {:?} {:?}\nEND\n",
+            p.label(&b_name),
             quote(long),
             f.b[0],
             f.b[1],
@@ -214,7 +242,8 @@ pub fn to_dcm(c: &Calibration) -> String {
         );
         let _ = writeln!(
             s,
-            "FESTWERTEBLOCK {stem}_A 2\n  LANGNAME \"{} denominator A1 A2\"\n  EINHEIT_W \"-\"\n  WERT {:?} {:?}\nEND\n",
+            "FESTWERTEBLOCK {} 2\n  LANGNAME \"{} denominator A1 A2\"\n  EINHEIT_W \"-\"\n  WERT {:?} {:?}\nEND\n",
+            p.label(&a_name),
             quote(long),
             f.a[0],
             f.a[1]
@@ -229,7 +258,7 @@ pub fn from_dcm(text: &str, origin: &str) -> Result<Calibration> {
     from_entries(&dcm, origin)
 }
 
-fn from_entries(dcm: &Dcm, origin: &str) -> Result<Calibration> {
+pub(crate) fn from_entries(dcm: &Dcm, origin: &str) -> Result<Calibration> {
     let missing = |name: &str| CalibError::Content {
         origin: origin.to_string(),
         message: format!("no entry `{name}`"),
@@ -258,7 +287,11 @@ fn from_entries(dcm: &Dcm, origin: &str) -> Result<Calibration> {
         },
         provenance: dcm.provenance(),
     };
+    // Entries are looked up by the name the file was written with (the ECU's, when the
+    // provenance maps it), and reported by that name.
+    let labels = c.provenance.clone();
     for (name, _, _, _, set) in SCALARS {
+        let name = labels.label(name);
         let e = dcm.get(name).ok_or_else(|| missing(name))?;
         if e.kind != EntryKind::Festwert || e.values.len() != 1 {
             return Err(CalibError::Content {
@@ -273,7 +306,8 @@ fn from_entries(dcm: &Dcm, origin: &str) -> Result<Calibration> {
     }
     for (stem, _, _, get_mut) in FILTERS {
         for (suffix, n) in [("_B", 3usize), ("_A", 2)] {
-            let name = format!("{stem}{suffix}");
+            let own = format!("{stem}{suffix}");
+            let name = labels.label(&own).to_string();
             let e = dcm.get(&name).ok_or_else(|| missing(&name))?;
             if e.kind != EntryKind::Festwerteblock || e.values.len() != n {
                 return Err(CalibError::Content {

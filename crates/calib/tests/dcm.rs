@@ -1,37 +1,24 @@
 //! DCM and JSON calibration files: the written file is pinned, round trips are exact, the
 //! usual hand-written variants read, and malformed files fail with a line number.
 
+mod common;
+
+use common::read;
 use sandvib_calib::{
     Calibration, Provenance, diff, from_dcm, from_json, parse_dcm, to_dcm, to_json,
 };
-use sandvib_model::control::Design;
-use sandvib_model::{Gp, Params, Region, Sand, Vehicle};
+use sandvib_model::{Params, Sand, Vehicle};
 use std::collections::BTreeMap;
-
-fn read(rel: &str) -> String {
-    std::fs::read_to_string(format!("{}/{rel}", env!("CARGO_MANIFEST_DIR"))).unwrap()
-}
 
 /// The calibration of the shipped EV in the non-linear region, with a fixed provenance.
 fn shipped() -> Calibration {
-    let (v, _) =
-        Vehicle::from_toml(&read("../../data-samples/vehicles/ev-csuv.toml"), "ev").unwrap();
-    let (s, _) = Sand::from_toml(&read("../../data-samples/sand/dry-sand.toml"), "sand").unwrap();
-    let f = Gp::new(&Params::new(v, s), Region::NonLinear)
-        .unwrap()
-        .factor()
-        .unwrap();
-    let d = Design::new(&f, 1.0, 1e-3).unwrap();
-    d.check().unwrap();
-    Calibration::from_design(
-        &d,
-        Provenance {
-            tool: "sandvib test".into(),
-            source: "data-samples/vehicles/ev-csuv.toml + data-samples/sand/dry-sand.toml".into(),
-            logs: BTreeMap::from([("ev-off-150".to_string(), "00ff".to_string())]),
-            fit_quality: BTreeMap::from([("motor_speed".to_string(), 97.5)]),
-        },
-    )
+    common::shipped(Provenance {
+        tool: "sandvib test".into(),
+        source: "data-samples/vehicles/ev-csuv.toml + data-samples/sand/dry-sand.toml".into(),
+        logs: BTreeMap::from([("ev-off-150".to_string(), "00ff".to_string())]),
+        fit_quality: BTreeMap::from([("motor_speed".to_string(), 97.5)]),
+        labels: BTreeMap::new(),
+    })
 }
 
 #[test]

@@ -4,7 +4,8 @@ use crate::files::{ModelFiles, read_text, write_atomic};
 use crate::linearize::region_of;
 use anyhow::{Context, Result};
 use sandvib_calib::{
-    Calibration, Provenance, diff, from_dcm, from_json, parse_dcm, to_dcm, to_json,
+    Calibration, Provenance, diff, from_cdfx, from_dcm, from_json, parse_cdfx, parse_dcm, to_cdfx,
+    to_dcm, to_json,
 };
 use sandvib_model::control::{Design, FILTER_NAMES};
 use sandvib_model::{Gp, Params, Region};
@@ -38,6 +39,10 @@ pub struct SynthArgs {
     /// percent than this (needs --fit).
     #[arg(long, requires = "fit")]
     min_fit_percent: Option<f64>,
+    /// The ECU's A2L: every label must be a CHARACTERISTIC of matching kind and size, every
+    /// value inside its limits; otherwise nothing is written.
+    #[arg(long)]
+    a2l: Option<PathBuf>,
 }
 
 /// The pipeline's `[calibration]` table: how `sandvib run` synthesizes the controller.
@@ -62,6 +67,43 @@ pub struct CalibrationConfig {
     /// No calibration is written when a speed channel of a fit run fits worse than this, %.
     #[serde(default = "default_min_fit")]
     pub min_fit_percent: f64,
+    /// The ECU's A2L file (relative to the pipeline file): the calibration is checked against
+    /// it before anything is written.
+    #[serde(default)]
+    pub a2l: Option<String>,
+    /// sandvib's label → the ECU's label; the files are written with the ECU's names.
+    #[serde(default)]
+    pub labels: BTreeMap<String, String>,
+}
+
+/// Checks a `[calibration.labels]` map: every key is a label sandvib writes, every ECU name
+/// is a plain identifier used once.
+pub fn check_labels(labels: &BTreeMap<String, String>, origin: &str) -> Result<()> {
+    let own = sandvib_calib::own_labels();
+    let mut seen = BTreeMap::new();
+    for (ours, ecu) in labels {
+        if !own.contains(ours) {
+            anyhow::bail!(
+                "{origin}: [calibration.labels] `{ours}` is not a label sandvib writes (labels: {})",
+                own.join(", ")
+            );
+        }
+        let ident = !ecu.is_empty()
+            && ecu
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '.' | '[' | ']'));
+        if !ident {
+            anyhow::bail!(
+                "{origin}: [calibration.labels] `{ours}` = \"{ecu}\" is not an ECU label (letters, digits, _ . [ ])"
+            );
+        }
+        if let Some(other) = seen.insert(ecu.clone(), ours.clone()) {
+            anyhow::bail!(
+                "{origin}: [calibration.labels] `{other}` and `{ours}` both map to `{ecu}`"
+            );
+        }
+    }
+    Ok(())
 }
 
 fn default_region() -> String {
@@ -147,10 +189,20 @@ pub fn synthesize(
     Ok((Calibration::from_design(&d, provenance), checks))
 }
 
-/// Writes calibration.dcm and calibration.json into `out`.
-pub fn write_calibration(out: &Path, c: &Calibration) -> Result<()> {
+/// Checks the calibration against the ECU's A2L (when given), then writes calibration.dcm,
+/// calibration.cdfx and calibration.json into `out`; a refused calibration writes nothing.
+pub fn write_calibration(out: &Path, c: &Calibration, a2l: Option<&Path>) -> Result<()> {
+    if let Some(path) = a2l {
+        let desc = sandvib_calib::parse_a2l(&read_text(path)?, &path.display().to_string())?;
+        sandvib_calib::check_a2l(&desc, c).context("no calibration is written")?;
+        eprintln!(
+            "      every label is a characteristic of {} with its size, inside its limits",
+            path.display()
+        );
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     write_atomic(&out.join("calibration.dcm"), to_dcm(c).as_bytes())?;
+    write_atomic(&out.join("calibration.cdfx"), to_cdfx(c).as_bytes())?;
     write_atomic(&out.join("calibration.json"), to_json(c).as_bytes())
 }
 
@@ -171,6 +223,7 @@ pub fn run_synthesize(args: &SynthArgs) -> Result<()> {
         ),
         logs,
         fit_quality,
+        labels: BTreeMap::new(),
     };
     let (c, checks) = synthesize(&p, region, args.k, args.ts, provenance)?;
     println!(
@@ -191,27 +244,54 @@ pub fn run_synthesize(args: &SynthArgs) -> Result<()> {
         );
     }
     println!("  |1 - H(e^(j omega_p1 T_s))| = {:.3e}", checks.zeroing);
-    write_calibration(&args.out, &c)?;
+    write_calibration(&args.out, &c, args.a2l.as_deref())?;
     eprintln!(
-        "wrote {0}/calibration.dcm and {0}/calibration.json",
+        "wrote {0}/calibration.dcm, {0}/calibration.cdfx and {0}/calibration.json",
         args.out.display()
     );
     Ok(())
 }
 
-/// Reads a calibration from a `.dcm` or `.json` file.
+/// A calibration file's format, from its extension (DCM when it has none we know).
+fn format_of(path: &Path) -> &'static str {
+    match path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .as_deref()
+    {
+        Some("json") => "json",
+        Some("cdfx") => "cdfx",
+        _ => "dcm",
+    }
+}
+
+/// Reads a calibration from a `.dcm`, `.cdfx` or `.json` file.
 pub fn load_calibration(path: &Path) -> Result<Calibration> {
     let text = read_text(path)?;
     let origin = path.display().to_string();
-    Ok(match path.extension().and_then(|e| e.to_str()) {
-        Some("json") => from_json(&text, &origin)?,
+    Ok(match format_of(path) {
+        "json" => from_json(&text, &origin)?,
+        "cdfx" => from_cdfx(&text, &origin)?,
         _ => from_dcm(&text, &origin)?,
     })
 }
 
+/// Every label of a calibration file of any format, for `diff-cal`: DCM and CDFX as they
+/// are (labels of other tools included), JSON through the calibration it holds.
+fn labels_of(path: &Path) -> Result<sandvib_calib::Dcm> {
+    let text = read_text(path)?;
+    let origin = path.display().to_string();
+    Ok(match format_of(path) {
+        "json" => parse_dcm(&to_dcm(&from_json(&text, &origin)?), &origin)?,
+        "cdfx" => parse_cdfx(&text, &origin)?,
+        _ => parse_dcm(&text, &origin)?,
+    })
+}
+
 pub fn run_diff(a: &Path, b: &Path) -> Result<bool> {
-    let da = parse_dcm(&read_text(a)?, &a.display().to_string())?;
-    let db = parse_dcm(&read_text(b)?, &b.display().to_string())?;
+    let da = labels_of(a)?;
+    let db = labels_of(b)?;
     let changes = diff(&da, &db);
     if changes.is_empty() {
         println!("no values differ");

@@ -56,20 +56,20 @@ pub struct Outcome {
     pub message: String,
 }
 
-fn load_json(path: &Path) -> Result<serde_json::Value> {
+pub(crate) fn load_json(path: &Path) -> Result<serde_json::Value> {
     serde_json::from_str(&read_text(path)?)
         .with_context(|| format!("{}: not valid JSON", path.display()))
 }
 
 /// What a run reached: parameters, fit percents and reductions, keyed as in the baseline.
-struct Reached {
-    parameters: BTreeMap<String, f64>,
-    fit_percent: BTreeMap<String, f64>,
-    reductions: BTreeMap<String, f64>,
-    verdicts: Vec<(String, bool, String)>,
+pub(crate) struct Reached {
+    pub parameters: BTreeMap<String, f64>,
+    pub fit_percent: BTreeMap<String, f64>,
+    pub reductions: BTreeMap<String, f64>,
+    pub verdicts: Vec<(String, bool, String)>,
 }
 
-fn reached(dir: &Path) -> Result<Reached> {
+pub(crate) fn reached(dir: &Path) -> Result<Reached> {
     let fit = load_json(&dir.join("fit.json"))?;
     let val = load_json(&dir.join("validation.json"))?;
     let mut parameters = BTreeMap::new();
@@ -232,10 +232,15 @@ pub fn junit(outcomes: &[Outcome]) -> String {
     s + "</testsuite>\n</testsuites>\n"
 }
 
+/// Reads a baseline file.
+pub fn load_baseline(path: &Path) -> Result<Baseline> {
+    toml::from_str(&read_text(path)?)
+        .with_context(|| format!("{}: invalid baseline file", path.display()))
+}
+
 /// Runs the gate; returns whether every check passed.
 pub fn run(baseline_path: &Path, dir: &Path) -> Result<bool> {
-    let baseline: Baseline = toml::from_str(&read_text(baseline_path)?)
-        .with_context(|| format!("{}: invalid baseline file", baseline_path.display()))?;
+    let baseline = load_baseline(baseline_path)?;
     let outcomes = compare(&baseline, dir)?;
     if outcomes.is_empty() {
         bail!("{}: the baseline has no checks", baseline_path.display());

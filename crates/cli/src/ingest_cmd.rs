@@ -53,6 +53,54 @@ pub fn inspect(log: &Path, json_out: bool, separator: &str, decimal_comma: bool)
                 }
             }
         }
+        Format::Mdf => {
+            let info = sandvib_ingest::mdf_read::inspect(log)?;
+            if json_out {
+                let v = json!({
+                    "file": log.display().to_string(),
+                    "format": "mdf4",
+                    "version": info.version,
+                    "start_utc": sandvib_ingest::utc::format(info.start_ns),
+                    "groups": info.groups,
+                });
+                println!("{}", serde_json::to_string_pretty(&v)?);
+            } else {
+                println!(
+                    "{}: MDF {}, started {}, {} channel group(s)",
+                    log.display(),
+                    info.version,
+                    sandvib_ingest::utc::format(info.start_ns),
+                    info.groups.len()
+                );
+                for g in &info.groups {
+                    println!(
+                        "  group {} `{}`{}: {} samples",
+                        g.index,
+                        g.acquisition_name,
+                        g.source
+                            .as_ref()
+                            .map_or(String::new(), |s| format!(" (source `{s}`)")),
+                        g.samples
+                    );
+                    println!(
+                        "    {:<24} {:<10} {:>9} {:>9} {:>9}",
+                        "channel", "unit", "samples", "span [s]", "rate [Hz]"
+                    );
+                    for c in &g.channels {
+                        println!(
+                            "    {:<24} {:<10} {:>9} {:>9} {:>9}{}",
+                            c.name,
+                            c.unit,
+                            c.samples,
+                            c.span_s
+                                .map_or("-".into(), |(a, b)| format!("{:.3}", b - a)),
+                            c.rate_hz.map_or("-".into(), |r| format!("{r:.1}")),
+                            if c.master { "  (master)" } else { "" }
+                        );
+                    }
+                }
+            }
+        }
         Format::Csv => {
             let mut map = ChannelMap {
                 csv: Default::default(),
@@ -154,6 +202,12 @@ pub fn synth(plan_path: &Path, out: &Path, force: bool, truth_csv: bool) -> Resu
                 sandvib_calib::to_dcm(c).into_bytes(),
             ));
         }
+        let start_ns = match &r.start {
+            None => sandvib_ingest::synth::BASE_NS,
+            Some(s) => sandvib_ingest::utc::parse(s).map_err(|e| {
+                anyhow::anyhow!("{}: run `{}`: start: {e}", plan_path.display(), r.name)
+            })?,
+        };
         let rec = Recording {
             truth: &truth,
             torque_request: &torque_request,
@@ -162,6 +216,7 @@ pub fn synth(plan_path: &Path, out: &Path, force: bool, truth_csv: bool) -> Resu
             seed: r.seed,
             metadata,
             attachments,
+            start_ns,
         };
         let mut mcap_written = 0;
         for f in &r.formats {

@@ -7,6 +7,7 @@ pub mod calib_cmd;
 pub mod check_cmd;
 pub mod files;
 pub mod fit_cmd;
+pub mod history_cmd;
 pub mod ingest_cmd;
 pub mod linearize;
 pub mod report_cmd;

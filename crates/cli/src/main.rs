@@ -1,6 +1,6 @@
 //! `sandvib`: the command line. The subcommands live in the `sandvib` library crate.
 
-use sandvib::{calib_cmd, check_cmd, fit_cmd, ingest_cmd, linearize, run, simulate};
+use sandvib::{calib_cmd, check_cmd, fit_cmd, history_cmd, ingest_cmd, linearize, run, simulate};
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -21,7 +21,8 @@ enum Command {
     Linearize(linearize::Args),
     /// Simulate the full nonlinear model for a scenario and write every state and output as CSV.
     Simulate(simulate::Args),
-    /// List the topics (MCAP) or columns (CSV) of a log with counts, rates and spans.
+    /// List the topics (MCAP), channel groups and channels (MDF 4) or columns (CSV) of a log
+    /// with counts, rates and spans.
     Inspect {
         log: PathBuf,
         /// Print JSON for scripts.
@@ -55,7 +56,8 @@ enum Command {
     },
     /// Design the vibration controller (SPEC §5), check it, and write calibration.dcm and .json.
     Synthesize(calib_cmd::SynthArgs),
-    /// List the values that differ between two DCM files (exit status 1 when any differ).
+    /// List the values that differ between two calibration files, DCM, CDFX or JSON, of one
+    /// format or two (exit status 1 when any differ).
     DiffCal { a: PathBuf, b: PathBuf },
     /// Fit the sand and traction parameters to the pipeline's fit runs; writes fit.json and sand-fitted.toml.
     Fit {
@@ -76,6 +78,22 @@ enum Command {
         /// Instead of checking, write a baseline from DIR to this file.
         #[arg(long, conflicts_with = "baseline")]
         write_baseline: Option<PathBuf>,
+    },
+    /// Compare test days: several `run` output directories, in the date order of their logs;
+    /// writes history.json, history.html and plots/ into --out.
+    History {
+        /// The `run` output directories (at least two).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Draw this baseline's tolerance bands (the file `check --baseline` reads).
+        #[arg(long)]
+        baseline: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long, default_value = "history")]
+        out: PathBuf,
+        /// Replace the contents of an existing output directory.
+        #[arg(long)]
+        force: bool,
     },
     /// Run a pipeline: ingest, fit, synthesize, validate and report, into a directory.
     Run {
@@ -136,6 +154,12 @@ fn main() -> ExitCode {
             out,
             force,
         } => run::run(&pipeline, &out, force),
+        Command::History {
+            dirs,
+            baseline,
+            out,
+            force,
+        } => history_cmd::run(&dirs, baseline.as_deref(), &out, force).map(|_| ()),
         Command::Check {
             dir,
             baseline,

@@ -176,6 +176,7 @@ pub fn write_report(
                         .map(|(i, v)| rel(*v, i))
                         .collect(),
                 )),
+                ..IntervalPanel::default()
             }),
             Panel::Heatmap(HeatmapPanel {
                 title: "correlation matrix".into(),
@@ -207,7 +208,7 @@ pub fn write_report(
         shown[pair.off] = true;
         shown[pair.on] = true;
         figures.push(Figure {
-            name: format!("timeseries-{}-{}", off.name, on.name),
+            name: crate::validate_cmd::run_figure(pipeline, &on.name),
             title: format!("{} (off) and {} (on): measured and simulated", off.name, on.name),
             caption: format!(
                 "Left: controller off, right: controller on with the calibration the run was recorded with (dashed: the new calibration on the same request). Measured body-acceleration reduction {:.1} dB, simulated {:.1} dB, predicted with the new calibration {:.1} dB.",
@@ -223,7 +224,7 @@ pub fn write_report(
             continue;
         }
         figures.push(Figure {
-            name: format!("timeseries-{}", run.name),
+            name: crate::validate_cmd::run_figure(pipeline, &run.name),
             title: format!("{}: measured and simulated", run.name),
             caption:
                 "A held-out run replayed with the fitted model, driven by the measured torque."
@@ -317,7 +318,7 @@ pub fn write_report(
         let resolution = d.rate / first.spectral.segment as f64;
         if !spectra.is_empty() {
             figures.push(Figure {
-                name: "spectra".into(),
+                name: crate::validate_cmd::SPECTRA_FIGURE.into(),
                 title: "Body-acceleration spectra (Welch)".into(),
                 caption: format!(
                     "Power spectral density of the body acceleration after the start-up (Welch, {} samples per segment: resolution {resolution:.3} Hz). Each off/on pair shares a panel: controller off and on in their own colours, measured solid, simulated dashed. The shaded band [f_p1/√2, f_p1·√2] is where the reductions in the titles (band RMS, off over on) are computed; the dashed line marks f_p1.",
@@ -461,18 +462,7 @@ pub fn write_report(
         });
     }
 
-    let plots = out.join("plots");
-    std::fs::create_dir_all(&plots)
-        .with_context(|| format!("cannot create {}", plots.display()))?;
-    let mut rendered = Vec::new();
-    for fig in &figures {
-        let png = render_png(fig)?;
-        let svg = render_svg(fig)?;
-        write_atomic(&plots.join(format!("{}.png", fig.name)), &png)?;
-        write_atomic(&plots.join(format!("{}.svg", fig.name)), svg.as_bytes())?;
-        rendered.push(png);
-    }
-    eprintln!("      {} figures in {}", figures.len(), plots.display());
+    let rendered = write_plots(out, &figures)?;
 
     let mut rows = Vec::new();
     for (i, id) in fit.settings.free.iter().enumerate() {
@@ -585,6 +575,17 @@ pub fn write_report(
         .zip(&rendered)
         .map(|(f, p)| (f, p.as_slice()))
         .collect();
+    // The calibration is written before the report, beside it.
+    let dcm = out.join("calibration.dcm");
+    let flash = if dcm.is_file() {
+        Some(sandvib_report::Flash {
+            path: "calibration.dcm".into(),
+            sha256: crate::files::sha256_file(&dcm)?,
+            also: vec!["calibration.cdfx".into(), "calibration.json".into()],
+        })
+    } else {
+        None
+    };
     let page = html_report(
         "sandvib report",
         &format!(
@@ -592,11 +593,29 @@ pub fn write_report(
             pipeline_path.display(),
             env!("CARGO_PKG_VERSION")
         ),
+        flash.as_ref(),
         &validation.verdicts,
         &sections,
         &pairs,
     );
     write_atomic(&out.join("report.html"), page.as_bytes())
+}
+
+/// Renders every figure into `out/plots/` as PNG and SVG; returns the PNGs, in order.
+pub fn write_plots(out: &Path, figures: &[Figure]) -> Result<Vec<Vec<u8>>> {
+    let plots = out.join("plots");
+    std::fs::create_dir_all(&plots)
+        .with_context(|| format!("cannot create {}", plots.display()))?;
+    let mut rendered = Vec::new();
+    for fig in figures {
+        let png = render_png(fig)?;
+        let svg = render_svg(fig)?;
+        write_atomic(&plots.join(format!("{}.png", fig.name)), &png)?;
+        write_atomic(&plots.join(format!("{}.svg", fig.name)), svg.as_bytes())?;
+        rendered.push(png);
+    }
+    eprintln!("      {} figures in {}", figures.len(), plots.display());
+    Ok(rendered)
 }
 
 fn unit_of(ch: &str) -> &'static str {

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use sandvib_ingest::{ChannelMap, IngestOptions};
 use sandvib_model::Region;
 use sandvib_model::signal::welch;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -45,7 +45,7 @@ pub struct Pipeline {
 }
 
 /// What a run is used for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Role {
     Fit,
@@ -53,7 +53,7 @@ pub enum Role {
 }
 
 /// Whether the vibration controller ran during the run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Control {
     Off,
@@ -197,6 +197,42 @@ pub fn prepare_out_dir(out: &Path, force: bool) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))
 }
 
+/// `summary.json`: what ran, when the logs were recorded, and how long each stage took.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Summary {
+    pub tool: String,
+    pub pipeline: String,
+    /// The earliest wall-clock start of any log (MCAP log time), ns since the Unix epoch;
+    /// absent when every log is a CSV export counting from zero. `history` orders test days
+    /// by it.
+    pub logs_start_ns: Option<i64>,
+    /// The same as ISO 8601 UTC.
+    pub logs_start_utc: Option<String>,
+    pub runs: Vec<RunSummary>,
+    /// The `[[simulate]]` scenarios' results.
+    pub simulations: Vec<serde_json::Value>,
+    /// Wall time per stage, s.
+    pub stages_s: BTreeMap<String, f64>,
+    pub total_s: f64,
+}
+
+/// One ingested run in `summary.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunSummary {
+    pub run: String,
+    pub log: String,
+    pub vehicle: String,
+    pub role: Role,
+    pub control: Control,
+    pub calibration: Option<String>,
+    /// The log's wall-clock start, ISO 8601 UTC (MCAP logs only).
+    pub start_utc: Option<String>,
+    pub duration_s: f64,
+    pub samples: usize,
+    pub signals: Vec<String>,
+    pub warnings: Vec<String>,
+}
+
 /// Wall time per stage, for the summary and BENCHMARKS.md.
 struct Stages {
     start: std::time::Instant,
@@ -237,17 +273,24 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
     st.begin(1, "ingest", format!("{} run(s)", pipeline.runs.len()));
     let runs = ingest_runs(pipeline_path, &pipeline)?;
     st.end("ingest");
-    let runs_json: Vec<_> = runs
+    let run_summaries: Vec<RunSummary> = runs
         .iter()
         .zip(&pipeline.runs)
-        .map(|((name, ing), entry)| {
-            json!({
-                "run": name, "log": entry.log, "vehicle": entry.vehicle, "role": entry.role, "control": entry.control, "calibration": entry.calibration,
-                "duration_s": ing.run.duration(), "samples": ing.run.t.len(),
-                "signals": ing.run.signals.keys().collect::<Vec<_>>(), "warnings": ing.warnings,
-            })
+        .map(|((name, ing), entry)| RunSummary {
+            run: name.clone(),
+            log: entry.log.clone(),
+            vehicle: entry.vehicle.clone(),
+            role: entry.role,
+            control: entry.control,
+            calibration: entry.calibration.clone(),
+            start_utc: ing.start_ns.map(sandvib_ingest::utc::format),
+            duration_s: ing.run.duration(),
+            samples: ing.run.t.len(),
+            signals: ing.run.signals.keys().cloned().collect(),
+            warnings: ing.warnings.clone(),
         })
         .collect();
+    let logs_start_ns = runs.iter().filter_map(|(_, ing)| ing.start_ns).min();
 
     st.begin(2, "fit", "sand and traction parameters".into());
     let fit = crate::fit_cmd::fit_stage(pipeline_path, &pipeline, &runs, out)?;
@@ -312,12 +355,15 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
         ),
         logs,
         fit_quality,
+        labels: cal_cfg.labels.clone(),
     };
+    crate::calib_cmd::check_labels(&cal_cfg.labels, &pipeline_path.display().to_string())?;
     let (cal, checks) =
         crate::calib_cmd::synthesize(&cal_params, region, cal_cfg.k, cal_cfg.ts, provenance)?;
-    crate::calib_cmd::write_calibration(out, &cal)?;
+    let a2l = cal_cfg.a2l.as_ref().map(|f| relative_to(pipeline_path, f));
+    crate::calib_cmd::write_calibration(out, &cal, a2l.as_deref())?;
     eprintln!(
-        "      f_p1 = {:.4} Hz, |1 - H(e^(j omega_p1 T_s))| = {:.2e}; wrote calibration.dcm and calibration.json",
+        "      f_p1 = {:.4} Hz, |1 - H(e^(j omega_p1 T_s))| = {:.2e}; wrote calibration.dcm, .cdfx and .json",
         cal.omega_p1 / std::f64::consts::TAU,
         checks.zeroing
     );
@@ -346,6 +392,7 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
             ),
             threshold: "stable, response within 1 %, |1 - H| < 1e-3".into(),
             reason: "every discrete filter passed the synthesis checks".into(),
+            figure: Some("bode-controller".into()),
         },
     );
     validation.doc["verdicts"] = crate::validate_cmd::verdicts_json(&validation.verdicts);
@@ -372,14 +419,20 @@ pub fn run(pipeline_path: &Path, out: &Path, force: bool) -> Result<()> {
     )?;
     st.end("report");
 
-    let summary = json!({
-        "tool": format!("sandvib {}", env!("CARGO_PKG_VERSION")),
-        "pipeline": pipeline_path.display().to_string(),
-        "runs": runs_json,
-        "simulations": scenarios.iter().map(|s| &s.json).collect::<Vec<_>>(),
-        "stages_s": st.done.iter().map(|(n, s)| ((*n).to_string(), json!(s))).collect::<serde_json::Map<_, _>>(),
-        "total_s": total.elapsed().as_secs_f64(),
-    });
+    let summary = Summary {
+        tool: format!("sandvib {}", env!("CARGO_PKG_VERSION")),
+        pipeline: pipeline_path.display().to_string(),
+        logs_start_ns,
+        logs_start_utc: logs_start_ns.map(sandvib_ingest::utc::format),
+        runs: run_summaries,
+        simulations: scenarios.iter().map(|s| s.json.clone()).collect(),
+        stages_s: st
+            .done
+            .iter()
+            .map(|(n, s)| ((*n).to_string(), *s))
+            .collect(),
+        total_s: total.elapsed().as_secs_f64(),
+    };
     write_atomic(
         &out.join("summary.json"),
         (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),

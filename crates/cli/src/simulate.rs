@@ -21,7 +21,7 @@ pub struct Args {
     /// Output CSV file.
     #[arg(long)]
     out: PathBuf,
-    /// Close the loop with the vibration controller of this calibration (.dcm or .json):
+    /// Close the loop with the vibration controller of this calibration (.dcm, .cdfx or .json):
     /// the scenario's torque becomes the torque request.
     #[arg(long)]
     calibration: Option<PathBuf>,

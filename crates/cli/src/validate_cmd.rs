@@ -8,7 +8,8 @@ use crate::files::relative_to;
 use crate::run::{Control, Pipeline, Role};
 use anyhow::{Context, Result, bail};
 use sandvib_calib::{Calibration, from_dcm, from_json};
-use sandvib_ident::fit::{FitProblem, FitRun};
+use sandvib_ident::fit::{FitProblem, FitRun, WindowSurface};
+use sandvib_ident::pem::SurfaceTrack;
 use sandvib_ident::validate::{
     ClosedLoop, FREE_RUN_CHANNELS, FreeRun, SensorModel, SpectralFigures, SpectralSettings,
     free_run, free_run_fit, measured_slip, reduction_db, sense,
@@ -172,21 +173,44 @@ fn recorded_calibration(
     )
 }
 
-fn pass(check: String, passed: bool, value: String, threshold: String, reason: String) -> Verdict {
+/// A verdict; `figure` is the report figure that shows what it measured.
+fn pass(
+    check: String,
+    passed: bool,
+    value: String,
+    threshold: String,
+    reason: String,
+    figure: String,
+) -> Verdict {
     Verdict {
         check,
         passed,
         value,
         threshold,
         reason,
+        figure: Some(figure),
     }
 }
+
+/// The report figure that shows a run's time series: its off/on pair's, else its own.
+pub fn run_figure(p: &Pipeline, name: &str) -> String {
+    p.runs
+        .iter()
+        .find_map(|r| {
+            let off = r.off_run.as_ref()?;
+            (r.name == name || off == name).then(|| format!("timeseries-{off}-{}", r.name))
+        })
+        .unwrap_or_else(|| format!("timeseries-{name}"))
+}
+
+/// The report figure with every run's spectrum and each pair's reductions.
+pub const SPECTRA_FIGURE: &str = "spectra";
 
 /// The verdicts as `validation.json` lists them.
 pub fn verdicts_json(verdicts: &[Verdict]) -> serde_json::Value {
     verdicts
         .iter()
-        .map(|v| json!({"check": v.check, "passed": v.passed, "value": v.value, "threshold": v.threshold, "reason": v.reason}))
+        .map(|v| json!({"check": v.check, "passed": v.passed, "value": v.value, "threshold": v.threshold, "reason": v.reason, "figure": v.figure}))
         .collect::<Vec<_>>()
         .into()
 }
@@ -243,7 +267,7 @@ pub fn validate(
     // measured body-acceleration peak and band RMS depend on the realization, so only the
     // replayed surface makes a run's simulated figures comparable with its measured ones.
     // A run the filter cannot track falls back to `surface`.
-    let replayed: Vec<Option<Surface>> = match (&fit.pem, &fit.result.pem) {
+    let replayed: Vec<Option<(Surface, SurfaceTrack)>> = match (&fit.pem, &fit.result.pem) {
         (Some(pem), Some(report)) => p
             .runs
             .iter()
@@ -261,7 +285,7 @@ pub fn validate(
                     &report.model,
                 )
                 .map_err(|e| anyhow::anyhow!("{e:#}"))
-                .and_then(|t| Ok(Surface::from_profile(&t.x, &t.h, 0.01)?));
+                .and_then(|t| Ok((Surface::from_profile(&t.x, &t.h, 0.01)?, t)));
                 match track {
                     Ok(s) => Some(s),
                     Err(e) => {
@@ -276,7 +300,7 @@ pub fn validate(
             .collect(),
         _ => vec![None; p.runs.len()],
     };
-    let surface_of = |i: usize| replayed[i].as_ref().unwrap_or(&surface);
+    let surface_of = |i: usize| replayed[i].as_ref().map_or(&surface, |(s, _)| s);
     let mut runs = Vec::new();
     let mut verdicts = Vec::new();
     let mut runs_json = serde_json::Map::new();
@@ -346,9 +370,15 @@ pub fn validate(
                 data: d.clone(),
                 params: par,
             }];
+            // On the tracked surface, as the fit's own fit percent is measured.
+            let tracked = replayed[i].as_ref().map(|(s, t)| WindowSurface {
+                surface: s.clone(),
+                distance: d.t.iter().map(|&ti| t.distance_at(ti)).collect(),
+            });
             let problem = FitProblem::new(&one, fit_settings)
                 .map_err(|e| anyhow::anyhow!("{e:#}"))
-                .with_context(|| format!("windows of `{}`", entry.name))?;
+                .with_context(|| format!("windows of `{}`", entry.name))?
+                .with_surfaces(vec![tracked]);
             let mut rec = Vec::new();
             let values: Vec<f64> = fit_settings.free.iter().map(|id| par.get(*id)).collect();
             problem
@@ -373,6 +403,7 @@ pub fn validate(
                         } else {
                             "the fitted model does not follow a run it was not fitted to".into()
                         },
+                        run_figure(p, &entry.name),
                     ));
                 }
             }
@@ -398,6 +429,7 @@ pub fn validate(
                 } else {
                     "the simulated vibration frequency is off the measured one".into()
                 },
+                SPECTRA_FIGURE.into(),
             ));
         }
         if entry.control == Control::On {
@@ -414,6 +446,7 @@ pub fn validate(
                         } else {
                             "the closed loop does not reproduce the run".into()
                         },
+                        run_figure(p, &entry.name),
                     ));
                 }
             }
@@ -529,6 +562,7 @@ pub fn validate(
                 } else {
                     "the model mispredicts what the recorded calibration did".into()
                 },
+                SPECTRA_FIGURE.into(),
             ));
         }
         for (what, v, min) in [
@@ -550,6 +584,7 @@ pub fn validate(
                 } else {
                     "the new calibration does not suppress the vibration enough".into()
                 },
+                SPECTRA_FIGURE.into(),
             ));
         }
         pairs_json.push(json!({

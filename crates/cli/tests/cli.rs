@@ -301,6 +301,81 @@ fn synthesize_writes_a_checked_calibration_and_diff_cal_compares() {
     assert!(!bad.join("calibration.dcm").exists());
 }
 
+/// The three calibration files hold the same values: `diff-cal` finds none between the DCM,
+/// the CDFX and the JSON, and `simulate --calibration` gives the same CSV from each.
+/// `--a2l` checks first: the sample ECU description accepts; one whose f_p1 limit is below
+/// the calibration's refuses with the label, the line and the limit, and writes nothing.
+#[test]
+fn cdfx_holds_the_dcms_values_and_the_a2l_check_gates_the_write() {
+    let dir = tempdir("cdfx");
+    let out = sandvib(&[
+        "synthesize",
+        "--vehicle",
+        EV,
+        "--sand",
+        SAND,
+        "--a2l",
+        "data-samples/ecu/ev-vibctl.a2l",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("every label is a characteristic"));
+    let f = |n: &str| dir.join(n).to_str().unwrap().to_string();
+    for (a, b) in [
+        ("calibration.dcm", "calibration.cdfx"),
+        ("calibration.cdfx", "calibration.json"),
+    ] {
+        let d = sandvib(&["diff-cal", &f(a), &f(b)]);
+        assert!(
+            d.status.success() && String::from_utf8_lossy(&d.stdout).contains("no values differ"),
+            "{a} vs {b}: {}",
+            String::from_utf8_lossy(&d.stdout)
+        );
+    }
+    let mut csv = Vec::new();
+    for cal in ["calibration.dcm", "calibration.cdfx"] {
+        let file = dir.join(format!("{cal}.csv"));
+        ok(&sandvib(&[
+            "simulate",
+            "--vehicle",
+            EV,
+            "--sand",
+            SAND,
+            "--scenario",
+            "data-samples/scenarios/ev-step-220.toml",
+            "--calibration",
+            &f(cal),
+            "--out",
+            file.to_str().unwrap(),
+        ]));
+        csv.push(std::fs::read(&file).unwrap());
+    }
+    assert!(csv[0] == csv[1], "closed loop differs between DCM and CDFX");
+    let refused = dir.join("refused");
+    let out = sandvib(&[
+        "synthesize",
+        "--vehicle",
+        EV,
+        "--sand",
+        SAND,
+        "--a2l",
+        "crates/calib/tests/fixtures/a2l/out-of-limit.a2l",
+        "--out",
+        refused.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no calibration is written")
+            && err.contains("label `VIBCTL_OMEGA_P1`")
+            && err.contains("UPPER_LIMIT 1.5e1")
+            && err.contains("out-of-limit.a2l line 19"),
+        "{err}"
+    );
+    assert!(!refused.exists() || std::fs::read_dir(&refused).unwrap().next().is_none());
+}
+
 #[test]
 fn simulate_closes_the_loop_with_a_calibration() {
     let dir = tempdir("closed");
@@ -528,5 +603,140 @@ fn a_parser_panic_on_a_corrupt_log_is_an_error_not_a_crash() {
             "ingesting 1 run(s)\nerror: ingesting run `ev-off-150`: {}: channel `vehicle_speed`: cannot decode message on topic `/gnss/vel` (protobuf): schema `sandvib.testrig.GnssVel` is a malformed FileDescriptorSet (the descriptor decoder failed: index out of bounds: the len is 0 but the index is 0)\n",
             log.display()
         )
+    );
+}
+
+/// `inspect` reads every committed MF4 file (the fixtures and the bad corpus' good file):
+/// groups, channels with units, samples and rates, as text and as JSON.
+#[test]
+fn inspect_reads_every_committed_mf4_file() {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(root().join("data-samples/mdf"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mf4"))
+        .collect();
+    files.push(root().join("data-samples/bad/good-short.mf4"));
+    assert!(files.len() >= 4, "{files:?}");
+    for f in &files {
+        let text = sandvib(&["inspect", f.to_str().unwrap()]);
+        ok(&text);
+        let out = String::from_utf8_lossy(&text.stdout);
+        assert!(
+            out.contains("MDF 4.10, started 2025-12-06T05:46:40.000Z, 5 channel group(s)")
+                && out.contains("`IMU_Tire` (source `IMU knuckle`)")
+                && out.contains("MotorSpeed"),
+            "{}: {out}",
+            f.display()
+        );
+        let json = sandvib(&["inspect", f.to_str().unwrap(), "--json"]);
+        ok(&json);
+        let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+        assert_eq!(v["format"], "mdf4");
+        let groups = v["groups"].as_array().unwrap();
+        assert_eq!(groups.len(), 5);
+        let imu = groups
+            .iter()
+            .find(|g| g["acquisition_name"] == "IMU_Body")
+            .unwrap();
+        let acc = imu["channels"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["name"] == "Acc_Z")
+            .unwrap();
+        assert_eq!(acc["unit"], "g");
+        assert!((acc["rate_hz"].as_f64().unwrap() - 500.0).abs() < 1.0);
+    }
+}
+
+/// Every number of two JSON documents equal to `rel`, every string and key equal, except
+/// under the keys in `skip` (paths, hashes and wall times, which differ between the two).
+fn same_json(a: &serde_json::Value, b: &serde_json::Value, rel: f64, skip: &[&str], at: &str) {
+    use serde_json::Value::*;
+    match (a, b) {
+        (Number(x), Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!(
+                (x - y).abs() <= rel * x.abs().max(y.abs()),
+                "{at}: {x} vs {y}"
+            );
+        }
+        (Object(x), Object(y)) => {
+            let keys = |o: &serde_json::Map<std::string::String, serde_json::Value>| {
+                o.keys()
+                    .filter(|k| !skip.contains(&k.as_str()))
+                    .cloned()
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(keys(x), keys(y), "{at}");
+            for k in keys(x) {
+                same_json(&x[&k], &y[&k], rel, skip, &format!("{at}.{k}"));
+            }
+        }
+        (Array(x), Array(y)) => {
+            assert_eq!(x.len(), y.len(), "{at}");
+            for (i, (p, q)) in x.iter().zip(y).enumerate() {
+                same_json(p, q, rel, skip, &format!("{at}[{i}]"));
+            }
+        }
+        _ => assert_eq!(a, b, "{at}"),
+    }
+}
+
+/// `run` on a pipeline whose fit runs are three MF4 files (written by asammdf) gives the same
+/// fit.json, every number to 1e-6 relative, as `run` on the same three runs as MCAP logs.
+/// (The fixtures store what the fit reads without loss: counts with linear and rational
+/// conversions, float64. With the accelerations in float32, as first written, the data
+/// differed by float32 rounding and so did the fit: estimates by 3e-7, the surface RMS by
+/// 1.6e-5, the initial cost by 1.2e-6.)
+#[test]
+fn run_on_mf4_runs_gives_the_fit_of_the_same_runs_as_mcap() {
+    let dir = tempdir("mdf-fit");
+    let root = root();
+    let mdf = root.join("data-samples/mdf/mdf.toml");
+    let mut twin: toml::Table = std::fs::read_to_string(&mdf).unwrap().parse().unwrap();
+    let sample: toml::Table = std::fs::read_to_string(root.join("pipelines/sample.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let abs = |rel: &str| {
+        root.join("data-samples/mdf")
+            .join(rel)
+            .display()
+            .to_string()
+    };
+    twin.insert("sand".into(), abs(twin["sand"].as_str().unwrap()).into());
+    for (_, v) in twin["vehicles"].as_table_mut().unwrap().iter_mut() {
+        *v = abs(v.as_str().unwrap()).into();
+    }
+    for r in twin["runs"].as_array_mut().unwrap() {
+        let r = r.as_table_mut().unwrap();
+        let name = r["name"].as_str().unwrap().to_string();
+        let log = root.join(format!("data-samples/logs/{name}.mcap"));
+        r.insert("log".into(), log.display().to_string().into());
+        r.insert("channels".into(), "testrig".into());
+    }
+    let maps = twin["channels"].as_table_mut().unwrap();
+    maps.insert("testrig".into(), sample["channels"]["testrig"].clone());
+    let twin_path = dir.join("mcap.toml");
+    std::fs::write(&twin_path, toml::to_string(&twin).unwrap()).unwrap();
+    let fit = |pipeline: &str, out: &str| {
+        let out = dir.join(out);
+        ok(&sandvib(&["run", pipeline, "--out", out.to_str().unwrap()]));
+        let text = std::fs::read_to_string(out.join("fit.json")).unwrap();
+        serde_json::from_str::<serde_json::Value>(&text).unwrap()
+    };
+    let a = fit(mdf.to_str().unwrap(), "mf4");
+    let b = fit(twin_path.to_str().unwrap(), "mcap");
+    same_json(
+        &a,
+        &b,
+        1e-6,
+        &["pipeline", "logs", "wall_time_s"],
+        "fit.json",
+    );
+    assert_eq!(
+        a["logs"].as_object().unwrap().keys().collect::<Vec<_>>(),
+        ["ev-heavy-off-200", "ev-loaded-off-200", "ev-off-150"]
     );
 }

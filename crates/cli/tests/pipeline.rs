@@ -25,23 +25,20 @@ fn tempdir(tag: &str) -> PathBuf {
     d
 }
 
+/// `sandvib COMMAND INPUT --out OUT`, which must succeed (its output shown when not).
+fn sandvib_into(command: &str, input: &str, out: &Path, threads: Option<&str>) {
+    let res = sandvib(&[command, input, "--out", out.to_str().unwrap()], threads);
+    assert!(
+        res.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&res.stdout),
+        String::from_utf8_lossy(&res.stderr)
+    );
+}
+
 fn run_sample(tag: &str, threads: Option<&str>) -> PathBuf {
     let dir = tempdir(tag).join("out");
-    let out = sandvib(
-        &[
-            "run",
-            "pipelines/sample.toml",
-            "--out",
-            dir.to_str().unwrap(),
-        ],
-        threads,
-    );
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    sandvib_into("run", "pipelines/sample.toml", &dir, threads);
     dir
 }
 
@@ -63,6 +60,7 @@ fn run_writes_every_output_and_the_verdicts_pass() {
         "sand-fitted.toml",
         "calibration.dcm",
         "calibration.json",
+        "calibration.cdfx",
         "validation.json",
         "report.html",
         "summary.json",
@@ -204,47 +202,78 @@ fn the_gate_passes_on_the_committed_baseline_and_catches_regressions() {
     );
 }
 
-/// The report opens in headless Chromium, and every image in it loads. The page is probed
-/// through a copy with a script that counts the loaded images once the page has loaded.
-#[test]
-fn report_renders_in_headless_chromium() {
-    let Some(browser) = ["chromium", "chromium-browser", "google-chrome"]
+/// What headless Chromium saw of a page at 1280 px wide.
+#[derive(Debug)]
+struct Probe {
+    images: usize,
+    loaded: usize,
+    /// The page's scroll width beyond its client width, px (0: no horizontal scroll).
+    overflow_x: i64,
+    /// Figures whose image has no alt text equal to the figure's heading.
+    bad_alts: Vec<String>,
+    height: u64,
+    /// The screenshot's PNG width and height, px, and its size, bytes.
+    screenshot: (u32, u32, usize),
+}
+
+/// The browser, or `None` (with a message) when there is none. `.ci/run` sets
+/// SANDVIB_REQUIRE_CHROMIUM, so that there the test fails instead of passing without a look.
+fn browser(test: &str) -> Option<&'static str> {
+    let found = ["chromium", "chromium-browser", "google-chrome"]
         .into_iter()
         .find(|b| {
             Command::new(b)
                 .arg("--version")
                 .output()
                 .is_ok_and(|o| o.status.success())
-        })
-    else {
-        eprintln!(
-            "SKIPPED report_renders_in_headless_chromium: no chromium on PATH (Debian: apt-get install chromium; .ci/run installs it)"
+        });
+    if found.is_none() {
+        assert!(
+            std::env::var_os("SANDVIB_REQUIRE_CHROMIUM").is_none(),
+            "{test}: SANDVIB_REQUIRE_CHROMIUM is set but no chromium is on PATH"
         );
-        return;
-    };
-    let page = std::fs::read_to_string(sample().join("report.html")).unwrap();
-    let images = page.matches("<img ").count();
-    assert!(images >= 9, "{images} images");
-    let probe = r#"<script>
+        eprintln!(
+            "SKIPPED {test}: no chromium on PATH (Debian: apt-get install chromium; .ci/run installs it and requires it)"
+        );
+    }
+    found
+}
+
+/// Opens `page` in headless Chromium at 1280 × 900: counts the images that loaded, measures
+/// horizontal overflow, checks every figure's alt text, and takes a screenshot. The page is
+/// probed through a copy with a script that runs once the page has loaded.
+fn probe_in_chromium(browser: &str, page: &str, tag: &str) -> Probe {
+    let script = r#"<script>
 window.addEventListener('load', function () {
   var imgs = Array.prototype.slice.call(document.images);
   var ok = imgs.filter(function (i) { return i.complete && i.naturalWidth > 0; }).length;
-  document.body.setAttribute('data-probe', 'loaded ' + ok + ' of ' + imgs.length + ', height ' + document.body.scrollHeight);
+  var de = document.documentElement;
+  var bad = Array.prototype.slice.call(document.querySelectorAll('figure')).filter(function (f) {
+    var img = f.querySelector('img'), h = f.querySelector('h3');
+    return !img || !h || !img.alt || img.alt !== h.textContent;
+  }).map(function (f) { return f.id; });
+  document.body.setAttribute('data-probe', 'loaded ' + ok + ' of ' + imgs.length +
+    ', overflow ' + (de.scrollWidth - de.clientWidth) + ', badalt [' + bad.join(' ') +
+    '], height ' + document.body.scrollHeight);
 });
 </script>
 "#;
-    let dir = tempdir("chromium");
+    let dir = tempdir(tag);
     let file = dir.join("probe.html");
-    std::fs::write(&file, page.replace("</body>", &format!("{probe}</body>"))).unwrap();
+    std::fs::write(&file, page.replace("</body>", &format!("{script}</body>"))).unwrap();
+    let url = format!("file://{}", file.display());
+    let common = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--hide-scrollbars",
+        "--window-size=1280,900",
+        "--virtual-time-budget=10000",
+    ];
     let out = Command::new(browser)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--virtual-time-budget=10000",
-            "--dump-dom",
-        ])
-        .arg(format!("file://{}", file.display()))
+        .args(common)
+        .arg("--dump-dom")
+        .arg(&url)
         .output()
         .unwrap();
     let dom = String::from_utf8_lossy(&out.stdout);
@@ -254,14 +283,321 @@ window.addEventListener('load', function () {
             String::from_utf8_lossy(&out.stderr)
         )
     });
-    let probe: String = dom[at + 12..].chars().take_while(|c| *c != '"').collect();
-    eprintln!("chromium: {probe}");
+    let text: String = dom[at + 12..].chars().take_while(|c| *c != '"').collect();
+    eprintln!("chromium ({tag}): {text}");
+    let word = |after: &str| -> String {
+        let i = text
+            .find(after)
+            .unwrap_or_else(|| panic!("{after} in {text}"))
+            + after.len();
+        text[i..]
+            .chars()
+            .take_while(|c| c.is_ascii_digit() || *c == '-')
+            .collect()
+    };
+    let bad: String = text[text.find('[').unwrap() + 1..text.find(']').unwrap()].into();
+    let shot = dir.join("screenshot.png");
+    let out = Command::new(browser)
+        .args(common)
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(&url)
+        .output()
+        .unwrap();
+    let png = std::fs::read(&shot).unwrap_or_else(|e| {
+        panic!(
+            "no screenshot ({e}); stderr: {}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    assert!(png.starts_with(b"\x89PNG\r\n\x1a\n"), "not a PNG");
+    let be = |k: usize| u32::from_be_bytes(png[k..k + 4].try_into().unwrap());
+    Probe {
+        loaded: word("loaded ").parse().unwrap(),
+        images: word(" of ").parse().unwrap(),
+        overflow_x: word("overflow ").parse().unwrap(),
+        bad_alts: bad.split_whitespace().map(String::from).collect(),
+        height: word("height ").parse().unwrap(),
+        screenshot: (be(16), be(20), png.len()),
+    }
+}
+
+/// Every probe result a page must show: all images loaded, no horizontal scroll at 1280 px,
+/// every figure's alt text its title, and a screenshot that is not blank.
+fn assert_page_ok(p: &Probe, min_images: usize) {
+    assert!(p.images >= min_images, "{p:?}");
+    assert_eq!(p.loaded, p.images, "{p:?}");
+    assert!(p.overflow_x <= 0, "horizontal scroll at 1280 px: {p:?}");
     assert!(
-        probe.starts_with(&format!("loaded {images} of {images},")),
-        "{probe}"
+        p.bad_alts.is_empty(),
+        "figures without their alt text: {p:?}"
     );
-    let height: u64 = probe.rsplit(' ').next().unwrap().parse().unwrap();
-    assert!(height > 2000, "the page rendered only {height} px high");
+    assert_eq!((p.screenshot.0, p.screenshot.1), (1280, 900), "{p:?}");
+    // A blank white PNG of that size compresses to a few kB; text and figures do not.
+    assert!(p.screenshot.2 > 30_000, "the screenshot looks blank: {p:?}");
+}
+
+/// The report opens in headless Chromium at 1280 px: every image loads, nothing scrolls
+/// sideways, every figure has its name as alt text, and a screenshot is taken. Every link of
+/// the header and the verdict table points at a figure of the page.
+#[test]
+fn report_renders_in_headless_chromium() {
+    let page = std::fs::read_to_string(sample().join("report.html")).unwrap();
+    let mut hrefs = page.match_indices("href=\"#").peekable();
+    assert!(hrefs.peek().is_some(), "no links to figures");
+    for (i, _) in hrefs {
+        let id: String = page[i + 7..].chars().take_while(|c| *c != '"').collect();
+        assert!(
+            page.contains(&format!("<figure id=\"{id}\">")),
+            "link to #{id}, which is no figure"
+        );
+    }
+    // Every check passes on the sample: the header says which file to flash, with its hash.
+    let hash = sandvib_sha256(&sample().join("calibration.dcm"));
+    assert!(
+        page.contains(&format!(
+            "Flash <code>calibration.dcm</code>, SHA-256 <code class=\"hash\">{hash}</code>"
+        )),
+        "no flash header with the DCM's hash"
+    );
+    let Some(browser) = browser("report_renders_in_headless_chromium") else {
+        return;
+    };
+    let images = page.matches("<img ").count();
+    let p = probe_in_chromium(browser, &page, "chromium-report");
+    assert_page_ok(&p, images.max(9));
+    assert!(
+        p.height > 2000,
+        "the page rendered only {} px high",
+        p.height
+    );
+}
+
+/// The SHA-256 of a file as lowercase hex, by `sha256sum` (an implementation that is not
+/// ours).
+fn sandvib_sha256(path: &Path) -> String {
+    let out = Command::new("sha256sum").arg(path).output().unwrap();
+    String::from_utf8_lossy(&out.stdout)
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .to_string()
+}
+
+/// One more test day: the sample's three loads at one torque and one off/on pair, generated
+/// with `synth` on a sand that differs from the sample's (`scale`: factor per parameter) with
+/// new noise seeds, recorded at `start`; then `run`. Returns the output directory.
+fn another_day(tag: &str, start: &str, scale: &[(&str, f64)], seed: u64) -> PathBuf {
+    let root = root();
+    let dir = tempdir(tag);
+    let mut sand: toml::Table = toml::from_str(
+        &std::fs::read_to_string(root.join("data-samples/sand/dry-sand.toml")).unwrap(),
+    )
+    .unwrap();
+    for (k, f) in scale {
+        let v = sand[*k].as_float().unwrap();
+        sand.insert((*k).into(), toml::Value::Float(v * f));
+    }
+    sand.insert("name".into(), toml::Value::String(format!("{tag} sand")));
+    std::fs::write(dir.join("sand.toml"), toml::to_string(&sand).unwrap()).unwrap();
+    let keep = [
+        "ev-off-150",
+        "ev-loaded-off-200",
+        "ev-heavy-off-200",
+        "ev-off-220",
+        "ev-on-220",
+    ];
+    let samples = root.join("data-samples");
+    let mut plan: toml::Table =
+        toml::from_str(&std::fs::read_to_string(samples.join("synth-plan.toml")).unwrap()).unwrap();
+    let runs: Vec<toml::Value> = plan["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| keep.contains(&r["name"].as_str().unwrap()))
+        .map(|r| {
+            let mut r = r.as_table().unwrap().clone();
+            for k in ["vehicle", "scenario", "calibration"] {
+                if let Some(v) = r.get(k).and_then(|v| v.as_str()) {
+                    let abs = samples.join(v).display().to_string();
+                    r.insert(k.into(), toml::Value::String(abs));
+                }
+            }
+            r.insert(
+                "sand".into(),
+                toml::Value::String(dir.join("sand.toml").display().to_string()),
+            );
+            let s = r["seed"].as_integer().unwrap() + seed as i64;
+            r.insert("seed".into(), toml::Value::Integer(s));
+            r.insert("start".into(), toml::Value::String(start.into()));
+            toml::Value::Table(r)
+        })
+        .collect();
+    assert_eq!(runs.len(), keep.len());
+    plan.insert("runs".into(), toml::Value::Array(runs));
+    std::fs::write(dir.join("plan.toml"), toml::to_string(&plan).unwrap()).unwrap();
+    let logs = dir.join("logs");
+    sandvib_into(
+        "synth",
+        dir.join("plan.toml").to_str().unwrap(),
+        &logs,
+        None,
+    );
+    let mut pipeline: toml::Table =
+        toml::from_str(&std::fs::read_to_string(root.join("pipelines/sample.toml")).unwrap())
+            .unwrap();
+    let runs: Vec<toml::Value> = pipeline["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| keep.contains(&r["name"].as_str().unwrap()))
+        .map(|r| {
+            let mut r = r.as_table().unwrap().clone();
+            let name = r["name"].as_str().unwrap().to_string();
+            let log = logs.join(format!("{name}.mcap")).display().to_string();
+            r.insert("log".into(), toml::Value::String(log));
+            toml::Value::Table(r)
+        })
+        .collect();
+    pipeline.insert("runs".into(), toml::Value::Array(runs));
+    pipeline.remove("simulate");
+    let pipes = root.join("pipelines");
+    for (_, v) in pipeline["vehicles"].as_table_mut().unwrap().iter_mut() {
+        *v = toml::Value::String(pipes.join(v.as_str().unwrap()).display().to_string());
+    }
+    if let Some(a2l) = pipeline["calibration"].get("a2l").and_then(|v| v.as_str()) {
+        let abs = pipes.join(a2l).display().to_string();
+        pipeline["calibration"]
+            .as_table_mut()
+            .unwrap()
+            .insert("a2l".into(), toml::Value::String(abs));
+    }
+    let sand_start = pipes.join(pipeline["sand"].as_str().unwrap());
+    pipeline.insert(
+        "sand".into(),
+        toml::Value::String(sand_start.display().to_string()),
+    );
+    std::fs::write(dir.join("day.toml"), toml::to_string(&pipeline).unwrap()).unwrap();
+    let out_dir = dir.join("out");
+    sandvib_into(
+        "run",
+        dir.join("day.toml").to_str().unwrap(),
+        &out_dir,
+        None,
+    );
+    out_dir
+}
+
+/// `history` over three test days given out of date order: the sample's day (2025-12-06)
+/// and two generated later on sands that moved (f0 −15 %, then f0 +10 % of the sample's). history.json lists
+/// them in date order with every free parameter's interval, f_p1, the fit percents and the
+/// reductions; a shift is marked exactly where two consecutive intervals do not overlap; the
+/// baseline's band is in the JSON; and history.html opens in Chromium with every image.
+#[test]
+fn history_orders_test_days_and_marks_shifts() {
+    // Day 3's sand is not 20 % more slip sinkage (c0 × 1.2), as first tried: there the
+    // 220 Nm fit run's windowed motor-speed fit is 85.6 % (issue 12), below the calibration
+    // gate, and `run` stops before the validation the history reads.
+    let later = another_day("day3", "2026-03-02T10:00:00Z", &[("f0", 1.1)], 2000);
+    let sooner = another_day("day2", "2026-02-01T09:30:00Z", &[("f0", 0.85)], 1000);
+    let out = tempdir("history").join("out");
+    let res = sandvib(
+        &[
+            "history",
+            later.to_str().unwrap(),
+            sample().to_str().unwrap(),
+            sooner.to_str().unwrap(),
+            "--baseline",
+            "pipelines/sample.baseline.toml",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    assert!(
+        res.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let h = json(&out.join("history.json"));
+    assert_eq!(h["ordered_by"], "logs start time");
+    let days = h["days"].as_array().unwrap();
+    // The first sample of a log is its start time plus the sensor's jitter and latency.
+    let starts: Vec<&str> = days
+        .iter()
+        .map(|d| &d["logs_start_utc"].as_str().unwrap()[..16])
+        .collect();
+    assert_eq!(
+        starts,
+        ["2025-12-06T05:46", "2026-02-01T09:30", "2026-03-02T10:00"]
+    );
+    assert_eq!(days[0]["dir"], sample().display().to_string());
+    let names = ["f0", "c0", "a0", "a1", "e0", "k_slip", "tau_kt"];
+    for d in days {
+        for n in names {
+            let ci = d["parameters"][n]["ci95"].as_array().unwrap();
+            let e = d["parameters"][n]["estimate"].as_f64().unwrap();
+            assert!(
+                ci[0].as_f64().unwrap() <= e && e <= ci[1].as_f64().unwrap(),
+                "{n}"
+            );
+        }
+        let f = d["f_p1_hz"].as_f64().unwrap();
+        assert!((1.0..6.0).contains(&f), "f_p1 {f}");
+        assert!(d["fit_percent"]["ev-off-150/motor_speed"].as_f64().unwrap() > 90.0);
+        assert!(d["reductions"]["ev-on-220 vs ev-off-220/measured/accel_body"].is_number());
+    }
+    // The day-2 sand has 15 % less f0, day 3's 10 % more than the sample's: the estimates
+    // move by about that.
+    let f0 = |i: usize| days[i]["parameters"]["f0"]["estimate"].as_f64().unwrap();
+    assert!((f0(1) / f0(0) - 0.85).abs() < 0.05, "{} {}", f0(0), f0(1));
+    assert!((f0(2) / f0(0) - 1.10).abs() < 0.05, "{} {}", f0(0), f0(2));
+    // A shift is marked where, and only where, consecutive intervals do not overlap.
+    for i in 1..days.len() {
+        for n in names {
+            let ci = |d: &serde_json::Value| {
+                let c = d["parameters"][n]["ci95"].as_array().unwrap();
+                (c[0].as_f64().unwrap(), c[1].as_f64().unwrap())
+            };
+            let (a, b) = (ci(&days[i - 1]), ci(&days[i]));
+            let apart = a.1 < b.0 || b.1 < a.0;
+            let marked = days[i]["shifted"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|s| s == n);
+            assert_eq!(apart, marked, "day {i} {n}: {a:?} {b:?}");
+        }
+    }
+    assert!(
+        days[1]["shifted"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|s| s == "f0"),
+        "f0 fell 15 % and was not marked: {:#}",
+        days[1]
+    );
+    assert!(h["baseline"]["f0"]["tolerance"].is_number());
+    assert!(
+        stdout.contains("interval does not overlap the day before"),
+        "{stdout}"
+    );
+    for f in [
+        "history-parameters",
+        "history-fp1",
+        "history-fit-percent",
+        "history-reductions",
+    ] {
+        assert!(out.join("plots").join(format!("{f}.png")).exists(), "{f}");
+    }
+    let page = std::fs::read_to_string(out.join("history.html")).unwrap();
+    assert!(page.contains("3 test day(s), ordered by logs start time"));
+    let Some(browser) = browser("history_orders_test_days_and_marks_shifts") else {
+        return;
+    };
+    let p = probe_in_chromium(browser, &page, "chromium-history");
+    assert_page_ok(&p, 4);
 }
 
 /// The same inputs give the same numbers on 1 and 2 threads: fit.json (wall times aside),
@@ -280,6 +616,7 @@ fn outputs_do_not_depend_on_the_thread_count() {
     for f in [
         "calibration.dcm",
         "calibration.json",
+        "calibration.cdfx",
         "validation.json",
         "sand-fitted.toml",
     ] {

@@ -72,6 +72,7 @@ fn run(
         seed: seed ^ 0x5eed,
         metadata: BTreeMap::from([("run".to_string(), name.to_string())]),
         attachments: Vec::new(),
+        start_ns: sandvib_ingest::synth::BASE_NS,
     };
     let path = dir.join(format!("{name}.mcap"));
     std::fs::write(&path, to_mcap(&rec, true).unwrap()).unwrap();

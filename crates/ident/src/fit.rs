@@ -93,6 +93,16 @@ pub struct FitProblem<'a> {
     /// Jacobian right after the residuals at the same point, and the forward differences
     /// need exactly those as their base.
     last: ResidualCache,
+    /// Per run, the surface its windows are simulated on (flat when absent).
+    surfaces: Vec<Option<WindowSurface>>,
+}
+
+/// A run's surface for its windows: the profile along the run and the distance travelled at
+/// each grid sample, so that a window starting at sample `i` starts at `distance[i]`.
+#[derive(Debug, Clone)]
+pub struct WindowSurface {
+    pub surface: Surface,
+    pub distance: Vec<f64>,
 }
 
 impl std::fmt::Debug for FitProblem<'_> {
@@ -136,7 +146,14 @@ impl<'a> FitProblem<'a> {
             log,
             simulations: AtomicUsize::new(0),
             last: ResidualCache::default(),
+            surfaces: Vec::new(),
         })
+    }
+
+    /// Simulates each run's windows on its surface (by run index; `None` or missing: flat).
+    pub fn with_surfaces(mut self, surfaces: Vec<Option<WindowSurface>>) -> Self {
+        self.surfaces = surfaces;
+        self
     }
 
     /// From physical values to the optimizer's coordinates and back.
@@ -190,7 +207,8 @@ impl<'a> FitProblem<'a> {
         let per_run: Vec<Result<RunResiduals, Error>> = self
             .runs
             .par_iter()
-            .map(|run| self.evaluate_run(run, values, want_pairs))
+            .enumerate()
+            .map(|(i, run)| self.evaluate_run(i, run, values, want_pairs))
             .collect();
         let mut out = Vec::new();
         let mut compared = Vec::with_capacity(self.runs.len());
@@ -207,6 +225,7 @@ impl<'a> FitProblem<'a> {
 
     fn evaluate_run(
         &self,
+        index: usize,
         run: &FitRun,
         values: &[f64],
         want_pairs: bool,
@@ -215,8 +234,10 @@ impl<'a> FitProblem<'a> {
         let s = self.settings;
         let p = self.params_for(&run.params, values);
         let plant = Plant::new(&p);
-        let surface = Surface::flat();
-        let sim = Simulator::new(&plant, &surface, sandvib_model::sim::DEFAULT_STEP)?;
+        let flat = Surface::flat();
+        let tracked = self.surfaces.get(index).and_then(Option::as_ref);
+        let surface = tracked.map_or(&flat, |w| &w.surface);
+        let sim = Simulator::new(&plant, surface, sandvib_model::sim::DEFAULT_STEP)?;
         let d = &run.data;
         let tq = d
             .signal("motor_torque")
@@ -237,7 +258,15 @@ impl<'a> FitProblem<'a> {
             .windows(d)
             .into_par_iter()
             .map(|start| {
-                let x0 = start_state(&plant, d, start).expect("speeds checked above");
+                let mut x0 = start_state(&plant, d, start).expect("speeds checked above");
+                if let Some(w) = tracked {
+                    // The window starts where the run was, with the tire on the surface there.
+                    let x = w.distance.get(start).copied().unwrap_or(0.0);
+                    let h0 = w.surface.eval(x).0;
+                    x0[idx::X] = x;
+                    x0[idx::Z_T] += h0;
+                    x0[idx::Z_M2] += h0;
+                }
                 let mut res = Vec::with_capacity(n_out * s.channels.len());
                 let mut pairs: Vec<(Vec<f64>, Vec<f64>)> =
                     vec![(Vec::new(), Vec::new()); if want_pairs { s.channels.len() } else { 0 }];

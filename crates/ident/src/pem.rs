@@ -870,6 +870,7 @@ fn filter_run(
                 _ => {
                     tr.x.push(distance);
                     tr.h.push(s[Y] - s[M]);
+                    tr.t.push(m.t);
                 }
             }
         }
@@ -891,6 +892,48 @@ fn filter_run(
 pub struct SurfaceTrack {
     pub x: Vec<f64>,
     pub h: Vec<f64>,
+    /// The run time at which the filter was at `x`, s.
+    pub t: Vec<f64>,
+}
+
+impl SurfaceTrack {
+    /// The filter's distance at run time `t`, interpolated; 0 before the track, its last
+    /// distance after it.
+    pub fn distance_at(&self, t: f64) -> f64 {
+        let k = self.t.partition_point(|&ti| ti <= t);
+        match k {
+            0 => 0.0,
+            k if k == self.t.len() => self.x.last().copied().unwrap_or(0.0),
+            k => {
+                let (t0, t1) = (self.t[k - 1], self.t[k]);
+                let w = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
+                self.x[k - 1] + w * (self.x[k] - self.x[k - 1])
+            }
+        }
+    }
+}
+
+/// Every run's surface as the filter estimated it at `estimate`, for the windowed fit
+/// percent ([`crate::fit::FitProblem::with_surfaces`]); `None` for a run the filter cannot
+/// track (its windows stay on a flat surface).
+pub fn window_surfaces(
+    runs: &[FitRun],
+    fit: &FitSettings,
+    pem: &PemSettings,
+    estimate: &[f64],
+    surface: &SurfaceModel,
+) -> Vec<Option<crate::fit::WindowSurface>> {
+    runs.iter()
+        .map(|run| {
+            let track = surface_track(run, fit, pem, estimate, surface).ok()?;
+            let profile = sandvib_model::Surface::from_profile(&track.x, &track.h, 0.01).ok()?;
+            let distance = run.data.t.iter().map(|&t| track.distance_at(t)).collect();
+            Some(crate::fit::WindowSurface {
+                surface: profile,
+                distance,
+            })
+        })
+        .collect()
 }
 
 /// The surface under `run` as the filter estimates it with the fitted `values` (the free
@@ -1174,9 +1217,15 @@ pub fn fit(
         ));
     }
     let n_model = fit.free.len();
-    // The windowed fit percent at the estimate, as the output-error fit reports it.
-    let fit_percent = crate::fit::FitProblem::new(runs, fit)?.fit_percent(&estimate[..n_model])?;
+    // The windowed fit percent at the estimate, as the output-error fit reports it, but with
+    // each window on the surface the filter tracked under its run: on a flat surface the
+    // windows miss the surface-driven part of the speeds, and on a sand with 20 % more slip
+    // sinkage (c0) the 220 Nm run's motor speed fitted 79.8 % flat (below the calibration's
+    // 90 % gate) although the estimate was within 1 % of the truth.
     let sm = problem.surface_of(&estimate);
+    let fit_percent = crate::fit::FitProblem::new(runs, fit)?
+        .with_surfaces(window_surfaces(runs, fit, pem, &estimate[..n_model], &sm))
+        .fit_percent(&estimate[..n_model])?;
     let h_scale = height_rms_ratio(&sm);
     let surface_rms_ci95 = problem
         .extra

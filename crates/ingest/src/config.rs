@@ -104,6 +104,16 @@ pub struct ChannelSpec {
     /// Several CSV columns, averaged.
     #[serde(default)]
     pub columns: Option<Vec<String>>,
+    /// MDF 4 channel name.
+    #[serde(default)]
+    pub channel: Option<String>,
+    /// Several MDF 4 channels of one channel group, averaged.
+    #[serde(default)]
+    pub channels: Option<Vec<String>>,
+    /// The MDF 4 channel group (acquisition name or source name), when the channel name is
+    /// in several groups.
+    #[serde(default)]
+    pub group: Option<String>,
     /// Unit of the logged values.
     pub unit: String,
     /// Seconds this channel lags reality; its samples are moved earlier by this much.
@@ -137,6 +147,15 @@ impl ChannelSpec {
 
     pub fn csv_columns(&self) -> Vec<String> {
         match (&self.column, &self.columns) {
+            (Some(c), _) => vec![c.clone()],
+            (None, Some(cs)) => cs.clone(),
+            (None, None) => Vec::new(),
+        }
+    }
+
+    /// The MDF 4 channel names of this signal.
+    pub fn mdf_channels(&self) -> Vec<String> {
+        match (&self.channel, &self.channels) {
             (Some(c), _) => vec![c.clone()],
             (None, Some(cs)) => cs.clone(),
             (None, None) => Vec::new(),
@@ -221,8 +240,9 @@ impl TryFrom<toml::Table> for ChannelMap {
 
 impl ChannelMap {
     /// Checks units, numbers and that every required signal is mapped. `name` is the map's
-    /// name in the pipeline file; `mcap` says which of topic/field or column must be present.
-    pub fn validate(&self, name: &str, mcap: bool) -> Result<()> {
+    /// name in the pipeline file; `format` says which of topic/field, column or channel must
+    /// be present.
+    pub fn validate(&self, name: &str, format: crate::Format) -> Result<()> {
         let err = |message: String| IngestError::Config {
             map: name.to_string(),
             message,
@@ -257,18 +277,20 @@ impl ChannelMap {
                     c.name()
                 )));
             }
-            if mcap {
-                if spec.topic.is_none() || spec.mcap_fields().is_empty() {
-                    return Err(err(format!(
-                        "`{}`: an MCAP log needs `topic` and `field` (or `fields`)",
-                        c.name()
-                    )));
-                }
-            } else if spec.csv_columns().is_empty() {
-                return Err(err(format!(
-                    "`{}`: a CSV log needs `column` (or `columns`)",
-                    c.name()
-                )));
+            let missing = match format {
+                crate::Format::Mcap => (spec.topic.is_none() || spec.mcap_fields().is_empty())
+                    .then_some("an MCAP log needs `topic` and `field` (or `fields`)"),
+                crate::Format::Csv => spec
+                    .csv_columns()
+                    .is_empty()
+                    .then_some("a CSV log needs `column` (or `columns`)"),
+                crate::Format::Mdf => spec
+                    .mdf_channels()
+                    .is_empty()
+                    .then_some("an MDF 4 log needs `channel` (or `channels`)"),
+            };
+            if let Some(m) = missing {
+                return Err(err(format!("`{}`: {m}", c.name())));
             }
         }
         units::time_factor(&self.csv.time_unit)

@@ -15,6 +15,8 @@ pub enum IngestError {
     #[error("{file}: not a valid MCAP file: {message}")]
     Mcap { file: String, message: String },
 
+    #[error("{file}: not a valid MDF 4 file: {message}")]
+    Mdf { file: String, message: String },
     #[error("{file}: not a valid CSV file: {message}")]
     Csv { file: String, message: String },
 

@@ -1,8 +1,8 @@
 //! Vehicle logs in, aligned runs out.
 //!
-//! Users bring MCAP files and CSV exports from their own data loggers; a channel map from
+//! Users bring MCAP files, MDF 4 files and CSV exports from their own data loggers; a channel map from
 //! the pipeline file says where each canonical signal is and in which unit. [`ingest`]
-//! reads a log ([`mcap_read`] or [`csv_read`]), checks and converts every channel
+//! reads a log ([`mcap_read`], [`mdf_read`] or [`csv_read`]), checks and converts every channel
 //! ([`raw`]), and aligns them onto one uniform grid ([`align`]). Bad data is refused with
 //! an [`IngestError`] that names the file and the channel; nothing is silently repaired
 //! beyond what a warning reports.
@@ -14,9 +14,11 @@ pub mod config;
 pub mod csv_read;
 pub mod error;
 pub mod mcap_read;
+pub mod mdf_read;
 pub mod raw;
 pub mod synth;
 pub mod units;
+pub mod utc;
 
 pub use config::{Canonical, ChannelMap, ChannelSpec, IngestOptions};
 pub use error::{IngestError, Result};
@@ -31,10 +33,12 @@ use std::path::Path;
 pub enum Format {
     Mcap,
     Csv,
+    /// ASAM MDF 4 (`.mf4`, or `.mdf` of version 4.x).
+    Mdf,
 }
 
 impl Format {
-    /// From the file name: `.mcap` or `.csv`.
+    /// From the file name: `.mcap`, `.csv`, `.mf4` or `.mdf`.
     pub fn of(path: &Path) -> Result<Format> {
         match path
             .extension()
@@ -44,10 +48,11 @@ impl Format {
         {
             Some("mcap") => Ok(Format::Mcap),
             Some("csv") => Ok(Format::Csv),
+            Some("mf4") | Some("mdf") => Ok(Format::Mdf),
             other => Err(IngestError::Run {
                 file: path.display().to_string(),
                 message: format!(
-                    "unknown log format {:?}: expected a .mcap or .csv file",
+                    "unknown log format {:?}: expected a .mcap, .csv, .mf4 or .mdf file",
                     other.unwrap_or("")
                 ),
             }),
@@ -63,6 +68,10 @@ pub struct Ingested {
     /// The same, as plain vectors for identification.
     pub run: RunData,
     pub meta: LogMeta,
+    /// The log's wall-clock start (its first sample of a mapped channel), ns since the Unix
+    /// epoch, when the format keeps wall-clock time (MCAP log times, MDF 4 start time plus
+    /// master time); `None` for CSV exports, which count from zero.
+    pub start_ns: Option<i64>,
     /// What was repaired (sorted, duplicates dropped), one sentence each.
     pub warnings: Vec<String>,
 }
@@ -77,7 +86,7 @@ pub fn ingest(
 ) -> Result<Ingested> {
     let file = path.display().to_string();
     let format = Format::of(path)?;
-    map.validate(map_name, format == Format::Mcap)?;
+    map.validate(map_name, format)?;
     if !path.exists() {
         return Err(IngestError::Io {
             file,
@@ -87,6 +96,16 @@ pub fn ingest(
     let (raw, meta) = match format {
         Format::Mcap => mcap_read::read(path, map)?,
         Format::Csv => (csv_read::read(path, map)?, LogMeta::default()),
+        Format::Mdf => (
+            mcap_read::guarded_by(
+                || mdf_read::read(path, map),
+                |message| IngestError::Mdf {
+                    file: file.clone(),
+                    message: format!("the MDF 4 parser failed on this file ({message})"),
+                },
+            )?,
+            LogMeta::default(),
+        ),
     };
     // Run time zero: the earliest sample of any mapped channel.
     let t0_ns = raw
@@ -141,10 +160,12 @@ pub fn ingest(
         samples,
     };
     check_plausible(&file, &run)?;
+    let start_ns = matches!(format, Format::Mcap | Format::Mdf).then_some(t0_ns);
     Ok(Ingested {
         frame,
         run,
         meta,
+        start_ns,
         warnings,
     })
 }

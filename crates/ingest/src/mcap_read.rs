@@ -230,18 +230,21 @@ pub fn panic_becomes_error() -> bool {
 /// Runs a parse of untrusted bytes, turning a panic inside the mcap crate (known to happen on
 /// inconsistent chunk sizes, upstream #1814) into an error.
 fn guarded<T>(file: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    guarded_by(f, |message| IngestError::Mcap {
+        file: file.to_string(),
+        message: format!("the MCAP parser failed on this file ({message})"),
+    })
+}
+
+/// [`guarded`] for any parser of untrusted bytes: a panic becomes `on_panic(its message)`.
+pub(crate) fn guarded_by<T>(
+    f: impl FnOnce() -> Result<T>,
+    on_panic: impl FnOnce(String) -> IngestError,
+) -> Result<T> {
     let outer = CATCHING.with(|c| c.replace(true));
     let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
     CATCHING.with(|c| c.set(outer));
-    caught.unwrap_or_else(|p| {
-        Err(IngestError::Mcap {
-            file: file.to_string(),
-            message: format!(
-                "the MCAP parser failed on this file ({})",
-                panic_text(p.as_ref())
-            ),
-        })
-    })
+    caught.unwrap_or_else(|p| Err(on_panic(panic_text(p.as_ref()))))
 }
 
 /// The message of a caught panic.

@@ -58,6 +58,9 @@ pub struct Recording<'a> {
     pub metadata: BTreeMap<String, String>,
     /// Attached to an MCAP log (for example the calibration of an on-run).
     pub attachments: Vec<(String, String, Vec<u8>)>,
+    /// The MCAP log time of t = 0, ns since the Unix epoch ([`BASE_NS`] unless a plan says
+    /// otherwise); CSV exports count from 0.
+    pub start_ns: i64,
 }
 
 /// A sensor: its channel, rate, latency, noise and resolution.
@@ -318,6 +321,10 @@ pub struct PlanRun {
     /// file is attached to the run's MCAP log as `calibration.dcm`.
     #[serde(default)]
     pub calibration: Option<String>,
+    /// The wall-clock time of the run's start, UTC (`2026-06-02T09:00:00Z`), written as the
+    /// MCAP log times; default [`BASE_NS`]. A test day is dated by it in `summary.json`.
+    #[serde(default)]
+    pub start: Option<String>,
 }
 
 /// Writes a recording as an MCAP file (zstd chunks, with summary and indexes).
@@ -357,7 +364,7 @@ pub fn to_mcap(rec: &Recording, protobuf: bool) -> Result<Vec<u8>> {
         .flat_map(|(si, ss)| ss.iter().enumerate().map(move |(k, s)| (s.t_ns, si, k)))
         .collect();
     order.sort();
-    let base_ns = BASE_NS;
+    let base_ns = rec.start_ns;
     let mut seq = vec![0u32; SENSORS.len()];
     for (t_ns, si, k) in order {
         let s = &samples[si][k];

@@ -12,6 +12,9 @@ fn map(name: &str) -> ChannelMap {
     if name == "testrig" {
         return common::sample_map("testrig");
     }
+    if name == "mcu_logger" {
+        return common::mdf_map();
+    }
     let text = std::fs::read_to_string(format!("{BAD}/maps.toml")).unwrap();
     let table: toml::Table = text.parse().unwrap();
     ChannelMap::try_from(table["channels"][name].as_table().unwrap().clone()).unwrap()
@@ -101,5 +104,40 @@ fn csv_cases() {
         "equal-timestamps.csv",
         "simple_csv",
         "../../data-samples/bad/equal-timestamps.csv: channel `motor_torque`: all 300 samples have the same timestamp (t = 0.000000 s): the time source is not a clock",
+    );
+}
+
+#[test]
+fn mf4_cases() {
+    let path = format!("{BAD}/good-short.mf4");
+    let good = ingest(
+        "good",
+        std::path::Path::new(&path),
+        "mcu_logger",
+        &map("mcu_logger"),
+        &IngestOptions::default(),
+    )
+    .unwrap();
+    assert!(good.run.duration() > 2.0);
+    check(
+        "truncated.mf4",
+        "mcu_logger",
+        "../../data-samples/bad/truncated.mf4: not a valid MDF 4 file: File is truncated: expected 24 bytes at offset 0x8448, got 0",
+    );
+    // A link beyond the end of the file reads as a block cut off by the end.
+    check(
+        "bad-link.mf4",
+        "mcu_logger",
+        "../../data-samples/bad/bad-link.mf4: not a valid MDF 4 file: File is truncated: expected 24 bytes at offset 0xa870, got 0",
+    );
+    check(
+        "block-length.mf4",
+        "mcu_logger",
+        "../../data-samples/bad/block-length.mf4: not a valid MDF 4 file: Invalid block size: ##CN has size 16, expected at least 24",
+    );
+    check(
+        "dz-size.mf4",
+        "mcu_logger",
+        "../../data-samples/bad/dz-size.mf4: channel `torque_request`: reading `TorqueRequest`: Decompression error: Decompressed size mismatch: expected 5781 bytes, got 5773",
     );
 }

@@ -296,7 +296,10 @@ fn intervals<DB: DrawingBackend>(
     if let Some((_, o)) = &p.other {
         all.extend(o);
     }
-    let (y0, y1) = range(all.into_iter(), 0.08);
+    if let Some((_, a, b)) = &p.band {
+        all.extend([*a, *b]);
+    }
+    let (y0, y1) = range(all.into_iter().filter(|v| v.is_finite()), 0.08);
     let mut chart = ChartBuilder::on(area)
         .caption(&p.title, ("sans-serif", 16))
         .margin(8)
@@ -325,21 +328,44 @@ fn intervals<DB: DrawingBackend>(
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(|e| err(fig, e))?;
+    if let Some((label, a, b)) = &p.band {
+        let shade = RGBColor(0, 0, 0).mix(0.08);
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(-0.5, a.max(y0)), (n as f64 - 0.5, b.min(y1))],
+                shade.filled(),
+            )))
+            .map_err(|e| err(fig, e))?
+            .label(label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 16, y + 5)], shade.filled()));
+    }
+    let flagged = |i: usize| p.flagged.get(i).copied().unwrap_or(false);
     let c = COLORS[0];
+    let bar = |i: usize, color: RGBColor| {
+        ErrorBar::new_vertical(
+            i as f64,
+            p.low[i],
+            p.estimate[i],
+            p.high[i],
+            color.filled().stroke_width(2),
+            12,
+        )
+    };
     chart
-        .draw_series((0..n).map(|i| {
-            ErrorBar::new_vertical(
-                i as f64,
-                p.low[i],
-                p.estimate[i],
-                p.high[i],
-                c.filled().stroke_width(2),
-                12,
-            )
-        }))
+        .draw_series((0..n).filter(|&i| !flagged(i)).map(|i| bar(i, c)))
         .map_err(|e| err(fig, e))?
         .label("estimate, 95 % interval")
         .legend(move |(x, y)| PathElement::new(vec![(x, y - 5), (x, y + 5)], c.stroke_width(2)));
+    if (0..n).any(flagged) {
+        let red = RGBColor(178, 24, 43);
+        chart
+            .draw_series((0..n).filter(|&i| flagged(i)).map(|i| bar(i, red)))
+            .map_err(|e| err(fig, e))?
+            .label(&p.flag_label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y - 5), (x, y + 5)], red.stroke_width(2))
+            });
+    }
     if let Some((label, other)) = &p.other {
         let c2 = COLORS[1];
         chart

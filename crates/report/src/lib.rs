@@ -11,9 +11,10 @@
 //! process-wide table; it is filled once, before the first drawing.
 
 mod draw;
+pub mod history;
 mod html;
 
-pub use html::{Section, Verdict, html_report};
+pub use html::{Flash, Section, Verdict, html_page, html_report};
 
 /// What drawing can fail on.
 #[derive(Debug, thiserror::Error)]
@@ -86,6 +87,12 @@ pub struct IntervalPanel {
     pub high: Vec<f64>,
     /// A second marker per name (for example the starting value), drawn as a cross.
     pub other: Option<(String, Vec<f64>)>,
+    /// A shaded horizontal band with its legend label (for example a baseline's tolerance).
+    pub band: Option<(String, f64, f64)>,
+    /// Entries drawn in red and named in the legend by `flag_label` (for example a test day
+    /// whose interval does not overlap the day before); empty or shorter: none flagged.
+    pub flagged: Vec<bool>,
+    pub flag_label: String,
 }
 
 /// A square matrix with values in [−1, 1] (a correlation matrix).

@@ -72,6 +72,7 @@ fn every_panel_kind_renders() {
             low: vec![0.9, 0.8],
             high: vec![1.1, 1.05],
             other: Some(("start".into(), vec![0.5, 1.6])),
+            ..IntervalPanel::default()
         }),
         Panel::Heatmap(HeatmapPanel {
             title: "correlation".into(),
@@ -109,6 +110,7 @@ fn page_puts_verdicts_first_and_embeds_images() {
             value: "99 %".into(),
             threshold: "≥ 90 %".into(),
             reason: "ok".into(),
+            figure: None,
         },
         Verdict {
             check: "reduction".into(),
@@ -116,6 +118,7 @@ fn page_puts_verdicts_first_and_embeds_images() {
             value: "3 dB".into(),
             threshold: "≥ 6 dB".into(),
             reason: "too small".into(),
+            figure: Some("spectra".into()),
         },
     ];
     let sections = [Section {
@@ -124,14 +127,40 @@ fn page_puts_verdicts_first_and_embeds_images() {
         header: vec!["name".into()],
         rows: vec![vec!["f0".into()]],
     }];
-    let page = html_report("t", "s", &verdicts, &sections, &[(&fig, &png)]);
+    let flash = Flash {
+        path: "calibration.dcm".into(),
+        sha256: "ab12".into(),
+        also: vec!["calibration.json".into()],
+    };
+    let page = html_report(
+        "t",
+        "s",
+        Some(&flash),
+        &verdicts,
+        &sections,
+        &[(&fig, &png)],
+    );
     let at = |s: &str| page.find(s).unwrap();
+    // The header comes first: do not flash, and the failed check linked to its figure.
+    assert!(at("id=\"next\"") < at("id=\"verdicts\""));
+    assert!(page.contains("Do not flash yet: 1 of 2 checks fail."));
+    assert!(page.contains("<li><a href=\"#spectra\">reduction</a>: 3 dB (threshold ≥ 6 dB)</li>"));
+    assert!(
+        page.contains("<code>calibration.dcm</code>, SHA-256 <code class=\"hash\">ab12</code>")
+    );
     assert!(at("id=\"verdicts\"") < at("<h2>Parameters</h2>"));
     assert!(at("<h2>Parameters</h2>") < at("<figure"));
     assert!(page.contains("1 of 2 checks fail."));
     assert!(page.contains("fit &lt;run&gt;"), "escaped");
     assert!(page.contains("data:image/png;base64,iVBORw0KGgo"));
     assert!(!page.contains("http://") && !page.contains("https://"));
+    // Every check passing: the header says which file to flash.
+    let all_pass = [verdicts[0].clone()];
+    let page = html_report("t", "s", Some(&flash), &all_pass, &sections, &[]);
+    assert!(
+        page.contains("All 1 checks pass. Flash <code>calibration.dcm</code>"),
+        "{page}"
+    );
 }
 
 /// A dense trace (a 40 Hz sine sampled at 10 kHz over 2 s, 50 samples per pixel column)

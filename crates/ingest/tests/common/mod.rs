@@ -28,6 +28,13 @@ pub fn sample_map(name: &str) -> ChannelMap {
     ChannelMap::try_from(map).unwrap()
 }
 
+/// The channel map of the MDF 4 sample runs (`mcu_logger` of data-samples/mdf/mdf.toml).
+pub fn mdf_map() -> ChannelMap {
+    let text = std::fs::read_to_string(root().join("data-samples/mdf/mdf.toml")).unwrap();
+    let table: toml::Table = text.parse().unwrap();
+    ChannelMap::try_from(table["channels"]["mcu_logger"].as_table().unwrap().clone()).unwrap()
+}
+
 pub fn ev() -> Params {
     let read = |p: &str| std::fs::read_to_string(root().join("data-samples").join(p)).unwrap();
     let (v, _) = Vehicle::from_toml(&read("vehicles/ev-csuv.toml"), "ev").unwrap();
@@ -69,6 +76,7 @@ pub fn recording<'a>(truth: &'a Trajectory, request: &'a [f64], seed: u64) -> Re
             "application/json".into(),
             b"{\"k\": 1}".to_vec(),
         )],
+        start_ns: sandvib_ingest::synth::BASE_NS,
     }
 }
 

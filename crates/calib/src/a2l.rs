@@ -1,0 +1,152 @@
+//! The check against the ECU's description (ASAM MCD-2 MC, `.a2l`): a calibration is only
+//! usable when every label it writes is a `CHARACTERISTIC` of the ECU with the right kind and
+//! size, and every value lies inside the characteristic's `LOWER_LIMIT … UPPER_LIMIT`.
+//! Without this check the user finds out in INCA, after the fact.
+//!
+//! The A2L is parsed by `a2lfile` (maintained, reads the 1.71 standard including the A2ML and
+//! `IF_DATA` blocks real ECU descriptions carry, keeps each object's line). The labels
+//! checked are the ones [`crate::to_dcm`] writes, after the name map of the provenance, with
+//! the values exactly as written (f32 coefficients included), so that what is checked is
+//! what is flashed.
+
+use crate::dcm::EntryKind;
+use crate::{CalibError, Calibration, Result};
+use a2lfile::{A2lObject, A2lObjectName, CharacteristicType};
+use std::collections::BTreeMap;
+
+/// What the check needs of one `CHARACTERISTIC`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Characteristic {
+    /// The A2L type: `VALUE`, `VAL_BLK`, `CURVE`, …
+    pub kind: String,
+    /// The number of values (1 for `VALUE`; `NUMBER` or the product of `MATRIX_DIM` for
+    /// `VAL_BLK`).
+    pub values: usize,
+    pub lower: f64,
+    pub upper: f64,
+    /// The line of its `/begin CHARACTERISTIC`.
+    pub line: u32,
+}
+
+/// The characteristics of an A2L file, by name.
+#[derive(Debug, Clone, PartialEq)]
+pub struct A2l {
+    /// The file, for messages.
+    pub origin: String,
+    pub characteristics: BTreeMap<String, Characteristic>,
+}
+
+fn kind_name(t: &CharacteristicType) -> &'static str {
+    match t {
+        CharacteristicType::Ascii => "ASCII",
+        CharacteristicType::Curve => "CURVE",
+        CharacteristicType::Map => "MAP",
+        CharacteristicType::Cuboid => "CUBOID",
+        CharacteristicType::Cube4 => "CUBE_4",
+        CharacteristicType::Cube5 => "CUBE_5",
+        CharacteristicType::ValBlk => "VAL_BLK",
+        CharacteristicType::Value => "VALUE",
+    }
+}
+
+/// Parses A2L text. `origin` names the file in errors; a syntax error gives a2lfile's
+/// message, which names the line.
+pub fn parse_a2l(text: &str, origin: &str) -> Result<A2l> {
+    let (file, _warnings) =
+        a2lfile::load_from_string(text, None, false).map_err(|e| CalibError::Content {
+            origin: origin.to_string(),
+            message: format!("not a readable A2L file: {e}"),
+        })?;
+    let mut characteristics = BTreeMap::new();
+    for module in file.project.module.iter() {
+        for c in module.characteristic.iter() {
+            let values = match c.characteristic_type {
+                CharacteristicType::Value => 1,
+                _ => match (&c.matrix_dim, &c.number) {
+                    (Some(m), _) => m.dim_list.iter().map(|&d| usize::from(d)).product(),
+                    (None, Some(n)) => usize::from(n.number),
+                    (None, None) => 0,
+                },
+            };
+            characteristics.insert(
+                c.get_name().to_string(),
+                Characteristic {
+                    kind: kind_name(&c.characteristic_type).into(),
+                    values,
+                    lower: c.lower_limit,
+                    upper: c.upper_limit,
+                    line: c.get_line(),
+                },
+            );
+        }
+    }
+    Ok(A2l {
+        origin: origin.to_string(),
+        characteristics,
+    })
+}
+
+/// Checks every label the calibration writes against the A2L. All problems are listed in
+/// one error, each naming the label, the A2L line and the limit or size that was wrong.
+pub fn check_a2l(a2l: &A2l, c: &Calibration) -> Result<()> {
+    let written = crate::parse_dcm(&crate::to_dcm(c), "calibration")?;
+    let mut problems = Vec::new();
+    for e in &written.entries {
+        let Some(ch) = a2l.characteristics.get(&e.name) else {
+            problems.push(format!(
+                "label `{}` is not a CHARACTERISTIC of {} (map it to the ECU's name in [calibration.labels])",
+                e.name, a2l.origin
+            ));
+            continue;
+        };
+        let (want_kind, n) = match e.kind {
+            EntryKind::Festwert => ("VALUE", 1),
+            EntryKind::Festwerteblock => ("VAL_BLK", e.values.len()),
+        };
+        if ch.kind != want_kind {
+            problems.push(format!(
+                "label `{}`: {} line {} declares a {}, sandvib writes a {want_kind}",
+                e.name, a2l.origin, ch.line, ch.kind
+            ));
+            continue;
+        }
+        if ch.values != n {
+            problems.push(format!(
+                "label `{}`: {} line {} declares {} value(s), sandvib writes {n}",
+                e.name, a2l.origin, ch.line, ch.values
+            ));
+            continue;
+        }
+        for (i, v) in e.values.iter().enumerate() {
+            if !(ch.lower..=ch.upper).contains(v) {
+                let at = if n > 1 {
+                    format!(" (value {} of {n})", i + 1)
+                } else {
+                    String::new()
+                };
+                problems.push(format!(
+                    "label `{}`{at} = {v:e} is outside LOWER_LIMIT {:e} … UPPER_LIMIT {:e} ({} line {})",
+                    e.name, ch.lower, ch.upper, a2l.origin, ch.line
+                ));
+            }
+        }
+    }
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(CalibError::Refused {
+            origin: a2l.origin.clone(),
+            problems,
+        })
+    }
+}
+
+/// The labels sandvib writes, by its own names (for a name map's keys to be checked).
+pub fn own_labels() -> Vec<String> {
+    let mut v: Vec<String> = crate::SCALARS.iter().map(|s| s.0.to_string()).collect();
+    for (stem, ..) in crate::FILTERS {
+        v.push(format!("{stem}_B"));
+        v.push(format!("{stem}_A"));
+    }
+    v
+}

@@ -1,0 +1,136 @@
+//! `sandvib history DIR…`: several `run` output directories (one per test day) compared over
+//! time. Reads each directory's `summary.json` (when its logs were recorded), `fit.json`
+//! (estimates and intervals), `calibration.json` (f_p1) and `validation.json` (fit percents,
+//! reductions); writes `history.json`, `history.html` and `plots/history-*.png|svg` into
+//! `--out`. The ordering and the marks are `sandvib_report::history`'s.
+
+use crate::check_cmd::{load_baseline, load_json, reached};
+use crate::files::write_atomic;
+use crate::run::{Summary, prepare_out_dir};
+use anyhow::{Context, Result, bail};
+use sandvib_report::history::{self, Band, Day, Estimate, History};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// What one output directory reached.
+fn day(dir: &Path) -> Result<Day> {
+    let what = |f: &str| dir.join(f);
+    let summary: Summary = serde_json::from_value(load_json(&what("summary.json"))?)
+        .with_context(|| format!("{}: not a sandvib summary", what("summary.json").display()))?;
+    let fit = load_json(&what("fit.json"))?;
+    let mut parameters = BTreeMap::new();
+    for (name, v) in fit["parameters"].as_object().into_iter().flatten() {
+        let Some(estimate) = v["estimate"].as_f64() else {
+            continue;
+        };
+        let ci95 = match v["ci95"].as_array().map(|a| (a[0].as_f64(), a[1].as_f64())) {
+            Some((Some(lo), Some(hi))) => Some((lo, hi)),
+            _ => None,
+        };
+        parameters.insert(
+            name.clone(),
+            Estimate {
+                estimate,
+                ci95,
+                unit: v["unit"].as_str().unwrap_or("").to_string(),
+            },
+        );
+    }
+    if parameters.is_empty() {
+        bail!("{}: no parameters", what("fit.json").display());
+    }
+    let cal = what("calibration.json");
+    let f_p1_hz = if cal.is_file() {
+        Some(crate::calib_cmd::load_calibration(&cal)?.omega_p1 / std::f64::consts::TAU)
+    } else {
+        None
+    };
+    let r = reached(dir)?;
+    Ok(Day {
+        dir: dir.display().to_string(),
+        logs_start_ns: summary.logs_start_ns,
+        logs_start_utc: summary.logs_start_utc,
+        parameters,
+        f_p1_hz,
+        fit_percent: r.fit_percent,
+        reductions: r.reductions,
+        shifted: Vec::new(),
+        outside_baseline: Vec::new(),
+    })
+}
+
+/// Reads the days, orders and marks them, and writes the history into `out`.
+pub fn run(dirs: &[PathBuf], baseline: Option<&Path>, out: &Path, force: bool) -> Result<History> {
+    if dirs.len() < 2 {
+        bail!(
+            "history compares test days: give at least two `run` output directories, not {}",
+            dirs.len()
+        );
+    }
+    let mut days = Vec::with_capacity(dirs.len());
+    for (i, d) in dirs.iter().enumerate() {
+        days.push(day(d).with_context(|| format!("test day {} ({})", i + 1, d.display()))?);
+        eprintln!("  ({}/{}) {}", i + 1, dirs.len(), d.display());
+    }
+    let bands = match baseline {
+        None => BTreeMap::new(),
+        Some(b) => load_baseline(b)?
+            .parameters
+            .into_iter()
+            .map(|(k, p)| {
+                (
+                    k,
+                    Band {
+                        value: p.value,
+                        tolerance: p.tolerance,
+                    },
+                )
+            })
+            .collect(),
+    };
+    let h = history::build(days, bands);
+    if h.ordered_by != "logs start time" {
+        eprintln!(
+            "  warning: a day has no logs start time in its summary.json (CSV logs only); the days stay in the order given"
+        );
+    }
+    prepare_out_dir(out, force)?;
+    write_atomic(
+        &out.join("history.json"),
+        (serde_json::to_string_pretty(&h)? + "\n").as_bytes(),
+    )?;
+    let figures = history::figures(&h);
+    let rendered = crate::report_cmd::write_plots(out, &figures)?;
+    let pairs: Vec<_> = figures
+        .iter()
+        .zip(&rendered)
+        .map(|(f, p)| (f, p.as_slice()))
+        .collect();
+    let page = sandvib_report::html_page(
+        "sandvib history",
+        &format!(
+            "{} test days, sandvib {}{}.",
+            h.days.len(),
+            env!("CARGO_PKG_VERSION"),
+            baseline.map_or(String::new(), |b| format!(", baseline {}", b.display()))
+        ),
+        &history::sections(&h),
+        &pairs,
+    );
+    write_atomic(&out.join("history.html"), page.as_bytes())?;
+    for d in &h.days {
+        if !d.shifted.is_empty() {
+            println!(
+                "{}: interval does not overlap the day before: {}",
+                d.logs_start_utc.as_deref().unwrap_or(&d.dir),
+                d.shifted.join(", ")
+            );
+        }
+    }
+    eprintln!(
+        "wrote {} and {}",
+        out.join("history.json").display(),
+        out.join("history.html").display()
+    );
+    Ok(h)
+}
