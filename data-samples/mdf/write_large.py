@@ -4,9 +4,9 @@
     /usr/bin/time -v target/release/sandvib ingest /tmp/large.toml --out /tmp/large-out
 
 A 70 s drive, as the MCAP benchmark's: the five mapped groups of write_mf4.py (the sample
-run ev-off-150 repeated seven times, its times shifted), and 34 unmapped channel groups at
-100 Hz of 256 float32 channels each (1 kB records of noise, which deflate cannot shrink),
-uncompressed, as a logger with many ECUs writes it. About 250 MB.
+run ev-off-150 repeated seven times, its times shifted), and 42 unmapped channel groups at
+100 Hz of 256 float32 channels each (1 kB records of noise), uncompressed, as a logger with
+many ECUs writes it. About 300 MB.
 """
 
 import sys
@@ -18,6 +18,7 @@ from asammdf.blocks.source_utils import Source
 import write_mf4
 
 REPEAT = 7
+UNMAPPED = 42  # groups of 1 kB records at 100 Hz: 300 MB in all
 
 
 def main(stem):
@@ -28,7 +29,7 @@ def main(stem):
 
     mdf = MDF(version="4.10")
     mdf.header.start_time = datetime.fromtimestamp(base_ns // 1_000_000_000, tz=timezone.utc)
-    span = 10.0
+    span = 10.1  # the sample run is 10 s long: a gap of 0.1 s between repeats
     for topic, (acq, source, fields) in write_mf4.GROUPS.items():
         times, msgs = data[topic]
         t1 = (np.asarray(times, dtype=np.int64) - base_ns) / 1e9
@@ -41,7 +42,7 @@ def main(stem):
                    acq_source=Source(source, source, "", Source.SOURCE_ECU, Source.BUS_TYPE_NONE))
     rng = np.random.default_rng(1)
     t = np.arange(0, REPEAT * span, 0.01)
-    for g in range(34):
+    for g in range(UNMAPPED):
         sigs = [Signal(rng.standard_normal(t.size).astype(np.float32), t, name=f"ECU{g}_Sig{c}", unit="-")
                 for c in range(256)]
         mdf.append(sigs, acq_name=f"ECU_{g}")
