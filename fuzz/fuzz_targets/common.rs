@@ -4,8 +4,11 @@
 use sandvib_ingest::ChannelMap;
 use std::path::PathBuf;
 
+// Not every target reads the sample pipeline's maps (`mdf_ingest` has its own).
+#[allow(dead_code)]
 static SAMPLE: &str = include_str!("../../pipelines/sample.toml");
 
+#[allow(dead_code)]
 pub fn channel_map(name: &str) -> ChannelMap {
     let table: toml::Table = SAMPLE.parse().expect("the sample pipeline parses");
     ChannelMap::try_from(table["channels"][name].as_table().expect("a map").clone())

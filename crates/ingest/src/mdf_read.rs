@@ -222,8 +222,24 @@ fn read_signal(
                     ),
                 ));
             }
+            // A start time near the end of i64's range plus any master time overflows (found
+            // by the `mdf_ingest` fuzz target); such a file is refused, not wrapped around.
+            let t_ns = (tk * 1e9).round();
+            let at = (t_ns.abs() < 9.2e18)
+                .then(|| start_ns.checked_add(t_ns as i64))
+                .flatten()
+                .ok_or_else(|| {
+                    channel_err(
+                        file,
+                        signal,
+                        format!(
+                            "master channel `{}` at sample {k}: start time {start_ns} ns plus {tk} s is outside the range of ns since 1970",
+                            master.name
+                        ),
+                    )
+                })?;
             let sum: f64 = cols.iter().map(|(v, _)| v[k]).sum();
-            out.time_ns.push(start_ns + (tk * 1e9).round() as i64);
+            out.time_ns.push(at);
             out.values.push(sum / cols.len() as f64);
         }
     }

@@ -1,5 +1,5 @@
 //! Inputs the fuzzer (`fuzz/`) found crashing, kept as they were found: each must now be
-//! refused with exactly this error by `ingest`, and by `inspect` where it reads the damaged part. `fuzz/README.md`
+//! refused with exactly this error by `ingest` (MCAP and MDF 4), and by `inspect` where it reads the damaged part. `fuzz/README.md`
 //! records the run that found each one.
 
 mod common;
@@ -66,4 +66,39 @@ fn mcap_crashes_found_by_the_fuzzer() {
     // saw, one with a 4 GB string.
     let footer = "tests/fuzz-regressions/mcap-summary-outside-the-walk.mcap: not a valid MCAP file: the last record before the closing magic is not a footer (opcode 0x02, 29 bytes); the file is corrupt";
     check("mcap-summary-outside-the-walk.mcap", footer, Some(footer));
+}
+
+#[test]
+fn mdf_crashes_found_by_the_fuzzer() {
+    // Found by `mdf_ingest` after about 150 000 executions (84 s): a mutation of
+    // good-short.mf4 whose start time plus a master time overflowed i64 ns in our own code
+    // (`attempt to add with overflow`). It is refused now, naming the channel and the times.
+    let file = "mdf-start-time-overflow.mf4";
+    let path = format!("{DIR}/{file}");
+    let err = ingest(
+        "fuzz",
+        Path::new(&path),
+        "mcu_logger",
+        &common::mdf_map(),
+        &IngestOptions::default(),
+    )
+    .map(|_| ())
+    .expect_err(file)
+    .to_string();
+    assert!(
+        err.starts_with(&format!("{path}: channel `"))
+            && err.contains("is outside the range of ns since 1970"),
+        "{err}"
+    );
+    // inspect decodes every group's master, and one of them is corrupt elsewhere.
+    let inspected = sandvib_ingest::mdf_read::inspect(Path::new(&path))
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        inspected,
+        format!(
+            "{path}: not a valid MDF 4 file: master channel `time`: Decompression error: corrupt deflate stream"
+        )
+    );
 }
