@@ -2,11 +2,10 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
-    let _ = sandvib::run::parse(text, Path::new("fuzz.toml"));
+    let _ = sandvib_pipeline::Pipeline::parse(text, "fuzz.toml");
 });

@@ -7,6 +7,7 @@ use common::read;
 use sandvib_calib::{
     Calibration, Provenance, diff, from_dcm, from_json, parse_dcm, to_dcm, to_json,
 };
+use sandvib_model::sim::Grid;
 use sandvib_model::{Params, Sand, Vehicle};
 use std::collections::BTreeMap;
 
@@ -153,7 +154,18 @@ fn closed_loop_from_the_dcm_file_equals_the_in_memory_calibration() {
     let x0 = plant.initial_state(80.0, 8.8, 3.0, 200.0, surface.eval(0.0).0);
     let run = |c: &Calibration| {
         let mut ctl = Controller::new(c.coefficients, 200.0, x0[0]);
-        closed_loop(&sim, &|_t: f64| 200.0, Some(&mut ctl), x0, 0.0, c.ts, 3001).unwrap()
+        closed_loop(
+            &sim,
+            &|_t: f64| 200.0,
+            Some(&mut ctl),
+            x0,
+            Grid {
+                t0: 0.0,
+                dt: c.ts,
+                n: 3001,
+            },
+        )
+        .unwrap()
     };
     let (a, b) = (run(&in_memory), run(&from_file));
     assert_eq!(a.0, b.0);

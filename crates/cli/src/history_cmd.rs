@@ -4,48 +4,48 @@
 //! reductions); writes `history.json`, `history.html` and `plots/history-*.png|svg` into
 //! `--out`. The ordering and the marks are `sandvib_report::history`'s.
 
-use crate::check_cmd::{load_baseline, load_json, reached};
-use crate::files::write_atomic;
-use crate::run::{Summary, prepare_out_dir};
+use crate::check_cmd::{load_baseline, load_reports};
+use crate::files::{prepare_out_dir, write_atomic};
 use anyhow::{Context, Result, bail};
+use sandvib_pipeline::Summary;
+use sandvib_pipeline::check::reached;
+use sandvib_pipeline::inputs::read_text;
 use sandvib_report::history::{self, Band, Day, Estimate, History};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// What one output directory reached.
 fn day(dir: &Path) -> Result<Day> {
-    let what = |f: &str| dir.join(f);
-    let summary: Summary = serde_json::from_value(load_json(&what("summary.json"))?)
-        .with_context(|| format!("{}: not a sandvib summary", what("summary.json").display()))?;
-    let fit = load_json(&what("fit.json"))?;
-    let mut parameters = BTreeMap::new();
-    for (name, v) in fit["parameters"].as_object().into_iter().flatten() {
-        let Some(estimate) = v["estimate"].as_f64() else {
-            continue;
-        };
-        let ci95 = match v["ci95"].as_array().map(|a| (a[0].as_f64(), a[1].as_f64())) {
-            Some((Some(lo), Some(hi))) => Some((lo, hi)),
-            _ => None,
-        };
-        parameters.insert(
-            name.clone(),
-            Estimate {
-                estimate,
-                ci95,
-                unit: v["unit"].as_str().unwrap_or("").to_string(),
-            },
-        );
-    }
+    let summary_path = dir.join("summary.json");
+    let summary = Summary::from_json(
+        &read_text(&summary_path)?,
+        &summary_path.display().to_string(),
+    )?;
+    let (fit, validation) = load_reports(dir)?;
+    let parameters: BTreeMap<String, Estimate> = fit
+        .parameters
+        .iter()
+        .map(|(name, p)| {
+            (
+                name.clone(),
+                Estimate {
+                    estimate: p.estimate,
+                    ci95: p.ci95.map(|[lo, hi]| (lo, hi)),
+                    unit: p.unit.clone(),
+                },
+            )
+        })
+        .collect();
     if parameters.is_empty() {
-        bail!("{}: no parameters", what("fit.json").display());
+        bail!("{}: no parameters", dir.join("fit.json").display());
     }
-    let cal = what("calibration.json");
+    let cal = dir.join("calibration.json");
     let f_p1_hz = if cal.is_file() {
-        Some(crate::calib_cmd::load_calibration(&cal)?.omega_p1 / std::f64::consts::TAU)
+        Some(sandvib_pipeline::validate::load_calibration(&cal)?.omega_p1 / std::f64::consts::TAU)
     } else {
         None
     };
-    let r = reached(dir)?;
+    let r = reached(&fit, &validation);
     Ok(Day {
         dir: dir.display().to_string(),
         logs_start_ns: summary.logs_start_ns,
@@ -100,7 +100,11 @@ pub fn run(dirs: &[PathBuf], baseline: Option<&Path>, out: &Path, force: bool) -
         (serde_json::to_string_pretty(&h)? + "\n").as_bytes(),
     )?;
     let figures = history::figures(&h);
-    let rendered = crate::report_cmd::write_plots(out, &figures)?;
+    let (plots, rendered) = sandvib_pipeline::report::render_plots(&figures)?;
+    let mut sink = crate::files::DirSink::new(out);
+    for a in plots {
+        sandvib_pipeline::run::Sink::put(&mut sink, a)?;
+    }
     let pairs: Vec<_> = figures
         .iter()
         .zip(&rendered)

@@ -1,16 +1,10 @@
-//! The `sandvib` command-line tool as a library: the subcommands and the pipeline stages,
-//! so that the binary stays a thin clap front end and the fuzz targets can reach the
-//! pipeline-file reader. Every subcommand reads its files here, hands text and numbers to
-//! the library crates, and writes its outputs atomically.
+//! The `sandvib` command line as a library: argument types, terminal output and file IO
+//! around `sandvib_pipeline`, which holds every domain rule. The binary (`main.rs`) is the
+//! clap front end over these.
 
-pub mod calib_cmd;
 pub mod check_cmd;
+pub mod commands;
 pub mod files;
-pub mod fit_cmd;
 pub mod history_cmd;
-pub mod ingest_cmd;
-pub mod linearize;
-pub mod report_cmd;
-pub mod run;
-pub mod simulate;
-pub mod validate_cmd;
+pub mod inspect;
+pub mod terminal;

@@ -1,6 +1,7 @@
-//! `sandvib`: the command line. The subcommands live in the `sandvib` library crate.
+//! `sandvib`: the command line. The subcommands live in the `sandvib` library crate; the
+//! pipeline they run lives in `sandvib_pipeline`.
 
-use sandvib::{calib_cmd, check_cmd, fit_cmd, history_cmd, ingest_cmd, linearize, run, simulate};
+use sandvib::{check_cmd, commands, history_cmd, inspect};
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -18,9 +19,9 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Print the poles, zeros and coefficients of the linear plant G_p(s) (SPEC §4).
-    Linearize(linearize::Args),
+    Linearize(commands::LinearizeArgs),
     /// Simulate the full nonlinear model for a scenario and write every state and output as CSV.
-    Simulate(simulate::Args),
+    Simulate(commands::SimulateArgs),
     /// List the topics (MCAP), channel groups and channels (MDF 4) or columns (CSV) of a log
     /// with counts, rates and spans.
     Inspect {
@@ -55,7 +56,7 @@ enum Command {
         truth: bool,
     },
     /// Design the vibration controller (SPEC §5), check it, and write calibration.dcm and .json.
-    Synthesize(calib_cmd::SynthArgs),
+    Synthesize(commands::SynthArgs),
     /// List the values that differ between two calibration files, DCM, CDFX or JSON, of one
     /// format or two (exit status 1 when any differ).
     DiffCal { a: PathBuf, b: PathBuf },
@@ -120,32 +121,32 @@ fn main() -> ExitCode {
     }));
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Linearize(args) => linearize::run(&args),
-        Command::Simulate(args) => simulate::run(&args),
+        Command::Linearize(args) => commands::linearize(&args),
+        Command::Simulate(args) => commands::simulate(&args),
         Command::Inspect {
             log,
             json,
             separator,
             decimal_comma,
-        } => ingest_cmd::inspect(&log, json, &separator, decimal_comma),
+        } => inspect::inspect(&log, json, &separator, decimal_comma),
         Command::Ingest {
             pipeline,
             out,
             force,
-        } => ingest_cmd::ingest(&pipeline, &out, force),
+        } => commands::ingest(&pipeline, &out, force),
         Command::Synth {
             plan,
             out,
             force,
             truth,
-        } => ingest_cmd::synth(&plan, &out, force, truth),
+        } => commands::synth(&plan, &out, force, truth),
         Command::Fit {
             pipeline,
             out,
             force,
-        } => fit_cmd::run(&pipeline, &out, force),
-        Command::Synthesize(args) => calib_cmd::run_synthesize(&args),
-        Command::DiffCal { a, b } => match calib_cmd::run_diff(&a, &b) {
+        } => commands::fit(&pipeline, &out, force),
+        Command::Synthesize(args) => commands::synthesize_cmd(&args),
+        Command::DiffCal { a, b } => match commands::diff_cal(&a, &b) {
             Ok(true) => return ExitCode::FAILURE,
             other => other.map(|_| ()),
         },
@@ -153,7 +154,7 @@ fn main() -> ExitCode {
             pipeline,
             out,
             force,
-        } => run::run(&pipeline, &out, force),
+        } => commands::run(&pipeline, &out, force),
         Command::History {
             dirs,
             baseline,

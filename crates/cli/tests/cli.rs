@@ -525,55 +525,50 @@ fn synthesize_from_a_fit_carries_provenance_and_refuses_a_poor_fit() {
     assert!(!refused.join("calibration.dcm").exists());
 }
 
-/// The corpus files of `data-samples/bad/` that the CLI reads: each refused with exactly this
-/// error (the first line of stderr).
+/// The `[[cli]]` cases of `data-samples/bad/expected.toml`: each corpus file that the CLI
+/// reads is refused with exactly its error (the first line of stderr that starts with
+/// "error: "). A new case is a new file and entry there, not a change here.
 #[test]
 fn bad_pipeline_and_parameter_files_are_refused_exactly() {
-    let check = |args: &[&str], expected: &str| {
-        let out = sandvib(args);
-        assert!(!out.status.success(), "{args:?} succeeded");
-        let stderr = String::from_utf8_lossy(&out.stderr);
+    let text = std::fs::read_to_string(root().join("data-samples/bad/expected.toml")).unwrap();
+    let table: toml::Table = text.parse().unwrap();
+    let cases = table["cli"].as_array().expect("[[cli]] cases");
+    assert!(cases.len() >= 4, "{} cases", cases.len());
+    for (i, case) in cases.iter().enumerate() {
+        let file = format!("data-samples/bad/{}", case["file"].as_str().unwrap());
+        let out = tempdir(&format!("badcorpus-{i}")).join("out");
+        let args: Vec<String> = case["args"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| {
+                a.as_str()
+                    .unwrap()
+                    .replace("{file}", &file)
+                    .replace("{out}", out.to_str().unwrap())
+            })
+            .collect();
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let res = sandvib(&args);
+        assert!(!res.status.success(), "{args:?} succeeded");
+        let stderr = String::from_utf8_lossy(&res.stderr);
         let first = stderr
             .lines()
             .find(|l| l.starts_with("error: "))
             .unwrap_or("");
-        assert_eq!(first, expected, "{stderr}");
-    };
-    let dir = tempdir("badcorpus");
-    let out = dir.join("out");
-    let out = out.to_str().unwrap();
-    check(
-        &["run", "data-samples/bad/missing-log.toml", "--out", out],
-        "error: data-samples/bad/missing-log.toml: run `ev-off-150`: log `../logs/ev-off-151.mcap` not found (looked for data-samples/bad/../logs/ev-off-151.mcap)",
-    );
-    check(
-        &["run", "data-samples/bad/unknown-signal.toml", "--out", out],
-        "error: data-samples/bad/unknown-signal.toml: invalid pipeline file: TOML parse error at line 15, column 11",
-    );
-    let unknown = sandvib(&["run", "data-samples/bad/unknown-signal.toml", "--out", out]);
+        assert_eq!(first, case["error"].as_str().unwrap(), "{file}: {stderr}");
+    }
+    // The whole chain reaches the user: the unknown signal's cause, below the first line.
+    let dir = tempdir("badcorpus-chain").join("out");
+    let unknown = sandvib(&[
+        "run",
+        "data-samples/bad/unknown-signal.toml",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
     assert!(String::from_utf8_lossy(&unknown.stderr).contains(
         "unknown canonical signal `motor_sped` (known: torque_request, motor_torque, motor_speed, wheel_speed, vehicle_speed, accel_body, accel_tire, vib_control, and the table `csv`)"
     ));
-    check(
-        &[
-            "linearize",
-            "--vehicle",
-            "data-samples/bad/tire-radius-338.toml",
-            "--sand",
-            SAND,
-            "--region",
-            "nonlinear",
-        ],
-        "error: data-samples/bad/tire-radius-338.toml: key `tire_radius` = 338: outside the plausible range [0.1, 1.5] m for loaded tire radius; check the unit",
-    );
-    check(
-        &[
-            "diff-cal",
-            "data-samples/bad/block-length.dcm",
-            "data-samples/calibration/calibration.dcm",
-        ],
-        "error: data-samples/bad/block-length.dcm:52: FESTWERTEBLOCK VIBCTL_FF_B 3 declares 3 value(s) but has 2",
-    );
 }
 
 /// A log whose protobuf schema makes the descriptor parser panic (found by the fuzzer): the

@@ -141,6 +141,65 @@ fn run_writes_every_output_and_the_verdicts_pass() {
     }
 }
 
+/// `fit.json`, `validation.json` and `summary.json` of the sample run validate against the
+/// committed schemas in `schemas/` (which `sandvib-pipeline`'s schema test keeps generated).
+#[test]
+fn the_outputs_validate_against_the_committed_schemas() {
+    let dir = sample();
+    for (out, schema) in [
+        ("fit.json", "fit.schema.json"),
+        ("validation.json", "validation.schema.json"),
+        ("summary.json", "summary.schema.json"),
+    ] {
+        let schema = json(&root().join("schemas").join(schema));
+        let errors = sandvib_pipeline::schema::validate(&schema, &json(&dir.join(out)));
+        assert!(errors.is_empty(), "{out}:\n{}", errors.join("\n"));
+        // A document that breaks its schema is caught: the test can fail.
+        let mut broken = json(&dir.join(out));
+        broken["tool"] = serde_json::json!(1);
+        assert_eq!(
+            sandvib_pipeline::schema::validate(&schema, &broken).len(),
+            1,
+            "{out}"
+        );
+    }
+}
+
+/// The sample run's `fit.json` and `validation.json` as snapshots: a change to the fit, the
+/// validation or the report types shows up in review as a diff of `tests/snapshots/`. Wall
+/// times and the tool's version are redacted; the paths are relative to the repository.
+#[test]
+fn fit_and_validation_json_snapshots() {
+    let dir = sample();
+    // Redacted by hand: insta's `redactions` feature would compile polars' build scripts a
+    // second time for the tests (workspace Cargo.toml).
+    let mut fit = json(&dir.join("fit.json"));
+    fit["wall_time_s"] = "[time]".into();
+    fit["tool"] = "[tool]".into();
+    insta::assert_json_snapshot!("fit.json", fit);
+    let mut validation = json(&dir.join("validation.json"));
+    validation["tool"] = "[tool]".into();
+    insta::assert_json_snapshot!("validation.json", validation);
+}
+
+/// The gate's table on the sample run against the committed baseline, as `sandvib check`
+/// prints it, as a snapshot (in-process: the gate is a pure function of the reports).
+#[test]
+fn check_table_snapshot() {
+    use sandvib_pipeline::check::{Baseline, compare, reached, table};
+    let dir = sample();
+    let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap();
+    let fit = sandvib_pipeline::FitReport::from_json(&read("fit.json"), "fit.json").unwrap();
+    let validation =
+        sandvib_pipeline::ValidationReport::from_json(&read("validation.json"), "validation.json")
+            .unwrap();
+    let committed = std::fs::read_to_string(root().join("pipelines/sample.baseline.toml")).unwrap();
+    let baseline: Baseline = toml::from_str(&committed).unwrap();
+    let outcomes = compare(&baseline, &reached(&fit, &validation));
+    assert!(outcomes.iter().all(|o| o.passed));
+    insta::assert_snapshot!("check-table", table(&outcomes));
+}
+
 /// Runs the gate on the shared run with `baseline` (TOML text); returns the exit status and
 /// the JUnit file.
 fn gate(tag: &str, baseline: &str) -> (bool, String) {

@@ -15,8 +15,8 @@ use crate::lm::{LevenbergMarquardt, LmState, ResidualCache};
 use argmin::core::observers::{Observe, ObserverMode};
 use argmin::core::{Error, Executor, Jacobian, KV, Operator, State};
 use faer::Mat;
-use sandvib_model::sim::Sampled;
 use sandvib_model::sim::idx;
+use sandvib_model::sim::{Grid, Sampled};
 use sandvib_model::{ParamId, Params, Plant, RunData, Simulator, Surface};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -50,6 +50,8 @@ pub struct FitSettings {
     pub max_iters: u64,
     /// Loss applied to every scaled residual.
     pub loss: Loss,
+    /// Scaled residual at which a robust loss turns linear (`δ` of [`Loss`]).
+    pub loss_scale: f64,
     /// Number of starting points (the first is `initial`); the best result is kept.
     pub starts: usize,
 }
@@ -58,24 +60,28 @@ pub struct FitSettings {
 /// linearly for large residuals so that outliers (a dropped GNSS sample, a spike) do not
 /// pull the fit. Each is applied as the residual `r̃` with `r̃²/2 = ρ(r)`, so the same
 /// least-squares solver minimizes `Σ ρ(r)`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// The pipeline's `[fit] loss` names it directly (`"linear"`, `"huber"`, `"soft_l1"`);
+/// its scale `δ` is `loss_scale`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Loss {
     #[default]
     Linear,
     /// `ρ = r²/2` for `|r| ≤ δ`, `δ (|r| − δ/2)` beyond.
-    Huber(f64),
+    Huber,
     /// `ρ = δ² (√(1 + (r/δ)²) − 1)`.
-    SoftL1(f64),
+    SoftL1,
 }
 
 impl Loss {
-    pub fn apply(self, r: f64) -> f64 {
+    /// The residual `r̃` with `r̃²/2 = ρ(r)` for the scale `d` (δ).
+    pub fn apply(self, r: f64, d: f64) -> f64 {
         match self {
             Loss::Linear => r,
-            Loss::Huber(d) if r.abs() <= d => r,
-            Loss::Huber(d) => r.signum() * (d * (2.0 * r.abs() - d)).sqrt(),
+            Loss::Huber if r.abs() <= d => r,
+            Loss::Huber => r.signum() * (d * (2.0 * r.abs() - d)).sqrt(),
             // Written without the difference `√(1 + x²) − 1`, which cancels for small r.
-            Loss::SoftL1(d) => r * (2.0 / ((1.0 + (r / d).powi(2)).sqrt() + 1.0)).sqrt(),
+            Loss::SoftL1 => r * (2.0 / ((1.0 + (r / d).powi(2)).sqrt() + 1.0)).sqrt(),
         }
     }
 }
@@ -154,6 +160,21 @@ impl<'a> FitProblem<'a> {
     pub fn with_surfaces(mut self, surfaces: Vec<Option<WindowSurface>>) -> Self {
         self.surfaces = surfaces;
         self
+    }
+
+    /// The fit percent (SPEC §7) over the windows of every compared channel of the first
+    /// run at `values`, in the order of the settings' channels: how a held-out run is
+    /// validated the way the fit measures its own runs.
+    pub fn window_fit_percent(&self, values: &[f64]) -> Result<Vec<Option<f64>>, Error> {
+        let mut rec = Vec::new();
+        self.evaluate(values, Some(&mut rec))?;
+        Ok((0..self.settings.channels.len())
+            .map(|c| {
+                rec.first()
+                    .and_then(|r| r.get(c))
+                    .and_then(|(m, s)| sandvib_model::signal::fit_percent(m, s))
+            })
+            .collect())
     }
 
     /// From physical values to the optimizer's coordinates and back.
@@ -272,28 +293,29 @@ impl<'a> FitProblem<'a> {
                     vec![(Vec::new(), Vec::new()); if want_pairs { s.channels.len() } else { 0 }];
                 let mut k = 0usize;
                 self.simulations.fetch_add(1, Ordering::Relaxed);
-                sim.run(
-                    &input,
-                    x0,
-                    d.t[start],
-                    1.0 / s.residual_rate,
-                    n_out,
-                    |_, x, aux| {
-                        let i = start + k * every;
-                        if k >= skip && i < d.t.len() {
-                            for (c, (ch, w)) in s.channels.iter().enumerate() {
-                                let meas = measured[c].map_or(f64::NAN, |m| m[i]);
-                                let simv = model_output(ch, x, aux);
-                                res.push(s.loss.apply(w * (meas - simv) / self.scales[c]));
-                                if want_pairs {
-                                    pairs[c].0.push(meas);
-                                    pairs[c].1.push(simv);
-                                }
+                let grid = Grid {
+                    t0: d.t[start],
+                    dt: 1.0 / s.residual_rate,
+                    n: n_out,
+                };
+                sim.run(&input, x0, grid, |_, x, aux| {
+                    let i = start + k * every;
+                    if k >= skip && i < d.t.len() {
+                        for (c, (ch, w)) in s.channels.iter().enumerate() {
+                            let meas = measured[c].map_or(f64::NAN, |m| m[i]);
+                            let simv = model_output(ch, x, aux);
+                            res.push(
+                                s.loss
+                                    .apply(w * (meas - simv) / self.scales[c], s.loss_scale),
+                            );
+                            if want_pairs {
+                                pairs[c].0.push(meas);
+                                pairs[c].1.push(simv);
                             }
                         }
-                        k += 1;
-                    },
-                )
+                    }
+                    k += 1;
+                })
                 .map_err(|e| {
                     let named: Vec<String> = s
                         .free
@@ -484,7 +506,7 @@ pub struct FitResult {
     /// The method that produced it.
     pub method: Method,
     /// What the prediction-error method adds (surface, noise, innovations).
-    pub pem: Option<crate::pem::PemReport>,
+    pub pem: Option<crate::estimates::PemReport>,
 }
 
 /// The estimator: `prediction_error` (the default; [`crate::pem`]) or the windowed
@@ -583,7 +605,7 @@ pub fn starting_points(problem: &FitProblem, settings: &FitSettings) -> Vec<Vec<
         problem.to_opt(&settings.lower),
         problem.to_opt(&settings.upper),
     );
-    let mut rng = crate::validate::Gaussian::new(0x5EED_5A4D);
+    let mut rng = sandvib_model::rng::Gaussian::new(0x5EED_5A4D);
     let mut uniform = move || 2.0 * rng.uniform() - 1.0;
     let mut points = vec![settings.initial.clone()];
     for _ in 1..settings.starts.max(1) {
@@ -753,8 +775,8 @@ mod tests {
     use super::Loss;
 
     /// `r̃²/2` must equal the loss `ρ(r)` and keep the sign of `r`.
-    fn check(loss: Loss, r: f64, rho: f64) {
-        let t = loss.apply(r);
+    fn check((loss, d): (Loss, f64), r: f64, rho: f64) {
+        let t = loss.apply(r, d);
         assert!(
             (0.5 * t * t - rho).abs() <= 1e-12 * rho.max(1.0),
             "{loss:?} at {r}: {t}"
@@ -764,12 +786,16 @@ mod tests {
 
     #[test]
     fn robust_losses_match_their_definitions() {
-        check(Loss::Linear, -2.5, 3.125);
-        check(Loss::Huber(1.0), 0.5, 0.125);
-        check(Loss::Huber(1.0), -4.0, 3.5);
-        check(Loss::SoftL1(2.0), 3.0, 4.0 * ((1.0f64 + 2.25).sqrt() - 1.0));
+        check((Loss::Linear, 1.0), -2.5, 3.125);
+        check((Loss::Huber, 1.0), 0.5, 0.125);
+        check((Loss::Huber, 1.0), -4.0, 3.5);
+        check(
+            (Loss::SoftL1, 2.0),
+            3.0,
+            4.0 * ((1.0f64 + 2.25).sqrt() - 1.0),
+        );
         // Small residuals behave as least squares, without cancellation.
-        check(Loss::SoftL1(2.0), 1e-9, 0.5e-18);
-        assert!((Loss::SoftL1(2.0).apply(1e-9) - 1e-9).abs() < 1e-20);
+        check((Loss::SoftL1, 2.0), 1e-9, 0.5e-18);
+        assert!((Loss::SoftL1.apply(1e-9, 2.0) - 1e-9).abs() < 1e-20);
     }
 }

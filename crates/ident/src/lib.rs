@@ -6,10 +6,14 @@
 //! output-error fit with its uncertainty; [`validate`] the free runs, spectra and on/off
 //! reductions of SPEC §7. No IO: runs come in as [`sandvib_model::RunData`].
 
+pub mod estimates;
 pub mod fit;
 pub mod lm;
 pub mod pem;
 pub mod validate;
+
+/// The solvers' error (argmin's), which the fit and the prediction-error functions return.
+pub use argmin::core::Error as SolverError;
 
 /// What validation can fail on. The fit reports through argmin's `Error`, whose solvers
 /// and executor need it.

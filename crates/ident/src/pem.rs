@@ -95,20 +95,7 @@ type Vx = [f64; NX];
 type Mx = [[f64; NX]; NX];
 type D = Dual<NX>;
 
-/// The surface model's parameters: RMS of `h₁` and the band's wavelengths, each either
-/// fixed or estimated.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SurfaceModel {
-    /// m.
-    pub rms: f64,
-    pub rms_free: bool,
-    /// Shortest wavelength, m (the low-pass corner).
-    pub wavelength_min: f64,
-    pub wavelength_min_free: bool,
-    /// Longest wavelength, m (the OU corner).
-    pub wavelength_max: f64,
-    pub wavelength_max_free: bool,
-}
+pub use crate::estimates::{InnovationStats, PemReport, SurfaceModel};
 
 /// The measured channels the filter can use, with the model output each measures.
 pub const CHANNELS: [&str; 5] = [
@@ -134,49 +121,6 @@ pub struct PemSettings {
     /// Innovations of the first `burn_in` seconds of each run are not in the likelihood:
     /// the filter starts from a guessed state.
     pub burn_in: f64,
-}
-
-/// Per run, per channel: the noise used, and how white the innovations are.
-#[derive(Debug, Clone, PartialEq)]
-pub struct InnovationStats {
-    pub run: String,
-    pub channel: String,
-    /// Measurement noise used, 1σ, SI.
-    pub noise: f64,
-    /// Whether the noise was estimated from the samples (else from the settings).
-    pub noise_estimated: bool,
-    /// Mean and standard deviation of the normalized innovations `e/√S` (0 and 1 when the
-    /// model explains the data).
-    pub mean: f64,
-    pub std: f64,
-    /// Lag-1 autocorrelation of the normalized innovations.
-    pub lag1: f64,
-    /// Ljung–Box statistic over `lags` lags and its p-value; white at 1 % when p ≥ 0.01.
-    pub ljung_box: f64,
-    pub lags: usize,
-    pub p_value: f64,
-    /// The normalized innovations themselves, one per sample of the channel in the
-    /// likelihood, and their instants (s on the run's clock), for the report's figure.
-    pub t: Vec<f64>,
-    pub normalized: Vec<f64>,
-}
-
-/// What the prediction-error fit adds to a [`FitResult`].
-#[derive(Debug, Clone, PartialEq)]
-pub struct PemReport {
-    /// The surface model at the estimate, as the filter uses it ([`surface_track`]).
-    pub model: SurfaceModel,
-    /// RMS of the model's height `h` at the estimate (not of `h₁`, which `model.rms` is).
-    pub surface_rms: f64,
-    pub surface_rms_ci95: Option<(f64, f64)>,
-    /// Input (torque) noise used for the first fit run, Nm.
-    pub torque_noise: f64,
-    /// Negative log-likelihood at the start and the estimate (without the constant).
-    pub nll_initial: f64,
-    pub nll_final: f64,
-    pub innovations: Vec<InnovationStats>,
-    /// The Hessian-only (Fisher) standard errors, for comparison with the robust ones.
-    pub std_error_fisher: Vec<f64>,
 }
 
 /// One measurement: time, channel index, value.

@@ -24,8 +24,9 @@
 use crate::IdentError;
 use crate::fit::start_state;
 use sandvib_model::control::{Coefficients, Controller, closed_loop};
+use sandvib_model::rng::Gaussian;
 use sandvib_model::signal::{fit_percent, welch};
-use sandvib_model::sim::{DEFAULT_STEP, Sampled, idx};
+use sandvib_model::sim::{DEFAULT_STEP, Grid, Sampled, idx};
 use sandvib_model::{Params, Plant, RunData, Simulator, Surface};
 
 /// The channels a free run gives, in this order.
@@ -111,7 +112,17 @@ pub fn free_run(
             let input = Sampled::new(0.0, dt, req.to_vec())?;
             let mut ctl = Controller::new(cl.coefficients, req[0], x0[idx::OMEGA_M]);
             let m = (n - 1) * every + 1;
-            let (tr, _) = closed_loop(&sim, &input, Some(&mut ctl), x0, 0.0, cl.ts, m)?;
+            let (tr, _) = closed_loop(
+                &sim,
+                &input,
+                Some(&mut ctl),
+                x0,
+                Grid {
+                    t0: 0.0,
+                    dt: cl.ts,
+                    n: m,
+                },
+            )?;
             sandvib_model::Trajectory {
                 t: tr.t.iter().step_by(every).copied().collect(),
                 x: tr.x.iter().step_by(every).copied().collect(),
@@ -268,41 +279,4 @@ pub fn sense(x: &[f64], grid_rate: f64, sensor: &SensorModel, seed: u64) -> Vec<
             samples[k] * (1.0 - f) + samples[k + 1] * f
         })
         .collect()
-}
-
-/// A seeded standard normal generator (splitmix64 and Box–Muller): small, and the same
-/// numbers on every machine.
-#[derive(Debug, Clone)]
-pub struct Gaussian {
-    state: u64,
-    spare: Option<f64>,
-}
-
-impl Gaussian {
-    pub fn new(seed: u64) -> Gaussian {
-        Gaussian {
-            state: seed ^ 0x5EED_5A4D_1B0E_0001,
-            spare: None,
-        }
-    }
-
-    /// Uniform in (0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        (((z ^ (z >> 31)) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-
-    pub fn sample(&mut self) -> f64 {
-        if let Some(s) = self.spare.take() {
-            return s;
-        }
-        let (u, v) = (self.uniform(), self.uniform());
-        let r = (-2.0 * u.ln()).sqrt();
-        let a = std::f64::consts::TAU * v;
-        self.spare = Some(r * a.sin());
-        r * a.cos()
-    }
 }

@@ -152,11 +152,10 @@ fn validation_run_is_reproduced() {
         params: fitted,
     }];
     let problem = FitProblem::new(&validate, settings).unwrap();
-    let mut rec = Vec::new();
     let values: Vec<f64> = settings.free.iter().map(|id| fitted.get(*id)).collect();
-    problem.evaluate(&values, Some(&mut rec)).unwrap();
+    let fits = problem.window_fit_percent(&values).unwrap();
     for (c, (name, _)) in settings.channels.iter().enumerate().take(3) {
-        let fp = sandvib_model::signal::fit_percent(&rec[0][c].0, &rec[0][c].1).unwrap();
+        let fp = fits[c].unwrap();
         eprintln!("{name}: fit {fp:.1} %");
         assert!(fp >= 90.0, "{name}: fit {fp:.1} % on the validation run");
     }
@@ -277,9 +276,10 @@ fn robust_loss_resists_outliers() {
             .sum::<f64>()
     };
     let plain = distance(&s);
-    s.loss = Loss::Huber(0.1);
+    s.loss = Loss::Huber;
+    s.loss_scale = 0.1;
     let huber = distance(&s);
-    s.loss = Loss::SoftL1(0.1);
+    s.loss = Loss::SoftL1;
     let soft = distance(&s);
     eprintln!("off the clean fit: least squares {plain:.4}, Huber {huber:.4}, soft-L1 {soft:.4}");
     assert!(

@@ -117,15 +117,12 @@ pub fn ingest(
     let mut cleaned = Vec::with_capacity(raw.len());
     for (signal, series) in raw {
         let spec = &map.signals[&signal];
-        cleaned.push(raw::clean(
-            &file,
-            signal,
-            spec,
-            series,
-            opts,
+        let log = raw::LogContext {
+            file: &file,
             t0_ns,
-            &mut warnings,
-        )?);
+            opts,
+        };
+        cleaned.push(raw::clean(log, signal, spec, series, &mut warnings)?);
     }
     let (frame, start) = align::align(&file, &cleaned, opts)?;
     let t = align::column(&frame, "t").expect("align writes t");

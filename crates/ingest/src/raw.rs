@@ -21,20 +21,29 @@ pub struct CleanSeries {
     pub v: Vec<f64>,
 }
 
+/// The log a series comes from, as [`clean`] needs it.
+#[derive(Debug, Clone, Copy)]
+pub struct LogContext<'a> {
+    /// The file, for messages.
+    pub file: &'a str,
+    /// Run time zero, ns.
+    pub t0_ns: i64,
+    pub opts: &'a IngestOptions,
+}
+
 /// Checks and converts one raw series. `warnings` collects what was repaired.
 ///
 /// Refused: no samples, a non-finite value, time stepping back by more than
 /// `max_reorder`, one time with two different values, a gap longer than `max_gap`.
 /// Repaired with a warning: small reordering (sorted), exact duplicates (dropped).
 pub fn clean(
-    file: &str,
+    log: LogContext<'_>,
     signal: Canonical,
     spec: &ChannelSpec,
     raw: RawSeries,
-    opts: &IngestOptions,
-    t0_ns: i64,
     warnings: &mut Vec<String>,
 ) -> Result<CleanSeries> {
+    let LogContext { file, t0_ns, opts } = log;
     let err = |message: String| IngestError::Channel {
         file: file.to_string(),
         channel: signal.name().to_string(),

@@ -20,6 +20,7 @@ use prost::Message as _;
 use prost_reflect::{DescriptorPool, DynamicMessage, MessageDescriptor, Value as PValue};
 use prost_types::field_descriptor_proto::{Label, Type};
 use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
+use sandvib_model::rng::SplitMix64;
 use sandvib_model::sim::{G, Trajectory, idx};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -141,26 +142,6 @@ pub const BASE_NS: i64 = 1_765_000_000_000_000_000;
 /// Timestamp jitter, s (uniform in ±this).
 const JITTER: f64 = 2e-4;
 
-/// SplitMix64 with Box–Muller normals: fully specified, so the bytes depend on the seed only.
-struct Rng(u64);
-
-impl Rng {
-    fn u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self) -> f64 {
-        ((self.u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn normal(&mut self) -> f64 {
-        let (u1, u2) = (self.uniform(), self.uniform());
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-}
-
 /// One logged sample: time (ns) and field values.
 struct Sample {
     t_ns: i64,
@@ -198,7 +179,7 @@ fn quantity(rec: &Recording, q: Quantity, t: f64) -> f64 {
 
 /// The samples of every sensor, drawn in a fixed order from one generator.
 fn sample_all(rec: &Recording) -> Vec<Vec<Sample>> {
-    let mut rng = Rng(rec.seed ^ 0x5359_4E54_4845_5349);
+    let mut rng = SplitMix64::new(rec.seed ^ 0x5359_4E54_4845_5349);
     let t_end = *rec.truth.t.last().expect("a trajectory has samples");
     SENSORS
         .iter()

@@ -49,66 +49,63 @@ fn the_good_file_the_corpus_starts_from_is_accepted() {
     assert!(ing.run.duration() > 2.0);
 }
 
+/// The corpus' expected errors (`data-samples/bad/expected.toml`).
+fn expected() -> toml::Table {
+    let text = std::fs::read_to_string(format!("{BAD}/expected.toml")).unwrap();
+    text.parse().unwrap()
+}
+
+/// Every `[[log]]` case of `expected.toml`: the file ingested with its map is refused with
+/// exactly its error.
 #[test]
-fn mcap_cases() {
-    check(
-        "truncated.mcap",
-        "testrig",
-        "../../data-samples/bad/truncated.mcap: not a valid MCAP file: does not end with the MCAP magic: the file is truncated (51149 bytes) or still being written",
-    );
-    check(
-        "wrong-magic.mcap",
-        "testrig",
-        "../../data-samples/bad/wrong-magic.mcap: not a valid MCAP file: does not start with the MCAP magic \"\\x89MCAP0\\r\\n\" (first bytes 89 58 43 41 50 30 0d 0a): another format?",
-    );
-    check(
-        "bad-crc.mcap",
-        "simple_json",
-        "../../data-samples/bad/bad-crc.mcap: not a valid MCAP file: Chunk CRC failed (expected B3CBC1C6, got ECB7A4AB)",
-    );
-    check(
-        "schema-mismatch.mcap",
-        "testrig",
-        "../../data-samples/bad/schema-mismatch.mcap: channel `torque_request`: cannot decode message on topic `/pt/state` (protobuf): message 0 at log time 0 ns: invalid protobuf `sandvib.testrig.PtState`: failed to decode Protobuf message: buffer underflow",
-    );
+fn every_log_case_is_refused_with_its_error() {
+    let table = expected();
+    let cases = table["log"].as_array().expect("[[log]] cases");
+    assert!(cases.len() >= 14, "{} cases", cases.len());
+    for case in cases {
+        let field = |k: &str| case[k].as_str().unwrap().to_string();
+        let file = field("file");
+        let error = field("error").replace("{path}", &format!("{BAD}/{file}"));
+        check(&file, &field("map"), &error);
+    }
+}
+
+/// Every file of the corpus directory has an expected error in `expected.toml` (or is one of
+/// the files the cases start from), so that no case sits there untested.
+#[test]
+fn every_corpus_file_has_an_expected_error() {
+    let table = expected();
+    let mut named = std::collections::BTreeSet::new();
+    for kind in ["log", "cli"] {
+        for case in table[kind].as_array().unwrap() {
+            named.insert(case["file"].as_str().unwrap().to_string());
+        }
+    }
+    let not_cases = [
+        "README.md",
+        "expected.toml",
+        "maps.toml",
+        "mf4_cases.py",
+        "good-short.mcap",
+        "good-short.mf4",
+    ];
+    for entry in std::fs::read_dir(BAD).unwrap() {
+        let name = entry.unwrap().file_name().to_string_lossy().into_owned();
+        assert!(
+            not_cases.contains(&name.as_str()) || named.contains(&name),
+            "data-samples/bad/{name} has no entry in data-samples/bad/expected.toml"
+        );
+    }
+    for name in &named {
+        assert!(
+            std::path::Path::new(BAD).join(name).is_file(),
+            "expected.toml names {name}, which is not in data-samples/bad"
+        );
+    }
 }
 
 #[test]
-fn csv_cases() {
-    check(
-        "ragged-row.csv",
-        "simple_csv",
-        "../../data-samples/bad/ragged-row.csv: not a valid CSV file: line 9 has 3 fields, the header has 5: a ragged row (is the file cut short or hand-edited, or is the separator ',' wrong?)",
-    );
-    check(
-        "non-numeric.csv",
-        "simple_csv",
-        "../../data-samples/bad/non-numeric.csv: channel `motor_speed`: column `wm` row 11: \"n/a\" is not a number",
-    );
-    check(
-        "decimal-comma.csv",
-        "semicolon_csv",
-        "../../data-samples/bad/decimal-comma.csv: channel `time`: column `time` row 2: \"0,00\" is not a number (decimal commas? set decimal_comma = true in the map's [csv] table)",
-    );
-    check(
-        "never-moves.csv",
-        "simple_csv",
-        "../../data-samples/bad/never-moves.csv: channel `vehicle_speed`: the vehicle never moves (largest speed 0.010 m/s < 0.5 m/s)",
-    );
-    check(
-        "zero-torque.csv",
-        "simple_csv",
-        "../../data-samples/bad/zero-torque.csv: channel `motor_torque`: the motor torque is zero throughout the run",
-    );
-    check(
-        "equal-timestamps.csv",
-        "simple_csv",
-        "../../data-samples/bad/equal-timestamps.csv: channel `motor_torque`: all 300 samples have the same timestamp (t = 0.000000 s): the time source is not a clock",
-    );
-}
-
-#[test]
-fn mf4_cases() {
+fn the_good_mf4_file_is_accepted() {
     let path = format!("{BAD}/good-short.mf4");
     let good = ingest(
         "good",
@@ -119,25 +116,4 @@ fn mf4_cases() {
     )
     .unwrap();
     assert!(good.run.duration() > 2.0);
-    check(
-        "truncated.mf4",
-        "mcu_logger",
-        "../../data-samples/bad/truncated.mf4: not a valid MDF 4 file: File is truncated: expected 24 bytes at offset 0x8448, got 0",
-    );
-    // A link beyond the end of the file reads as a block cut off by the end.
-    check(
-        "bad-link.mf4",
-        "mcu_logger",
-        "../../data-samples/bad/bad-link.mf4: not a valid MDF 4 file: File is truncated: expected 24 bytes at offset 0xa870, got 0",
-    );
-    check(
-        "block-length.mf4",
-        "mcu_logger",
-        "../../data-samples/bad/block-length.mf4: not a valid MDF 4 file: Invalid block size: ##CN has size 16, expected at least 24",
-    );
-    check(
-        "dz-size.mf4",
-        "mcu_logger",
-        "../../data-samples/bad/dz-size.mf4: channel `torque_request`: reading `TorqueRequest`: Decompression error: Decompressed size mismatch: expected 5781 bytes, got 5773",
-    );
 }

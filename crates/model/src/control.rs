@@ -9,7 +9,7 @@
 
 use crate::error::{ModelError, Result};
 use crate::linear::{Factored, Mode};
-use crate::sim::{Simulator, State, TorqueInput, Trajectory};
+use crate::sim::{Grid, Simulator, State, TorqueInput, Trajectory};
 use num_complex::Complex64;
 
 /// A continuous second-order section `(n0 s² + n1 s + n2) / (s² + d1 s + d2)`.
@@ -371,7 +371,8 @@ impl Controller {
 
 /// Runs the plant with the controller closed around it: at every control period the motor
 /// speed is sampled, the controller computes the torque, and the plant integrates with that
-/// torque held. Outputs are recorded at every control period, `n` samples from `t0`.
+/// torque held. Outputs are recorded at every control period (`grid.dt`), `grid.n` samples
+/// from `grid.t0`.
 /// With `controller = None` the request drives the plant directly (controller off), through
 /// the same zero-order hold.
 pub fn closed_loop<I: TorqueInput + ?Sized>(
@@ -379,10 +380,9 @@ pub fn closed_loop<I: TorqueInput + ?Sized>(
     request: &I,
     mut controller: Option<&mut Controller>,
     x0: State,
-    t0: f64,
-    ts: f64,
-    n: usize,
+    grid: Grid,
 ) -> Result<(Trajectory, Vec<f64>)> {
+    let Grid { t0, dt: ts, n } = grid;
     let mut tr = Trajectory {
         t: Vec::with_capacity(n),
         x: Vec::with_capacity(n),

@@ -56,7 +56,7 @@ impl Scalar for f64 {
     }
     #[inline(always)]
     fn tanh(self) -> Self {
-        crate::sim::tanh(self)
+        tanh(self)
     }
     #[inline(always)]
     fn exp(self) -> Self {
@@ -109,7 +109,7 @@ impl<const N: usize> Scalar for Dual<N> {
     }
     #[inline(always)]
     fn tanh(self) -> Self {
-        let t = crate::sim::tanh(self.v);
+        let t = tanh(self.v);
         self.chain(t, 1.0 - t * t)
     }
     #[inline(always)]
@@ -210,6 +210,18 @@ impl<const N: usize> Div<f64> for Dual<N> {
         let inv = 1.0 / o;
         self.chain(self.v * inv, inv)
     }
+}
+
+/// `tanh` through one `exp`, about twice as fast as the library's `expm1`-based one, which
+/// dominates the cost of a simulation step. Its absolute error is below 1e-15, and it is
+/// exactly ±1 beyond |x| = 20, where `tanh` rounds to ±1 in f64 anyway.
+#[inline(always)]
+pub fn tanh(x: f64) -> f64 {
+    if x.abs() >= 20.0 {
+        return x.signum();
+    }
+    let e = (2.0 * x).exp();
+    (e - 1.0) / (e + 1.0)
 }
 
 #[cfg(test)]

@@ -1,6 +1,6 @@
 //! The one error type of the model crate.
 
-use crate::sim::STATE_NAMES;
+use crate::state::STATE_NAMES;
 
 /// Everything that can go wrong in the model crate.
 ///

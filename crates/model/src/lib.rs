@@ -15,9 +15,11 @@ pub mod error;
 pub mod linear;
 pub mod params;
 pub mod poly;
+pub mod rng;
 pub mod scenario;
 pub mod signal;
 pub mod sim;
+pub mod state;
 pub mod surface;
 
 pub use data::{RunData, Samples};

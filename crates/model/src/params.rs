@@ -58,254 +58,232 @@ pub struct ParamInfo {
     pub positive: bool,
 }
 
-const fn info(
-    id: ParamId,
-    name: &'static str,
-    unit: &'static str,
-    meaning: &'static str,
-    group: Group,
-    min: f64,
-    max: f64,
-    positive: bool,
-) -> ParamInfo {
-    ParamInfo {
-        id,
-        name,
-        unit,
-        meaning,
-        group,
-        min,
-        max,
-        positive,
-    }
-}
-
 use Group::{Sand as S, Vehicle as V};
 use ParamId::*;
 
 /// The parameter table. Ranges are generous for road vehicles and narrow enough to catch a
 /// factor-of-1000 unit slip.
 pub const PARAMS: [ParamInfo; 22] = [
-    info(
-        Mass,
-        "mass",
-        "kg",
-        "equivalent vehicle mass",
-        V,
-        100.0,
-        50_000.0,
-        true,
-    ),
-    info(
-        MotorInertia,
-        "motor_inertia",
-        "kg m^2",
-        "motor inertia (reflected to its shaft)",
-        V,
-        1e-4,
-        10.0,
-        true,
-    ),
-    info(
-        WheelInertia,
-        "wheel_inertia",
-        "kg m^2",
-        "inertia of one drive wheel",
-        V,
-        1e-2,
-        50.0,
-        true,
-    ),
-    info(
-        GearRatio,
-        "gear_ratio",
-        "-",
-        "overall gear ratio",
-        V,
-        0.5,
-        60.0,
-        true,
-    ),
-    info(
-        ShaftStiffness,
-        "shaft_stiffness",
-        "Nm/rad",
-        "drive-shaft torsional stiffness",
-        V,
-        100.0,
-        1e7,
-        true,
-    ),
-    info(
-        ShaftDamping,
-        "shaft_damping",
-        "Nm s/rad",
-        "drive-shaft damping (extension)",
-        V,
-        0.0,
-        1e5,
-        false,
-    ),
-    info(
-        TireRadius,
-        "tire_radius",
-        "m",
-        "loaded tire radius",
-        V,
-        0.1,
-        1.5,
-        true,
-    ),
-    info(
-        TireWidth,
-        "tire_width",
-        "m",
-        "tire width",
-        V,
-        0.05,
-        1.5,
-        true,
-    ),
-    info(
-        UnsprungMass,
-        "unsprung_mass",
-        "kg",
-        "drive-axle unsprung mass",
-        V,
-        5.0,
-        5_000.0,
-        true,
-    ),
-    info(
-        SprungMass,
-        "sprung_mass",
-        "kg",
-        "drive-axle sprung mass",
-        V,
-        20.0,
-        30_000.0,
-        true,
-    ),
-    info(
-        SpringRate,
-        "spring_rate",
-        "N/m",
-        "drive-axle suspension spring rate",
-        V,
-        1e3,
-        1e7,
-        true,
-    ),
-    info(
-        DamperRate,
-        "damper_rate",
-        "N s/m",
-        "drive-axle suspension damper rate",
-        V,
-        0.0,
-        1e6,
-        false,
-    ),
-    info(
-        RollingCoefficient,
-        "rolling_coefficient",
-        "-",
-        "road friction coefficient of eq (2)",
-        V,
-        0.0,
-        1.0,
-        false,
-    ),
-    info(
-        PeakTraction,
-        "peak_traction",
-        "-",
-        "peak traction coefficient, F_max = mu_p F_z",
-        V,
-        0.01,
-        3.0,
-        true,
-    ),
-    info(
-        TractionSlope,
-        "traction_slope",
-        "N s/m",
-        "traction slope in the linear region (eq 8)",
-        V,
-        10.0,
-        1e8,
-        true,
-    ),
-    info(
-        F0,
-        "f0",
-        "N/m^3",
-        "sand resistance factor, eq (2)",
-        S,
-        0.0,
-        1e9,
-        false,
-    ),
-    info(
-        C0,
-        "c0",
-        "s",
-        "slip sinkage parameter, eq (3)",
-        S,
-        0.0,
-        10.0,
-        false,
-    ),
-    info(
-        A0,
-        "a0",
-        "m/N",
-        "static sinkage parameter 1, eq (4)",
-        S,
-        0.0,
-        1e-3,
-        false,
-    ),
-    info(
-        A1,
-        "a1",
-        "m",
-        "static sinkage parameter 2, eq (4)",
-        S,
-        0.0,
-        0.5,
-        false,
-    ),
-    info(
-        E0,
-        "e0",
-        "1/m",
-        "transient response parameter, eq (5)",
-        S,
-        1e-3,
-        1e4,
-        true,
-    ),
-    info(
-        KSlip,
-        "k_slip",
-        "N s/m",
-        "traction slope in the non-linear region, eq (9)",
-        S,
-        1.0,
-        1e8,
-        true,
-    ),
-    info(
-        TauKt,
-        "tau_kt",
-        "s",
-        "traction lag, eq (9)",
-        S,
-        1e-4,
-        10.0,
-        true,
-    ),
+    ParamInfo {
+        id: Mass,
+        name: "mass",
+        unit: "kg",
+        meaning: "equivalent vehicle mass",
+        group: V,
+        min: 100.0,
+        max: 50_000.0,
+        positive: true,
+    },
+    ParamInfo {
+        id: MotorInertia,
+        name: "motor_inertia",
+        unit: "kg m^2",
+        meaning: "motor inertia (reflected to its shaft)",
+        group: V,
+        min: 1e-4,
+        max: 10.0,
+        positive: true,
+    },
+    ParamInfo {
+        id: WheelInertia,
+        name: "wheel_inertia",
+        unit: "kg m^2",
+        meaning: "inertia of one drive wheel",
+        group: V,
+        min: 1e-2,
+        max: 50.0,
+        positive: true,
+    },
+    ParamInfo {
+        id: GearRatio,
+        name: "gear_ratio",
+        unit: "-",
+        meaning: "overall gear ratio",
+        group: V,
+        min: 0.5,
+        max: 60.0,
+        positive: true,
+    },
+    ParamInfo {
+        id: ShaftStiffness,
+        name: "shaft_stiffness",
+        unit: "Nm/rad",
+        meaning: "drive-shaft torsional stiffness",
+        group: V,
+        min: 100.0,
+        max: 1e7,
+        positive: true,
+    },
+    ParamInfo {
+        id: ShaftDamping,
+        name: "shaft_damping",
+        unit: "Nm s/rad",
+        meaning: "drive-shaft damping (extension)",
+        group: V,
+        min: 0.0,
+        max: 1e5,
+        positive: false,
+    },
+    ParamInfo {
+        id: TireRadius,
+        name: "tire_radius",
+        unit: "m",
+        meaning: "loaded tire radius",
+        group: V,
+        min: 0.1,
+        max: 1.5,
+        positive: true,
+    },
+    ParamInfo {
+        id: TireWidth,
+        name: "tire_width",
+        unit: "m",
+        meaning: "tire width",
+        group: V,
+        min: 0.05,
+        max: 1.5,
+        positive: true,
+    },
+    ParamInfo {
+        id: UnsprungMass,
+        name: "unsprung_mass",
+        unit: "kg",
+        meaning: "drive-axle unsprung mass",
+        group: V,
+        min: 5.0,
+        max: 5_000.0,
+        positive: true,
+    },
+    ParamInfo {
+        id: SprungMass,
+        name: "sprung_mass",
+        unit: "kg",
+        meaning: "drive-axle sprung mass",
+        group: V,
+        min: 20.0,
+        max: 30_000.0,
+        positive: true,
+    },
+    ParamInfo {
+        id: SpringRate,
+        name: "spring_rate",
+        unit: "N/m",
+        meaning: "drive-axle suspension spring rate",
+        group: V,
+        min: 1e3,
+        max: 1e7,
+        positive: true,
+    },
+    ParamInfo {
+        id: DamperRate,
+        name: "damper_rate",
+        unit: "N s/m",
+        meaning: "drive-axle suspension damper rate",
+        group: V,
+        min: 0.0,
+        max: 1e6,
+        positive: false,
+    },
+    ParamInfo {
+        id: RollingCoefficient,
+        name: "rolling_coefficient",
+        unit: "-",
+        meaning: "road friction coefficient of eq (2)",
+        group: V,
+        min: 0.0,
+        max: 1.0,
+        positive: false,
+    },
+    ParamInfo {
+        id: PeakTraction,
+        name: "peak_traction",
+        unit: "-",
+        meaning: "peak traction coefficient, F_max = mu_p F_z",
+        group: V,
+        min: 0.01,
+        max: 3.0,
+        positive: true,
+    },
+    ParamInfo {
+        id: TractionSlope,
+        name: "traction_slope",
+        unit: "N s/m",
+        meaning: "traction slope in the linear region (eq 8)",
+        group: V,
+        min: 10.0,
+        max: 1e8,
+        positive: true,
+    },
+    ParamInfo {
+        id: F0,
+        name: "f0",
+        unit: "N/m^3",
+        meaning: "sand resistance factor, eq (2)",
+        group: S,
+        min: 0.0,
+        max: 1e9,
+        positive: false,
+    },
+    ParamInfo {
+        id: C0,
+        name: "c0",
+        unit: "s",
+        meaning: "slip sinkage parameter, eq (3)",
+        group: S,
+        min: 0.0,
+        max: 10.0,
+        positive: false,
+    },
+    ParamInfo {
+        id: A0,
+        name: "a0",
+        unit: "m/N",
+        meaning: "static sinkage parameter 1, eq (4)",
+        group: S,
+        min: 0.0,
+        max: 1e-3,
+        positive: false,
+    },
+    ParamInfo {
+        id: A1,
+        name: "a1",
+        unit: "m",
+        meaning: "static sinkage parameter 2, eq (4)",
+        group: S,
+        min: 0.0,
+        max: 0.5,
+        positive: false,
+    },
+    ParamInfo {
+        id: E0,
+        name: "e0",
+        unit: "1/m",
+        meaning: "transient response parameter, eq (5)",
+        group: S,
+        min: 1e-3,
+        max: 1e4,
+        positive: true,
+    },
+    ParamInfo {
+        id: KSlip,
+        name: "k_slip",
+        unit: "N s/m",
+        meaning: "traction slope in the non-linear region, eq (9)",
+        group: S,
+        min: 1.0,
+        max: 1e8,
+        positive: true,
+    },
+    ParamInfo {
+        id: TauKt,
+        name: "tau_kt",
+        unit: "s",
+        meaning: "traction lag, eq (9)",
+        group: S,
+        min: 1e-4,
+        max: 10.0,
+        positive: true,
+    },
 ];
 
 impl ParamId {
@@ -485,7 +463,9 @@ fn check_range(origin: &str, info: &ParamInfo, value: f64) -> Result<()> {
 const TEXT_KEYS: [&str; 2] = ["name", "description"];
 
 /// The parsed contents of one parameter file: its values by id, and its name if it has one.
-fn parse_group(text: &str, origin: &str, group: Group) -> Result<(Option<String>, Vec<f64>)> {
+/// Reads one group's parameters into `Params` by id (the other group stays zero): each
+/// field is set by its name, not by its position in the table.
+fn parse_group(text: &str, origin: &str, group: Group) -> Result<(Option<String>, Params)> {
     let table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| ModelError::Toml {
@@ -515,7 +495,10 @@ fn parse_group(text: &str, origin: &str, group: Group) -> Result<(Option<String>
             });
         }
     };
-    let mut values = Vec::with_capacity(wanted.len());
+    let mut values = Params {
+        vehicle: EMPTY_VEHICLE,
+        sand: EMPTY_SAND,
+    };
     for info in wanted {
         let value = match table.get(info.name) {
             None => {
@@ -538,7 +521,7 @@ fn parse_group(text: &str, origin: &str, group: Group) -> Result<(Option<String>
             }
         };
         check_range(origin, info, value)?;
-        values.push(value);
+        values.set(info.id, value);
     }
     Ok((name, values))
 }
@@ -546,24 +529,8 @@ fn parse_group(text: &str, origin: &str, group: Group) -> Result<(Option<String>
 impl Vehicle {
     /// Parses a vehicle file. `origin` (usually the path) is used in error messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<(Vehicle, Option<String>)> {
-        let (name, v) = parse_group(text, origin, Group::Vehicle)?;
-        let vehicle = Vehicle {
-            mass: v[0],
-            motor_inertia: v[1],
-            wheel_inertia: v[2],
-            gear_ratio: v[3],
-            shaft_stiffness: v[4],
-            shaft_damping: v[5],
-            tire_radius: v[6],
-            tire_width: v[7],
-            unsprung_mass: v[8],
-            sprung_mass: v[9],
-            spring_rate: v[10],
-            damper_rate: v[11],
-            rolling_coefficient: v[12],
-            peak_traction: v[13],
-            traction_slope: v[14],
-        };
+        let (name, p) = parse_group(text, origin, Group::Vehicle)?;
+        let vehicle = p.vehicle;
         Ok((vehicle, name))
     }
 }
@@ -571,16 +538,8 @@ impl Vehicle {
 impl Sand {
     /// Parses a sand file. `origin` (usually the path) is used in error messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<(Sand, Option<String>)> {
-        let (name, v) = parse_group(text, origin, Group::Sand)?;
-        let sand = Sand {
-            f0: v[0],
-            c0: v[1],
-            a0: v[2],
-            a1: v[3],
-            e0: v[4],
-            k_slip: v[5],
-            tau_kt: v[6],
-        };
+        let (name, p) = parse_group(text, origin, Group::Sand)?;
+        let sand = p.sand;
         Ok((sand, name))
     }
 
@@ -610,6 +569,16 @@ impl Sand {
         out
     }
 }
+
+const EMPTY_SAND: Sand = Sand {
+    f0: 0.0,
+    c0: 0.0,
+    a0: 0.0,
+    a1: 0.0,
+    e0: 0.0,
+    k_slip: 0.0,
+    tau_kt: 0.0,
+};
 
 const EMPTY_VEHICLE: Vehicle = Vehicle {
     mass: 0.0,

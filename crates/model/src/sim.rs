@@ -21,32 +21,15 @@ pub const G: f64 = 9.80665;
 /// Speed scale of the smooth sign `sgn_ε(V) = tanh(V / ε)` (SPEC §3, completion 3).
 pub const SIGN_EPS: f64 = 0.05;
 
-/// Number of states.
-pub const NSTATE: usize = 9;
+pub use crate::state::{NSTATE, STATE_NAMES, STATE_UNITS, State, idx};
 
-/// The state vector, SPEC §3 order: `ω_m, ω_w, V, θ_d, F, z_t, z_m2, v_m2, x`.
-pub type State = [f64; NSTATE];
-
-/// Indices into [`State`].
-pub mod idx {
-    pub const OMEGA_M: usize = 0;
-    pub const OMEGA_W: usize = 1;
-    pub const V: usize = 2;
-    pub const THETA_D: usize = 3;
-    pub const F: usize = 4;
-    pub const Z_T: usize = 5;
-    pub const Z_M2: usize = 6;
-    pub const V_M2: usize = 7;
-    pub const X: usize = 8;
+/// A uniform time grid: `n` instants `t0, t0 + dt, …`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Grid {
+    pub t0: f64,
+    pub dt: f64,
+    pub n: usize,
 }
-
-/// Column names of the states, in [`State`] order, with SI units implied (SPEC §1).
-pub const STATE_NAMES: [&str; NSTATE] = [
-    "omega_m", "omega_w", "v", "theta_d", "f", "z_t", "z_m2", "v_m2", "x",
-];
-
-/// Units of the states, in [`State`] order.
-pub const STATE_UNITS: [&str; NSTATE] = ["rad/s", "rad/s", "m/s", "rad", "N", "m", "m", "m/s", "m"];
 
 /// Algebraic quantities at one instant, for outputs and plots.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -573,19 +556,16 @@ impl<'a> Simulator<'a> {
     /// Runs from state `x0` at time `t0`, calling `sink(t, state, aux)` at `n_out` output
     /// instants `t0, t0 + dt_out, …`. Returns the state at the last instant.
     /// The torque is sampled from `input` at every RK4 stage.
-    pub fn run<I, S>(
-        &self,
-        input: &I,
-        x0: State,
-        t0: f64,
-        dt_out: f64,
-        n_out: usize,
-        mut sink: S,
-    ) -> Result<State>
+    pub fn run<I, S>(&self, input: &I, x0: State, grid: Grid, mut sink: S) -> Result<State>
     where
         I: TorqueInput + ?Sized,
         S: FnMut(f64, &State, &Aux),
     {
+        let Grid {
+            t0,
+            dt: dt_out,
+            n: n_out,
+        } = grid;
         if !(dt_out.is_finite() && dt_out > 0.0) {
             return Err(ModelError::BadOption {
                 name: "output interval".into(),
@@ -634,7 +614,12 @@ impl<'a> Simulator<'a> {
             x: Vec::with_capacity(n_out),
             aux: Vec::with_capacity(n_out),
         };
-        self.run(input, x0, t0, dt_out, n_out, |t, x, a| {
+        let grid = Grid {
+            t0,
+            dt: dt_out,
+            n: n_out,
+        };
+        self.run(input, x0, grid, |t, x, a| {
             tr.t.push(t);
             tr.x.push(*x);
             tr.aux.push(*a);
@@ -643,17 +628,7 @@ impl<'a> Simulator<'a> {
     }
 }
 
-/// `tanh` through one `exp`, about twice as fast as the library's `expm1`-based one, which
-/// dominates the cost of a simulation step. Its absolute error is below 1e-15, and it is
-/// exactly ±1 beyond |x| = 20, where `tanh` rounds to ±1 in f64 anyway.
-#[inline(always)]
-pub fn tanh(x: f64) -> f64 {
-    if x.abs() >= 20.0 {
-        return x.signum();
-    }
-    let e = (2.0 * x).exp();
-    (e - 1.0) / (e + 1.0)
-}
+pub use crate::dual::tanh;
 
 #[inline(always)]
 fn axpy(x: &State, a: f64, k: &State) -> State {

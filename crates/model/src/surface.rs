@@ -13,6 +13,7 @@
 //! with that length and repeats seamlessly beyond it.
 
 use crate::error::{ModelError, Result};
+use crate::rng::SplitMix64;
 
 /// How a surface is generated. Deterministic for a given value of this struct.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -97,24 +98,6 @@ pub struct Surface {
     ends: bool,
 }
 
-/// SplitMix64: a tiny, fully specified generator, so that a seed gives the same surface on
-/// every platform and every version of every dependency.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// The sinusoids of one band: `(wavenumber, phase, amplitude)`, amplitudes for a spectrum
 /// `∝ n⁻ʷ` scaled so that the band's RMS is `rms`.
 fn band_components(
@@ -128,11 +111,11 @@ fn band_components(
     let mut comps: Vec<(f64, f64, f64)> = (0..COMPONENTS)
         .map(|i| {
             // Stratified log-uniform wavelengths avoid both gaps and a periodic pattern.
-            let u = (i as f64 + rng.next_f64()) / COMPONENTS as f64;
+            let u = (i as f64 + rng.uniform_from_zero()) / COMPONENTS as f64;
             let k = std::f64::consts::TAU / (lmin + u * (lmax - lmin)).exp();
             // A whole number of periods over the length makes the repetition seamless.
             let k = (k / k0).round().max(1.0) * k0;
-            let phase = std::f64::consts::TAU * rng.next_f64();
+            let phase = std::f64::consts::TAU * rng.uniform_from_zero();
             (k, phase, k.powf(0.5 * (1.0 - waviness)))
         })
         .collect();
@@ -199,7 +182,7 @@ impl Surface {
             ));
         }
         let k0 = std::f64::consts::TAU / spec.length;
-        let mut rng = SplitMix64(spec.seed ^ 0x5A4D_5649_4200_0001);
+        let mut rng = SplitMix64::new(spec.seed ^ 0x5A4D_5649_4200_0001);
         let mut comps = band_components(
             &mut rng,
             k0,

@@ -7,6 +7,7 @@ mod common;
 mod counting;
 
 use counting::allocations;
+use sandvib_model::sim::Grid;
 use sandvib_model::{Plant, Simulator, Surface};
 
 #[test]
@@ -18,9 +19,16 @@ fn fifteen_seconds_without_allocating() {
     let x0 = plant.initial_state(80.0, 8.8, 3.0, 220.0, 0.0);
     let mut sum = 0.0;
     let before = allocations();
-    sim.run(&|_t: f64| 220.0, x0, 0.0, 1e-3, 15_001, |_, x, a| {
-        sum += x[0] + a.a_body
-    })
+    sim.run(
+        &|_t: f64| 220.0,
+        x0,
+        Grid {
+            t0: 0.0,
+            dt: 1e-3,
+            n: 15_001,
+        },
+        |_, x, a| sum += x[0] + a.a_body,
+    )
     .unwrap();
     let after = allocations();
     assert!(sum.is_finite());

@@ -5,6 +5,7 @@ mod common;
 
 use sandvib_model::control::{Controller, Design, closed_loop};
 use sandvib_model::signal::welch;
+use sandvib_model::sim::Grid;
 use sandvib_model::{Gp, Plant, Region, Simulator, Surface, SurfaceSpec, Trajectory};
 
 fn design(p: &sandvib_model::Params, region: Region) -> Design {
@@ -155,9 +156,11 @@ fn fig13(on: bool) -> Trajectory {
         &|_t: f64| req,
         on.then_some(&mut ctl),
         x0,
-        0.0,
-        1e-3,
-        8001,
+        Grid {
+            t0: 0.0,
+            dt: 1e-3,
+            n: 8001,
+        },
     )
     .unwrap();
     tr

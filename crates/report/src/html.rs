@@ -3,18 +3,24 @@
 use crate::Figure;
 use base64::Engine;
 
-/// One pass/fail check.
-#[derive(Debug, Clone, PartialEq)]
+/// One pass/fail check. Fields in alphabetical order, as `validation.json` lists them.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Verdict {
     pub check: String,
-    pub passed: bool,
-    /// The value reached and the threshold, as text with units.
-    pub value: String,
-    pub threshold: String,
-    /// Why it passed or failed, one sentence.
-    pub reason: String,
     /// The `name` of the figure that shows what the check measured, linked from the header.
     pub figure: Option<String>,
+    /// The limit `measured` was compared with, in the unit of `threshold`.
+    pub limit: Option<f64>,
+    /// The number the check compared (for a "within" check, the absolute gap), in the unit
+    /// of `threshold`; none when it is undefined.
+    pub measured: Option<f64>,
+    pub passed: bool,
+    /// Why it passed or failed, one sentence.
+    pub reason: String,
+    /// The threshold, as text with units.
+    pub threshold: String,
+    /// The value reached, as text with units.
+    pub value: String,
 }
 
 /// The file the engineer is to flash, for the page's header.

@@ -111,6 +111,8 @@ fn page_puts_verdicts_first_and_embeds_images() {
             threshold: "≥ 90 %".into(),
             reason: "ok".into(),
             figure: None,
+            limit: Some(90.0),
+            measured: Some(99.0),
         },
         Verdict {
             check: "reduction".into(),
@@ -119,6 +121,8 @@ fn page_puts_verdicts_first_and_embeds_images() {
             threshold: "≥ 6 dB".into(),
             reason: "too small".into(),
             figure: Some("spectra".into()),
+            limit: Some(6.0),
+            measured: Some(3.0),
         },
     ];
     let sections = [Section {

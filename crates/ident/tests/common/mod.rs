@@ -77,6 +77,7 @@ pub fn settings_from(truth: &Params, factors: &[f64; 7], max_iters: u64) -> FitS
         ],
         max_iters,
         loss: Loss::Linear,
+        loss_scale: 0.1,
         starts: 1,
     }
 }

@@ -1,17 +1,19 @@
-//! The report stage of `sandvib run`: the figures a vehicle engineer would otherwise make by
-//! hand, as `plots/<name>.png` and `.svg`, and `report.html` (verdicts, parameters, figures).
+//! The report stage: the figures a vehicle engineer would otherwise make by hand, as
+//! `plots/<name>.png` and `.svg`, and `report.html` (verdicts, parameters, figures), all
+//! assembled from the other stages' results: nothing is fitted, synthesized or read again.
 
-use crate::files::write_atomic;
-use crate::fit_cmd::FitStage;
-use crate::run::{Control, Pipeline, Role, ScenarioRun};
-use crate::validate_cmd::{RunOutcome, Validation};
-use anyhow::{Context, Result};
-use sandvib_calib::Calibration;
-use sandvib_ident::fit::FitProblem;
+use crate::calibrate::CalibrationStage;
+use crate::config::{Control, PipelineFile, Role};
+use crate::error::Result;
+use crate::fit::FitStage;
+use crate::progress::Artifact;
+use crate::simulate::ScenarioRun;
+use crate::validate::{RunOutcome, SPECTRA_FIGURE, Validation, run_figure};
+use sandvib_ident::fit::Compared;
 use sandvib_ident::pem::InnovationStats;
 use sandvib_ident::validate::{FreeRun, autocorrelation};
 use sandvib_ingest::Ingested;
-use sandvib_model::control::{Design, FILTER_NAMES};
+use sandvib_model::control::FILTER_NAMES;
 use sandvib_model::signal::welch;
 use sandvib_model::{Gp, Params, Region};
 use sandvib_report::{
@@ -19,7 +21,6 @@ use sandvib_report::{
     render_png, render_svg,
 };
 use std::collections::BTreeMap;
-use std::path::Path;
 
 fn lines(title: &str, x_label: &str, y_label: &str, series: Vec<Series>) -> Panel {
     Panel::Lines(LinePanel {
@@ -133,27 +134,90 @@ fn unwrap_phase_deg(z: &[(f64, f64)]) -> Vec<f64> {
     out
 }
 
-#[allow(clippy::too_many_arguments)]
-pub fn write_report(
-    out: &Path,
-    pipeline_path: &Path,
-    pipeline: &Pipeline,
-    ingested: &[(String, Ingested)],
-    params: &BTreeMap<String, Params>,
-    fit: &FitStage,
-    cal_vehicle: &str,
-    cal: &Calibration,
-    validation: &Validation,
-    scenarios: &[ScenarioRun],
-) -> Result<()> {
-    let mut figures: Vec<Figure> = Vec::new();
+/// What the report is assembled from: every stage's result.
+#[derive(Debug, Clone, Copy)]
+pub struct ReportInputs<'a> {
+    pub file: &'a PipelineFile,
+    pub ingested: &'a [(String, Ingested)],
+    /// The fitted parameters of every vehicle.
+    pub params: &'a BTreeMap<String, Params>,
+    pub fit: &'a FitStage,
+    pub calibration: &'a CalibrationStage,
+    pub validation: &'a Validation,
+    pub scenarios: &'a [ScenarioRun],
+}
+
+/// The report: `plots/<name>.png` and `.svg` of every figure and `report.html`. `dcm` is
+/// the calibration file the page tells the engineer to flash, beside it.
+pub fn report(r: &ReportInputs<'_>, dcm: &[u8]) -> Result<Vec<Artifact>> {
+    let mut figures = vec![parameters_figure(r.fit)];
+    // Residuals of the fit and their autocorrelation: the filter's innovations for a
+    // prediction-error fit, the windows' residuals for an output-error one.
+    match (&r.fit.result.pem, &r.fit.residuals) {
+        (Some(pem), _) => figures.push(innovations_figure(&pem.innovations)),
+        (None, Some(rec)) => figures.push(residuals_figure(r.fit, rec)),
+        (None, None) => {}
+    }
+    let shown = time_series_figures(r, &mut figures)?;
+    if let Some(f) = spectra_figure(r, &shown) {
+        figures.push(f);
+    }
+    figures.push(bode_plant_figure(r)?);
+    figures.push(bode_controller_figure(r.calibration));
+    if let Some(f) = ev_vs_conventional_figure(r.scenarios) {
+        figures.push(f);
+    }
+    let (mut artifacts, rendered) = render_plots(&figures)?;
+    let pairs: Vec<(&Figure, &[u8])> = figures
+        .iter()
+        .zip(&rendered)
+        .map(|(f, p)| (f, p.as_slice()))
+        .collect();
+    let flash = sandvib_report::Flash {
+        path: "calibration.dcm".into(),
+        sha256: crate::inputs::sha256_hex(dcm),
+        also: vec!["calibration.cdfx".into(), "calibration.json".into()],
+    };
+    let page = html_report(
+        "sandvib report",
+        &format!("Pipeline {}, {}.", r.file.origin(), crate::tool()),
+        Some(&flash),
+        &r.validation.report.verdicts,
+        &sections(r),
+        &pairs,
+    );
+    artifacts.push(Artifact::new("report.html", page));
+    Ok(artifacts)
+}
+
+/// Every figure as `plots/<name>.png` and `.svg`; also returns the PNGs, in order, for the
+/// page that embeds them.
+pub fn render_plots(figures: &[Figure]) -> Result<(Vec<Artifact>, Vec<Vec<u8>>)> {
+    let mut artifacts = Vec::new();
+    let mut rendered = Vec::new();
+    for fig in figures {
+        let png = render_png(fig)?;
+        artifacts.push(Artifact::new(
+            format!("plots/{}.png", fig.name),
+            png.clone(),
+        ));
+        artifacts.push(Artifact::new(
+            format!("plots/{}.svg", fig.name),
+            render_svg(fig)?,
+        ));
+        rendered.push(png);
+    }
+    Ok((artifacts, rendered))
+}
+
+/// Parameters with their intervals, and their correlations.
+fn parameters_figure(fit: &FitStage) -> Figure {
     let res = &fit.result;
     let names: Vec<String> = res.names.iter().map(|s| s.to_string()).collect();
 
-    // Parameters with their intervals, and their correlations.
     let est = &res.estimate;
     let rel = |v: f64, i: usize| v / est[i];
-    figures.push(Figure {
+    Figure {
         name: "parameters".into(),
         title: "Fitted parameters and their correlations".into(),
         caption: "Left: each estimate with its 95 % interval, relative to the estimate (1 = the estimate), and the starting value. Right: correlations of the estimates; |r| > 0.95 means the data hardly separate the two.".into(),
@@ -184,17 +248,13 @@ pub fn write_report(
                 matrix: res.correlation.clone(),
             }),
         ],
-    });
+    }
+}
 
-    // Residuals of the fit and their autocorrelation: the filter's innovations for a
-    // prediction-error fit, the windows' residuals for an output-error one.
-    figures.push(match &res.pem {
-        Some(pem) => innovations_figure(&pem.innovations),
-        None => residuals_figure(fit)?,
-    });
-
-    // Time series: each on-run beside its off-run (paper Fig. 13/14), then any other
-    // held-out run on its own.
+/// Time series: each on-run beside its off-run (paper Fig. 13/14) with its band-passed
+/// view, then any other held-out run on its own. Returns which runs got a figure.
+fn time_series_figures(r: &ReportInputs<'_>, figures: &mut Vec<Figure>) -> Result<Vec<bool>> {
+    let (validation, ingested, pipeline) = (r.validation, r.ingested, &r.file.pipeline);
     let mut shown = vec![false; validation.runs.len()];
     for pair in &validation.pairs {
         let (off, on) = (&validation.runs[pair.off], &validation.runs[pair.on]);
@@ -208,7 +268,7 @@ pub fn write_report(
         shown[pair.off] = true;
         shown[pair.on] = true;
         figures.push(Figure {
-            name: crate::validate_cmd::run_figure(pipeline, &on.name),
+            name: run_figure(pipeline, &on.name),
             title: format!("{} (off) and {} (on): measured and simulated", off.name, on.name),
             caption: format!(
                 "Left: controller off, right: controller on with the calibration the run was recorded with (dashed: the new calibration on the same request). Measured body-acceleration reduction {:.1} dB, simulated {:.1} dB, predicted with the new calibration {:.1} dB.",
@@ -224,7 +284,7 @@ pub fn write_report(
             continue;
         }
         figures.push(Figure {
-            name: crate::validate_cmd::run_figure(pipeline, &run.name),
+            name: run_figure(pipeline, &run.name),
             title: format!("{}: measured and simulated", run.name),
             caption:
                 "A held-out run replayed with the fitted model, driven by the measured torque."
@@ -234,10 +294,15 @@ pub fn write_report(
             panels: time_panels(run, &ingested[run.index].1.run, None),
         });
     }
+    Ok(shown)
+}
 
-    // Body-acceleration spectra: each off/on pair in one panel (off and on in their own
-    // colours, measured solid, simulated dashed), the band of the reductions shaded and the
-    // reductions in the title; every other held-out run on its own.
+/// Body-acceleration spectra: each off/on pair in one panel (off and on in their own
+/// colours, measured solid, simulated dashed), the band of the reductions shaded and the
+/// reductions in the title; every other held-out run (and any run with a time-series
+/// figure) on its own.
+fn spectra_figure(r: &ReportInputs<'_>, shown: &[bool]) -> Option<Figure> {
+    let (validation, ingested) = (r.validation, r.ingested);
     let psd_of = |r: &RunOutcome, x: &[f64]| {
         let d = &ingested[r.index].1.run;
         psd_db(r.spectral.tail(x, d.rate), d.rate, r.spectral.segment)
@@ -313,12 +378,11 @@ pub fn write_report(
             y_range: None,
         }));
     }
-    if let Some(first) = validation.runs.first() {
-        let d = &ingested[first.index].1.run;
-        let resolution = d.rate / first.spectral.segment as f64;
-        if !spectra.is_empty() {
-            figures.push(Figure {
-                name: crate::validate_cmd::SPECTRA_FIGURE.into(),
+    let first = validation.runs.first()?;
+    let d = &ingested[first.index].1.run;
+    let resolution = d.rate / first.spectral.segment as f64;
+    (!spectra.is_empty()).then(|| Figure {
+                name: SPECTRA_FIGURE.into(),
                 title: "Body-acceleration spectra (Welch)".into(),
                 caption: format!(
                     "Power spectral density of the body acceleration after the start-up (Welch, {} samples per segment: resolution {resolution:.3} Hz). Each off/on pair shares a panel: controller off and on in their own colours, measured solid, simulated dashed. The shaded band [f_p1/√2, f_p1·√2] is where the reductions in the titles (band RMS, off over on) are computed; the dashed line marks f_p1.",
@@ -327,13 +391,13 @@ pub fn write_report(
                 columns: 3,
                 panel_size: (480, 320),
                 panels: spectra,
-            });
-        }
-    }
+    })
+}
 
-    // Bode plots of G_p (paper Fig. 9) and of the controller filters.
-    let cal_cfg = pipeline.calibration.clone().unwrap_or_default();
-    let p = params[cal_vehicle];
+/// Bode plot of G_p of the calibration's vehicle (paper Fig. 9).
+fn bode_plant_figure(r: &ReportInputs<'_>) -> Result<Figure> {
+    let (cal_vehicle, cal) = (&r.calibration.vehicle, &r.calibration.calibration);
+    let p = r.params[cal_vehicle];
     let f = log_freqs(0.1, 100.0, 400);
     let mut mag = Vec::new();
     let mut phase = Vec::new();
@@ -351,7 +415,7 @@ pub fn write_report(
         ));
         phase.push(Series::new(label, f.clone(), unwrap_phase_deg(&z)));
     }
-    figures.push(Figure {
+    Ok(Figure {
         name: "bode-plant".into(),
         title: format!("G_p(s), motor torque to motor speed, of `{cal_vehicle}` (paper Fig. 9)"),
         caption: "In the non-linear traction region the low resonance moves down to f_p1 ≈ 3 Hz and is lightly damped: the vertical vibration the controller targets.".into(),
@@ -382,9 +446,13 @@ pub fn write_report(
                 y_range: None,
             }),
         ],
-    });
-    let region = crate::linearize::region_of(&cal_cfg.region, cal_cfg.slip)?;
-    let design = Design::new(&Gp::new(&p, region)?.factor()?, cal.k, cal.ts)?;
+    })
+}
+
+/// Bode plots of the controller filters: the continuous design against the discrete f32
+/// coefficients of the calibration.
+fn bode_controller_figure(c: &CalibrationStage) -> Figure {
+    let (design, cal) = (&c.design, &c.calibration);
     let nyq = 0.5 / cal.ts;
     let fz = log_freqs(0.1, 0.95 * nyq, 400);
     let filter_panels: Vec<Panel> = design
@@ -427,16 +495,18 @@ pub fn write_report(
             })
         })
         .collect();
-    figures.push(Figure {
+    Figure {
         name: "bode-controller".into(),
         title: "Controller filters: continuous design and discrete ECU coefficients".into(),
         caption: "Each filter of the calibration (Tustin with pre-warping at ω_p1, f32 coefficients) against its continuous form; the synthesis checks require them within 1 % of the peak gain up to fs/4.".into(),
         columns: 2,
         panel_size: (520, 320),
         panels: filter_panels,
-    });
+    }
+}
 
-    // EV versus conventional (paper Fig. 10), when the pipeline simulates both.
+/// EV versus conventional (paper Fig. 10), when the pipeline simulates both.
+fn ev_vs_conventional_figure(scenarios: &[ScenarioRun]) -> Option<Figure> {
     if scenarios.len() >= 2 {
         let t_panel = |title: &str, label: &str, pick: fn(&ScenarioRun) -> &Vec<f64>| {
             lines(
@@ -449,7 +519,7 @@ pub fn write_report(
                     .collect(),
             )
         };
-        figures.push(Figure {
+        Some(Figure {
             name: "ev-vs-conventional".into(),
             title: "The same wheel torque and surface, EV and conventional vehicle (paper Fig. 10)".into(),
             caption: "The EV's slip speed and body acceleration oscillate near f_p1; the conventional vehicle's do not.".into(),
@@ -459,11 +529,16 @@ pub fn write_report(
                 t_panel("slip speed", "slip speed (m/s)", |s| &s.slip),
                 t_panel("body acceleration", "body acceleration (m/s²)", |s| &s.accel_body),
             ],
-        });
+        })
+    } else {
+        None
     }
+}
 
-    let rendered = write_plots(out, &figures)?;
-
+/// The report's tables: parameters, fit quality, on/off reductions, calibration.
+fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
+    let (fit, validation, cal) = (r.fit, r.validation, &r.calibration.calibration);
+    let res = &fit.result;
     let mut rows = Vec::new();
     for (i, id) in fit.settings.free.iter().enumerate() {
         let info = id.info();
@@ -509,7 +584,7 @@ pub fn write_report(
             .iter()
             .map(|(c, _)| format!("{c} (%)")),
     );
-    let sections = vec![
+    vec![
         Section {
             title: "Parameters".into(),
             text: format!(
@@ -569,53 +644,7 @@ pub fn write_report(
             ),
             ..Default::default()
         },
-    ];
-    let pairs: Vec<(&Figure, &[u8])> = figures
-        .iter()
-        .zip(&rendered)
-        .map(|(f, p)| (f, p.as_slice()))
-        .collect();
-    // The calibration is written before the report, beside it.
-    let dcm = out.join("calibration.dcm");
-    let flash = if dcm.is_file() {
-        Some(sandvib_report::Flash {
-            path: "calibration.dcm".into(),
-            sha256: crate::files::sha256_file(&dcm)?,
-            also: vec!["calibration.cdfx".into(), "calibration.json".into()],
-        })
-    } else {
-        None
-    };
-    let page = html_report(
-        "sandvib report",
-        &format!(
-            "Pipeline {}, sandvib {}.",
-            pipeline_path.display(),
-            env!("CARGO_PKG_VERSION")
-        ),
-        flash.as_ref(),
-        &validation.verdicts,
-        &sections,
-        &pairs,
-    );
-    write_atomic(&out.join("report.html"), page.as_bytes())
-}
-
-/// Renders every figure into `out/plots/` as PNG and SVG; returns the PNGs, in order.
-pub fn write_plots(out: &Path, figures: &[Figure]) -> Result<Vec<Vec<u8>>> {
-    let plots = out.join("plots");
-    std::fs::create_dir_all(&plots)
-        .with_context(|| format!("cannot create {}", plots.display()))?;
-    let mut rendered = Vec::new();
-    for fig in figures {
-        let png = render_png(fig)?;
-        let svg = render_svg(fig)?;
-        write_atomic(&plots.join(format!("{}.png", fig.name)), &png)?;
-        write_atomic(&plots.join(format!("{}.svg", fig.name)), svg.as_bytes())?;
-        rendered.push(png);
-    }
-    eprintln!("      {} figures in {}", figures.len(), plots.display());
-    Ok(rendered)
+    ]
 }
 
 fn unit_of(ch: &str) -> &'static str {
@@ -630,14 +659,7 @@ fn unit_of(ch: &str) -> &'static str {
 
 /// The windowed output-error fit's residuals over the compared part of every window, and
 /// their autocorrelation.
-fn residuals_figure(fit: &FitStage) -> Result<Figure> {
-    let res = &fit.result;
-    let problem =
-        FitProblem::new(&fit.runs, &fit.settings).map_err(|e| anyhow::anyhow!("{e:#}"))?;
-    let mut rec = Vec::new();
-    problem
-        .evaluate(&res.estimate, Some(&mut rec))
-        .map_err(|e| anyhow::anyhow!("{e:#}"))?;
+fn residuals_figure(fit: &FitStage, rec: &Compared) -> Figure {
     let rate = fit.settings.residual_rate;
     let mut panels = Vec::new();
     let mut acf_series = Vec::new();
@@ -670,14 +692,14 @@ fn residuals_figure(fit: &FitStage) -> Result<Figure> {
         "autocorrelation",
         acf_series,
     ));
-    Ok(Figure {
+    Figure {
         name: "residuals".into(),
         title: "Fit residuals and their autocorrelation".into(),
         caption: "Residuals over the compared part of every window, one line per fit run. The autocorrelation shows how long residuals stay correlated; the intervals account for it through an effective sample size.".into(),
         columns: 3,
         panel_size: (520, 340),
         panels,
-    })
+    }
 }
 
 /// The prediction-error fit's normalized innovations `e/√S`, per likelihood channel one
@@ -764,8 +786,7 @@ fn band_passed_figure(
         for (k, r) in [off, on].into_iter().enumerate() {
             let d = &ingested[r.index].1.run;
             let measured = if ch == "slip_speed" {
-                sandvib_ident::validate::measured_slip(d, &r.params)
-                    .map_err(|e| anyhow::anyhow!("{e}"))?
+                sandvib_ident::validate::measured_slip(d, &r.params)?
             } else {
                 d.signal(ch).unwrap_or(&[]).to_vec()
             };
@@ -847,8 +868,8 @@ mod tests {
     /// slowly decaying one for coloured innovations.
     #[test]
     fn innovations_figure_has_a_panel_per_channel_and_their_autocorrelation() {
-        let mut g = sandvib_ident::validate::Gaussian::new(7);
-        let white = |g: &mut sandvib_ident::validate::Gaussian, n: usize| {
+        let mut g = sandvib_model::rng::Gaussian::new(7);
+        let white = |g: &mut sandvib_model::rng::Gaussian, n: usize| {
             (0..n).map(|_| g.sample()).collect::<Vec<f64>>()
         };
         // A first-order autoregression with coefficient 0.9: lag-1 autocorrelation 0.9.

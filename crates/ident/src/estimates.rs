@@ -1,0 +1,61 @@
+//! What the prediction-error fit reports beside the estimate: the surface model at the
+//! estimate and the innovations' statistics. Plain data in a module of its own, so that
+//! `fit`'s result can carry it without `fit` and `pem` importing each other.
+
+/// The surface model's parameters: RMS of `h₁` and the band's wavelengths, each either
+/// fixed or estimated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurfaceModel {
+    /// m.
+    pub rms: f64,
+    pub rms_free: bool,
+    /// Shortest wavelength, m (the low-pass corner).
+    pub wavelength_min: f64,
+    pub wavelength_min_free: bool,
+    /// Longest wavelength, m (the OU corner).
+    pub wavelength_max: f64,
+    pub wavelength_max_free: bool,
+}
+
+/// Per run, per channel: the noise used, and how white the innovations are.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InnovationStats {
+    pub run: String,
+    pub channel: String,
+    /// Measurement noise used, 1σ, SI.
+    pub noise: f64,
+    /// Whether the noise was estimated from the samples (else from the settings).
+    pub noise_estimated: bool,
+    /// Mean and standard deviation of the normalized innovations `e/√S` (0 and 1 when the
+    /// model explains the data).
+    pub mean: f64,
+    pub std: f64,
+    /// Lag-1 autocorrelation of the normalized innovations.
+    pub lag1: f64,
+    /// Ljung–Box statistic over `lags` lags and its p-value; white at 1 % when p ≥ 0.01.
+    pub ljung_box: f64,
+    pub lags: usize,
+    pub p_value: f64,
+    /// The normalized innovations themselves, one per sample of the channel in the
+    /// likelihood, and their instants (s on the run's clock), for the report's figure.
+    pub t: Vec<f64>,
+    pub normalized: Vec<f64>,
+}
+
+/// What the prediction-error fit adds to a [`crate::fit::FitResult`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct PemReport {
+    /// The surface model at the estimate, as the filter uses it ([`crate::pem::surface_track`]).
+    pub model: SurfaceModel,
+    /// RMS of the model's height `h` at the estimate (not of `h₁`, which `model.rms` is).
+    pub surface_rms: f64,
+    pub surface_rms_ci95: Option<(f64, f64)>,
+    /// Input (torque) noise used for the first fit run, Nm.
+    pub torque_noise: f64,
+    /// Negative log-likelihood at the start and the estimate (without the constant).
+    pub nll_initial: f64,
+    pub nll_final: f64,
+    pub innovations: Vec<InnovationStats>,
+    /// The Hessian-only (Fisher) standard errors, for comparison with the robust ones.
+    pub std_error_fisher: Vec<f64>,
+}

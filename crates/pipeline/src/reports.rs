@@ -1,0 +1,508 @@
+//! The reports a pipeline run writes: `fit.json` ([`FitReport`]), `validation.json`
+//! ([`ValidationReport`]) and `summary.json` ([`Summary`]). Each file is exactly the
+//! serialization of its type, and every reader (`check`, `history`, `synthesize --fit`)
+//! reads it back as that type.
+//!
+//! Fields are declared in alphabetical order where the file had its keys sorted before the
+//! types existed, so the files did not change but for what the types add. A number that
+//! can be undefined (a fit percent of a flat signal, an interval of an undetermined
+//! parameter, a reduction against a zero band) is an `Option`: JSON has no NaN, and
+//! `serde_json` writes a non-finite `f64` as `null`, which would not read back.
+
+use crate::PipelineError;
+use crate::config::{Control, Role};
+use sandvib_ident::fit::{FitResult, FitSettings, Method};
+use sandvib_ident::pem::PemReport;
+use sandvib_model::{ParamId, Params, SurfaceSpec};
+use sandvib_report::Verdict;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// `Some(x)` when `x` is finite.
+pub fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+fn finite_pair((a, b): (f64, f64)) -> Option<[f64; 2]> {
+    (a.is_finite() && b.is_finite()).then_some([a, b])
+}
+
+/// A value at the start and at the end of a fit.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct InitialFinal {
+    #[serde(rename = "final")]
+    pub last: f64,
+    pub initial: f64,
+}
+
+/// One parameter in `fit.json`: estimated (free) or held at the sand file's value.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ParameterEstimate {
+    /// The 95 % interval (for a parameter fitted in log space, computed there and
+    /// transformed back); none for a fixed parameter or an undefined interval.
+    pub ci95: Option<[f64; 2]>,
+    pub estimate: f64,
+    pub free: bool,
+    pub std_error: Option<f64>,
+    pub unit: String,
+}
+
+/// The estimates' correlation matrix, rows and columns in the order of `names`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Correlation {
+    pub matrix: Vec<Vec<Option<f64>>>,
+    pub names: Vec<String>,
+}
+
+/// One start of a multi-start fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct StartSummary {
+    pub cost_final: f64,
+    pub estimate: BTreeMap<String, f64>,
+    pub initial: BTreeMap<String, f64>,
+    pub iterations: u64,
+}
+
+/// The estimated surface of a prediction-error fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SurfaceEstimate {
+    /// RMS of the model's height `h`, m.
+    pub rms: f64,
+    pub rms_ci95: Option<[f64; 2]>,
+    /// The band of the surface model, m.
+    pub wavelength_max: f64,
+    pub wavelength_min: f64,
+}
+
+/// How white one channel's innovations are in one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct InnovationSummary {
+    pub channel: String,
+    /// Lag-1 autocorrelation of the normalized innovations.
+    pub lag1: Option<f64>,
+    pub lags: usize,
+    /// Ljung–Box statistic over `lags` lags.
+    pub ljung_box: Option<f64>,
+    /// Mean and standard deviation of the normalized innovations (0 and 1 when the model
+    /// explains the data).
+    pub mean: Option<f64>,
+    /// Measurement noise used, 1σ, SI.
+    pub noise: f64,
+    /// Whether the noise was estimated from the samples (else taken from the pipeline).
+    pub noise_estimated: bool,
+    pub p_value: Option<f64>,
+    pub run: String,
+    pub samples: usize,
+    pub std: Option<f64>,
+    /// White at 1 % (Ljung–Box p ≥ 0.01).
+    pub white: bool,
+}
+
+/// What a prediction-error fit adds to `fit.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PredictionErrorReport {
+    pub innovations: Vec<InnovationSummary>,
+    /// Without the constant.
+    pub negative_log_likelihood: InitialFinal,
+    /// The Hessian-only standard errors, beside the robust ones of `parameters`.
+    pub std_error_fisher: Vec<Option<f64>>,
+    pub surface: SurfaceEstimate,
+    /// Input (torque) noise, Nm.
+    pub torque_noise: f64,
+}
+
+impl PredictionErrorReport {
+    pub fn of(r: &PemReport) -> Self {
+        PredictionErrorReport {
+            innovations: r
+                .innovations
+                .iter()
+                .map(|s| InnovationSummary {
+                    channel: s.channel.clone(),
+                    lag1: finite(s.lag1),
+                    lags: s.lags,
+                    ljung_box: finite(s.ljung_box),
+                    mean: finite(s.mean),
+                    noise: s.noise,
+                    noise_estimated: s.noise_estimated,
+                    p_value: finite(s.p_value),
+                    run: s.run.clone(),
+                    samples: s.normalized.len(),
+                    std: finite(s.std),
+                    white: s.p_value >= 0.01,
+                })
+                .collect(),
+            negative_log_likelihood: InitialFinal {
+                last: r.nll_final,
+                initial: r.nll_initial,
+            },
+            std_error_fisher: r.std_error_fisher.iter().copied().map(finite).collect(),
+            surface: SurfaceEstimate {
+                rms: r.surface_rms,
+                rms_ci95: r.surface_rms_ci95.and_then(finite_pair),
+                wavelength_max: r.model.wavelength_max,
+                wavelength_min: r.model.wavelength_min,
+            },
+            torque_noise: r.torque_noise,
+        }
+    }
+}
+
+/// What a calibration takes from a fit: every fitted log's SHA-256 by run, and the fit
+/// percent of every run and channel by `run/channel`.
+pub type Provenance = (BTreeMap<String, String>, BTreeMap<String, f64>);
+
+/// `fit.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FitReport {
+    pub correlation: Correlation,
+    /// The cost the solver minimized (for the prediction-error method the negative
+    /// log-likelihood without its constant).
+    pub cost: InitialFinal,
+    /// Per fit run, per channel: fit percent over the windows (SPEC §7).
+    pub fit_percent: BTreeMap<String, BTreeMap<String, Option<f64>>>,
+    pub iterations: u64,
+    /// SHA-256 of every fitted log, by run.
+    pub logs: BTreeMap<String, String>,
+    pub loss: String,
+    #[schemars(with = "String")]
+    pub method: Method,
+    /// Every sand parameter: the free ones estimated, the others as the sand file has them.
+    pub parameters: BTreeMap<String, ParameterEstimate>,
+    pub pipeline: String,
+    pub prediction_error: Option<PredictionErrorReport>,
+    pub simulations: usize,
+    pub starts: Vec<Option<StartSummary>>,
+    pub tool: String,
+    pub wall_time_s: f64,
+    pub warnings: Vec<String>,
+}
+
+/// What [`FitReport::new`] needs besides the result.
+#[derive(Debug)]
+pub struct FitContext<'a> {
+    /// The pipeline file, as the report names it.
+    pub pipeline: String,
+    pub settings: &'a FitSettings,
+    /// The parameters the fit started from (the fixed ones are reported at these values).
+    pub start: &'a Params,
+    /// The fit runs' names, in the order of the result's fit percents.
+    pub runs: Vec<String>,
+    pub logs: BTreeMap<String, String>,
+    pub wall_time_s: f64,
+}
+
+impl FitReport {
+    /// The report of a fit.
+    pub fn new(ctx: &FitContext<'_>, res: &FitResult) -> FitReport {
+        let settings = ctx.settings;
+        let mut parameters = BTreeMap::new();
+        for (i, id) in settings.free.iter().enumerate() {
+            let info = id.info();
+            parameters.insert(
+                info.name.to_string(),
+                ParameterEstimate {
+                    ci95: finite_pair(res.ci95[i]),
+                    estimate: res.estimate[i],
+                    free: true,
+                    std_error: finite(res.std_error[i]),
+                    unit: info.unit.to_string(),
+                },
+            );
+        }
+        for id in ParamId::SAND {
+            if !settings.free.contains(&id) {
+                parameters.insert(
+                    id.name().to_string(),
+                    ParameterEstimate {
+                        ci95: None,
+                        estimate: ctx.start.get(id),
+                        free: false,
+                        std_error: None,
+                        unit: id.info().unit.to_string(),
+                    },
+                );
+            }
+        }
+        let names_to = |values: &[f64]| -> BTreeMap<String, f64> {
+            settings
+                .free
+                .iter()
+                .zip(values)
+                .map(|(id, v)| (id.name().to_string(), *v))
+                .collect()
+        };
+        let fit_percent = ctx
+            .runs
+            .iter()
+            .zip(&res.fit_percent)
+            .map(|(run, per)| {
+                (
+                    run.clone(),
+                    settings
+                        .channels
+                        .iter()
+                        .zip(per)
+                        .map(|((c, _), v)| (c.clone(), v.and_then(finite)))
+                        .collect(),
+                )
+            })
+            .collect();
+        FitReport {
+            correlation: Correlation {
+                matrix: res
+                    .correlation
+                    .iter()
+                    .map(|row| row.iter().copied().map(finite).collect())
+                    .collect(),
+                names: res.names.iter().map(|n| n.to_string()).collect(),
+            },
+            cost: InitialFinal {
+                last: res.cost_final,
+                initial: res.cost_initial,
+            },
+            fit_percent,
+            iterations: res.iterations,
+            logs: ctx.logs.clone(),
+            loss: format!("{:?}", settings.loss),
+            method: res.method,
+            parameters,
+            pipeline: ctx.pipeline.clone(),
+            prediction_error: res.pem.as_ref().map(PredictionErrorReport::of),
+            simulations: res.simulations,
+            starts: res
+                .starts
+                .iter()
+                .map(|st| {
+                    st.as_ref().map(|st| StartSummary {
+                        cost_final: st.cost_final,
+                        estimate: names_to(&st.estimate),
+                        initial: names_to(&st.initial),
+                        iterations: st.iterations,
+                    })
+                })
+                .collect(),
+            tool: crate::tool(),
+            wall_time_s: ctx.wall_time_s,
+            warnings: res.warnings.clone(),
+        }
+    }
+
+    /// Reads `fit.json`; `origin` names it in the error.
+    pub fn from_json(text: &str, origin: &str) -> Result<FitReport, PipelineError> {
+        serde_json::from_str(text).map_err(|source| PipelineError::Parse {
+            origin: origin.to_string(),
+            what: "fit.json",
+            source,
+        })
+    }
+
+    /// The provenance a calibration takes from this fit: every fitted log's hash and the
+    /// fit percent of every run and channel (`run/channel`).
+    ///
+    /// With `min_fit_percent`, the calibration gate: a speed channel of a fit run below it
+    /// is an error, because a controller designed from a model that does not follow the
+    /// speeds would be tuned to the wrong mode. Body acceleration is not gated: most of it
+    /// is the response to the unmeasured surface.
+    pub fn provenance(
+        &self,
+        origin: &str,
+        min_fit_percent: Option<f64>,
+    ) -> Result<Provenance, PipelineError> {
+        let mut quality = BTreeMap::new();
+        for (run, chans) in &self.fit_percent {
+            for (ch, fp) in chans {
+                let Some(fp) = *fp else { continue };
+                if let Some(min) = min_fit_percent
+                    && ch.ends_with("_speed")
+                    && fp < min
+                {
+                    return Err(PipelineError::FitBelowGate {
+                        origin: origin.to_string(),
+                        run: run.clone(),
+                        channel: ch.clone(),
+                        fit_percent: fp,
+                        min,
+                    });
+                }
+                quality.insert(format!("{run}/{ch}"), fp);
+            }
+        }
+        Ok((self.logs.clone(), quality))
+    }
+}
+
+/// Spectral figures of one signal (SPEC §7).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Spectral {
+    /// RMS in the band `[f_p1/√2, f_p1·√2]`.
+    pub band_rms: f64,
+    /// Frequency of the largest PSD value in the peak range, Hz.
+    pub peak_hz: Option<f64>,
+}
+
+impl From<&sandvib_ident::validate::SpectralFigures> for Spectral {
+    fn from(f: &sandvib_ident::validate::SpectralFigures) -> Self {
+        Spectral {
+            band_rms: f.band_rms,
+            peak_hz: f.peak_hz,
+        }
+    }
+}
+
+/// A signal's spectral figures: measured, simulated, and simulated through the sensor model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SignalFigures {
+    pub measured: Spectral,
+    pub simulated: Spectral,
+    pub simulated_sensed: Spectral,
+    pub unit: String,
+}
+
+/// One run in `validation.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RunValidation {
+    pub accel_body: SignalFigures,
+    /// The band of the spectral figures, Hz.
+    pub band_hz: [f64; 2],
+    /// Where the calibration of a control-on run came from.
+    pub calibration: Option<String>,
+    pub control: Control,
+    /// Fit percent of the whole-run simulation, per channel.
+    pub fit_percent_free_run: BTreeMap<String, Option<f64>>,
+    /// Fit percent over the windows, per channel (held-out runs only).
+    pub fit_percent_windows: Option<BTreeMap<String, Option<f64>>>,
+    pub role: Role,
+    pub slip_speed: SignalFigures,
+    /// Which surface the run was simulated on.
+    pub surface: String,
+    pub vehicle: String,
+}
+
+/// Body-acceleration and slip-speed figures of an on/off pair, dB.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Reduction {
+    pub accel_body: Option<f64>,
+    pub slip_speed: Option<f64>,
+}
+
+impl Reduction {
+    pub fn of((body, slip): (f64, f64)) -> Self {
+        Reduction {
+            accel_body: finite(body),
+            slip_speed: finite(slip),
+        }
+    }
+}
+
+/// One on/off pair in `validation.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PairReport {
+    pub measured_db: Reduction,
+    pub off: String,
+    pub on: String,
+    /// Simulated with the calibration just synthesized instead of the recorded one.
+    pub predicted_db_new_calibration: Reduction,
+    /// Simulated through the sensor model, as the measured figures are taken.
+    pub simulated_db: Reduction,
+    pub simulated_db_noise_free: Reduction,
+}
+
+/// `validation.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ValidationReport {
+    /// The channels of the free runs' fit percents.
+    pub channels: Vec<String>,
+    pub pairs: Vec<PairReport>,
+    /// Whether every verdict passed.
+    pub passed: bool,
+    pub pipeline: String,
+    pub runs: BTreeMap<String, RunValidation>,
+    /// The course's surface statistics the runs without a tracked surface were simulated on.
+    #[schemars(with = "Option<serde_json::Value>")]
+    pub surface: Option<SurfaceSpec>,
+    pub tool: String,
+    pub verdicts: Vec<Verdict>,
+}
+
+impl ValidationReport {
+    /// Reads `validation.json`; `origin` names it in the error.
+    pub fn from_json(text: &str, origin: &str) -> Result<ValidationReport, PipelineError> {
+        serde_json::from_str(text).map_err(|source| PipelineError::Parse {
+            origin: origin.to_string(),
+            what: "validation.json",
+            source,
+        })
+    }
+
+    /// Puts `first` before the stage's own verdicts (the calibration's checks, which ran
+    /// before validation) and sets `passed` from all of them.
+    pub fn prepend_verdicts(&mut self, first: Vec<Verdict>) {
+        let rest = std::mem::take(&mut self.verdicts);
+        self.verdicts = first.into_iter().chain(rest).collect();
+        self.passed = self.verdicts.iter().all(|v| v.passed);
+    }
+}
+
+/// `summary.json`: what ran, when the logs were recorded, and how long each stage took.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Summary {
+    pub tool: String,
+    pub pipeline: String,
+    /// The earliest wall-clock start of any log (MCAP log time), ns since the Unix epoch;
+    /// absent when every log is a CSV export counting from zero. `history` orders test days
+    /// by it.
+    pub logs_start_ns: Option<i64>,
+    /// The same as ISO 8601 UTC.
+    pub logs_start_utc: Option<String>,
+    pub runs: Vec<RunSummary>,
+    /// The `[[simulate]]` scenarios' results.
+    pub simulations: Vec<ScenarioSummary>,
+    /// Wall time per stage, s.
+    pub stages_s: BTreeMap<String, f64>,
+    pub total_s: f64,
+}
+
+impl Summary {
+    /// Reads `summary.json`; `origin` names it in the error.
+    pub fn from_json(text: &str, origin: &str) -> Result<Summary, PipelineError> {
+        serde_json::from_str(text).map_err(|source| PipelineError::Parse {
+            origin: origin.to_string(),
+            what: "summary.json",
+            source,
+        })
+    }
+}
+
+/// One ingested run in `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RunSummary {
+    pub run: String,
+    pub log: String,
+    pub vehicle: String,
+    pub role: Role,
+    pub control: Control,
+    pub calibration: Option<String>,
+    /// The log's wall-clock start, ISO 8601 UTC (MCAP logs only).
+    pub start_utc: Option<String>,
+    pub duration_s: f64,
+    pub samples: usize,
+    pub signals: Vec<String>,
+    pub warnings: Vec<String>,
+}
+
+/// One `[[simulate]]` scenario in `summary.json` (paper Fig. 10).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ScenarioSummary {
+    /// RMS of the body acceleration in the band around its peak, after a 2 s start-up.
+    pub body_accel_band_rms_m_s2: Option<f64>,
+    pub body_accel_peak_hz: Option<f64>,
+    /// The trajectory CSV, beside summary.json.
+    pub file: String,
+    pub final_speed_m_s: Option<f64>,
+    pub name: String,
+    pub samples: usize,
+    pub scenario: String,
+    pub vehicle: String,
+}
