@@ -41,7 +41,7 @@ pub fn run(baseline_path: &Path, dir: &Path) -> Result<bool> {
     }
     println!("{}", table(&outcomes));
     write_atomic(&dir.join("junit.xml"), junit(&outcomes).as_bytes())?;
-    println!("wrote {}", dir.join("junit.xml").display());
+    eprintln!("wrote {}", dir.join("junit.xml").display());
     Ok(outcomes.iter().all(|o| o.passed))
 }
 
