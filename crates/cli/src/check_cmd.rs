@@ -7,22 +7,13 @@
 use crate::files::write_atomic;
 use anyhow::{Context, Result, bail};
 use sandvib_pipeline::check::{Baseline, Reached, baseline_from, compare, junit, reached, table};
+use sandvib_pipeline::history::read_reports;
 use sandvib_pipeline::inputs::read_text;
-use sandvib_pipeline::{FitReport, ValidationReport};
 use std::path::Path;
-
-/// Reads `DIR/fit.json` and `DIR/validation.json` as their types.
-pub fn load_reports(dir: &Path) -> Result<(FitReport, ValidationReport)> {
-    let (f, v) = (dir.join("fit.json"), dir.join("validation.json"));
-    Ok((
-        FitReport::from_json(&read_text(&f)?, &f.display().to_string())?,
-        ValidationReport::from_json(&read_text(&v)?, &v.display().to_string())?,
-    ))
-}
 
 /// What the run in `dir` reached.
 pub fn reached_in(dir: &Path) -> Result<Reached> {
-    let (fit, validation) = load_reports(dir)?;
+    let (fit, validation) = read_reports(dir)?;
     Ok(reached(&fit, &validation))
 }
 

@@ -4,60 +4,13 @@
 //! reductions); writes `history.json`, `history.html` and `plots/history-*.png|svg` into
 //! `--out`. The ordering and the marks are `sandvib_report::history`'s.
 
-use crate::check_cmd::{load_baseline, load_reports};
+use crate::check_cmd::load_baseline;
 use crate::files::{prepare_out_dir, write_atomic};
 use anyhow::{Context, Result, bail};
-use sandvib_pipeline::Summary;
-use sandvib_pipeline::check::reached;
-use sandvib_pipeline::inputs::read_text;
-use sandvib_report::history::{self, Band, Day, Estimate, History};
+use sandvib_pipeline::history::{bands, day};
+use sandvib_report::history::{self, History};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-/// What one output directory reached.
-fn day(dir: &Path) -> Result<Day> {
-    let summary_path = dir.join("summary.json");
-    let summary = Summary::from_json(
-        &read_text(&summary_path)?,
-        &summary_path.display().to_string(),
-    )?;
-    let (fit, validation) = load_reports(dir)?;
-    let parameters: BTreeMap<String, Estimate> = fit
-        .parameters
-        .iter()
-        .map(|(name, p)| {
-            (
-                name.clone(),
-                Estimate {
-                    estimate: p.estimate,
-                    ci95: p.ci95.map(|[lo, hi]| (lo, hi)),
-                    unit: p.unit.clone(),
-                },
-            )
-        })
-        .collect();
-    if parameters.is_empty() {
-        bail!("{}: no parameters", dir.join("fit.json").display());
-    }
-    let cal = dir.join("calibration.json");
-    let f_p1_hz = if cal.is_file() {
-        Some(sandvib_pipeline::validate::load_calibration(&cal)?.omega_p1 / std::f64::consts::TAU)
-    } else {
-        None
-    };
-    let r = reached(&fit, &validation);
-    Ok(Day {
-        dir: dir.display().to_string(),
-        logs_start_ns: summary.logs_start_ns,
-        logs_start_utc: summary.logs_start_utc,
-        parameters,
-        f_p1_hz,
-        fit_percent: r.fit_percent,
-        reductions: r.reductions,
-        shifted: Vec::new(),
-        outside_baseline: Vec::new(),
-    })
-}
 
 /// Reads the days, orders and marks them, and writes the history into `out`.
 pub fn run(dirs: &[PathBuf], baseline: Option<&Path>, out: &Path, force: bool) -> Result<History> {
@@ -74,19 +27,7 @@ pub fn run(dirs: &[PathBuf], baseline: Option<&Path>, out: &Path, force: bool) -
     }
     let bands = match baseline {
         None => BTreeMap::new(),
-        Some(b) => load_baseline(b)?
-            .parameters
-            .into_iter()
-            .map(|(k, p)| {
-                (
-                    k,
-                    Band {
-                        value: p.value,
-                        tolerance: p.tolerance,
-                    },
-                )
-            })
-            .collect(),
+        Some(b) => bands(&load_baseline(b)?),
     };
     let h = history::build(days, bands);
     if h.ordered_by != "logs start time" {

@@ -16,6 +16,7 @@ pub mod config;
 pub mod error;
 pub mod fit;
 pub mod generate;
+pub mod history;
 pub mod inputs;
 pub mod progress;
 pub mod report;
