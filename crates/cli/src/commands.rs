@@ -9,10 +9,10 @@ use sandvib_model::control::FILTER_NAMES;
 use sandvib_pipeline::calibrate::{
     analyse, calibration_artifacts, check_a2l, read_labels, region_of, synthesize,
 };
+use sandvib_pipeline::inputs::load_calibration;
 use sandvib_pipeline::inputs::{load_scenario, read_text};
 use sandvib_pipeline::run::Sink;
 use sandvib_pipeline::simulate::{simulate_with, to_csv};
-use sandvib_pipeline::validate::load_calibration;
 use sandvib_pipeline::{FitReport, Obs, PipelineFile};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -80,9 +80,10 @@ pub fn fit(pipeline: &Path, out: &Path, force: bool) -> Result<()> {
     prepare_out_dir(out, force)?;
     let obs = terminal();
     eprintln!("[1/2] ingesting {} run(s)", file.pipeline.runs.len());
+    let vehicles = sandvib_pipeline::run::vehicles(&file)?;
     let runs = sandvib_pipeline::run::ingest(&file, &obs)?;
     eprintln!("[2/2] fitting");
-    let fit = sandvib_pipeline::fit::fit(&file, &runs, &obs)?;
+    let fit = sandvib_pipeline::fit::fit(&file, &runs, &vehicles, &obs)?;
     print_fit(&fit);
     let mut sink = DirSink::new(out);
     for a in fit.artifacts() {

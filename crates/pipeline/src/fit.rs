@@ -4,7 +4,7 @@
 
 use crate::config::{Control, FitConfig, PipelineFile, Role, ValidationConfig};
 use crate::error::{PipelineError, Result, solver};
-use crate::inputs::{load_params, sha256_file};
+use crate::inputs::sha256_file;
 use crate::progress::{Artifact, Obs};
 use crate::reports::{FitContext, FitReport};
 use sandvib_ident::fit::{
@@ -12,7 +12,7 @@ use sandvib_ident::fit::{
 };
 use sandvib_ident::pem::{PemSettings, SurfaceModel};
 use sandvib_ingest::Ingested;
-use sandvib_model::{ParamId, Params, Sand};
+use sandvib_model::{ParamId, Params};
 use std::collections::BTreeMap;
 
 /// Builds the solver settings from the `[fit]` table and the starting parameters.
@@ -178,8 +178,6 @@ pub struct FitStage {
     /// estimate, for the report's residual figure (a prediction-error fit has its
     /// innovations in `result`).
     pub residuals: Option<Compared>,
-    /// The sand file with the fitted values.
-    pub fitted_sand: Sand,
 }
 
 impl FitStage {
@@ -203,18 +201,25 @@ impl FitStage {
             Artifact::json("fit.json", &self.report),
             Artifact::new(
                 "sand-fitted.toml",
-                self.fitted_sand.to_toml("fitted sand", &header),
+                self.apply(&self.runs[0].params)
+                    .sand
+                    .to_toml("fitted sand", &header),
             ),
         ]
     }
 }
 
 /// Fits the pipeline's fit runs (role = "fit", control = "off"); `ingested` holds every
-/// run of the pipeline, in its order.
-pub fn fit(file: &PipelineFile, ingested: &[(String, Ingested)], obs: &Obs) -> Result<FitStage> {
+/// run of the pipeline, in its order, and `vehicles` every vehicle's parameters with the
+/// pipeline's sand file ([`crate::run::vehicles`]).
+pub fn fit(
+    file: &PipelineFile,
+    ingested: &[(String, Ingested)],
+    vehicles: &BTreeMap<String, Params>,
+    obs: &Obs,
+) -> Result<FitStage> {
     let p = &file.pipeline;
     let origin = file.origin();
-    let sand = file.resolve(&p.sand);
     let mut runs = Vec::new();
     let mut logs = BTreeMap::new();
     for (entry, (_, ing)) in p.runs.iter().zip(ingested) {
@@ -222,10 +227,9 @@ pub fn fit(file: &PipelineFile, ingested: &[(String, Ingested)], obs: &Obs) -> R
             continue;
         }
         logs.insert(entry.name.clone(), sha256_file(&file.resolve(&entry.log))?);
-        let params = load_params(&file.resolve(&p.vehicles[&entry.vehicle]), &sand)?;
         runs.push(FitRun {
             data: ing.run.clone(),
-            params,
+            params: vehicles[&entry.vehicle],
         });
     }
     if runs.is_empty() {
@@ -265,10 +269,6 @@ pub fn fit(file: &PipelineFile, ingested: &[(String, Ingested)], obs: &Obs) -> R
             Some(rec)
         }
     };
-    let mut fitted = runs[0].params;
-    for (id, v) in settings.free.iter().zip(&res.estimate) {
-        fitted.set(*id, *v);
-    }
     let report = FitReport::new(
         &FitContext {
             pipeline: origin.clone(),
@@ -290,6 +290,5 @@ pub fn fit(file: &PipelineFile, ingested: &[(String, Ingested)], obs: &Obs) -> R
         runs,
         report,
         residuals,
-        fitted_sand: fitted.sand,
     })
 }

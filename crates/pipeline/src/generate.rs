@@ -27,7 +27,7 @@ pub fn synth(plan_path: &Path, truth_csv: bool, obs: &Obs, sink: &mut dyn Sink) 
         let cal_path = r.calibration.as_ref().map(|c| relative_to(plan_path, c));
         let cal = cal_path
             .as_deref()
-            .map(crate::validate::load_calibration)
+            .map(crate::inputs::load_calibration)
             .transpose()?;
         let (truth, torque_request) =
             crate::simulate::simulate_with(&p, &sc, &sc_path, cal.as_ref())?;

@@ -48,7 +48,7 @@ pub fn day(dir: &Path) -> Result<Day> {
     }
     let cal = dir.join("calibration.json");
     let f_p1_hz = if cal.is_file() {
-        let c = crate::validate::load_calibration(&cal)?;
+        let c = crate::inputs::load_calibration(&cal)?;
         Some(c.omega_p1 / std::f64::consts::TAU)
     } else {
         None

@@ -3,6 +3,7 @@
 //! every output goes back to the binary as bytes, which writes them.
 
 use crate::error::{Context, PipelineError, Result};
+use sandvib_calib::Calibration;
 use sandvib_model::scenario::{Scenario, TorqueAt, TorqueSpec};
 use sandvib_model::sim::{Piecewise, Sampled, TorqueInput};
 use sandvib_model::{Params, Sand, Vehicle};
@@ -38,6 +39,18 @@ pub fn extension(path: &Path) -> Option<String> {
     path.extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase)
+}
+
+/// Reads a calibration from a `.dcm`, `.cdfx` or `.json` file, by its extension (DCM when
+/// it has none we know).
+pub fn load_calibration(path: &Path) -> Result<Calibration> {
+    let text = read_text(path)?;
+    let origin = path.display().to_string();
+    Ok(match extension(path).as_deref() {
+        Some("json") => sandvib_calib::from_json(&text, &origin)?,
+        Some("cdfx") => sandvib_calib::from_cdfx(&text, &origin)?,
+        _ => sandvib_calib::from_dcm(&text, &origin)?,
+    })
 }
 
 /// A path named inside a file, taken relative to that file's directory.

@@ -29,7 +29,7 @@ pub mod verdict;
 
 pub use config::{Pipeline, PipelineFile};
 pub use error::{PipelineError, Result};
-pub use progress::{Artifact, Obs, Observer, Silent};
+pub use progress::{Artifact, Obs, Observer};
 pub use reports::{FitReport, Summary, ValidationReport};
 pub use verdict::Verdict;
 

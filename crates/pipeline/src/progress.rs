@@ -1,5 +1,5 @@
 //! Progress of a long pipeline run, reported through an [`Observer`] so that the library
-//! never prints: the binary's observer writes to the terminal, a test's keeps quiet.
+//! never prints: the binary's observer writes to the terminal.
 
 use sandvib_ident::fit::Progress;
 use std::sync::Arc;
@@ -17,12 +17,6 @@ pub trait Observer: Send + Sync {
     /// One solver iteration of the fit.
     fn iteration(&self, _p: &Progress) {}
 }
-
-/// An observer that reports nothing.
-#[derive(Debug, Default, Clone, Copy)]
-pub struct Silent;
-
-impl Observer for Silent {}
 
 /// The observers the stages take.
 pub type Obs = Arc<dyn Observer>;

@@ -169,7 +169,7 @@ impl Stages<'_> {
 pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Outputs> {
     let total = Instant::now();
     let p = &file.pipeline;
-    let mut params = vehicles(file)?;
+    let vehicles = vehicles(file)?;
     let mut st = Stages {
         obs,
         start: Instant::now(),
@@ -199,12 +199,13 @@ pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Output
     let logs_start_ns = runs.iter().filter_map(|(_, ing)| ing.start_ns).min();
 
     st.begin(2, "fit", "sand and traction parameters");
-    let fit = fit(file, &runs, obs)?;
+    let fit = fit(file, &runs, &vehicles, obs)?;
     put_all(sink, fit.artifacts())?;
     // Every vehicle gets the fitted values (the sand is shared by all runs).
-    for v in params.values_mut() {
-        *v = fit.apply(v);
-    }
+    let params: BTreeMap<String, Params> = vehicles
+        .iter()
+        .map(|(name, v)| (name.clone(), fit.apply(v)))
+        .collect();
     st.end("fit");
 
     st.begin(

@@ -73,18 +73,6 @@ pub fn f_p1(p: &Params) -> Result<f64> {
     Ok(Gp::new(p, Region::NonLinear)?.factor()?.poles[0].freq_hz())
 }
 
-/// Reads a calibration from a `.dcm`, `.cdfx` or `.json` file, by its extension (DCM when
-/// it has none we know).
-pub fn load_calibration(path: &std::path::Path) -> Result<Calibration> {
-    let text = crate::inputs::read_text(path)?;
-    let origin = path.display().to_string();
-    Ok(match crate::inputs::extension(path).as_deref() {
-        Some("json") => from_json(&text, &origin)?,
-        Some("cdfx") => sandvib_calib::from_cdfx(&text, &origin)?,
-        _ => from_dcm(&text, &origin)?,
-    })
-}
-
 /// The calibration an on-run was recorded with: its MCAP attachment (a `.dcm` or `.json`
 /// file), else the run's `calibration` entry.
 fn recorded_calibration(
@@ -109,7 +97,10 @@ fn recorded_calibration(
     }
     if let Some(c) = &entry.calibration {
         let path = file.resolve(c);
-        return Ok((load_calibration(&path)?, path.display().to_string()));
+        return Ok((
+            crate::inputs::load_calibration(&path)?,
+            path.display().to_string(),
+        ));
     }
     Err(PipelineError::invalid(
         file.origin(),
