@@ -8,6 +8,7 @@
 
 pub mod estimates;
 pub mod fit;
+pub mod kalman;
 pub mod lm;
 pub mod pem;
 pub mod validate;

@@ -27,10 +27,17 @@ pub struct LevenbergMarquardt {
     pub ftol: f64,
     /// Stop when the step is below this relative to the parameters.
     pub xtol: f64,
+    /// Stop when the Gauss–Newton model predicts that the cost can fall by less than this
+    /// (absolute) from the current point, over the parameters that are not held at a bound
+    /// ([`gauss_newton_decrement`]). Zero (the default) turns the test off. For a cost that
+    /// is a negative log-likelihood, a remaining decrease `δ` puts the optimum within
+    /// `√(2δ)` standard errors of the current point.
+    pub decrement_tol: f64,
     lambda: f64,
     nu: f64,
     last_rel_decrease: f64,
     last_step: f64,
+    last_decrement: f64,
 }
 
 impl LevenbergMarquardt {
@@ -40,10 +47,12 @@ impl LevenbergMarquardt {
             upper,
             ftol: 1e-10,
             xtol: 1e-10,
+            decrement_tol: 0.0,
             lambda: 1e-3,
             nu: 2.0,
             last_rel_decrease: f64::INFINITY,
             last_step: f64::INFINITY,
+            last_decrement: f64::INFINITY,
         }
     }
 
@@ -87,6 +96,9 @@ where
         let r = problem.apply(&x)?;
         let j = problem.jacobian(&x)?;
         let cost = cost_of(&r);
+        if self.decrement_tol > 0.0 {
+            self.last_decrement = gauss_newton_decrement(&x, &r, &j, &self.lower, &self.upper);
+        }
         Ok((state.param(x).residuals(r).jacobian(j).cost(cost), None))
     }
 
@@ -153,6 +165,10 @@ where
             self.lambda *= (1.0 / 3.0f64).max(1.0 - (2.0 * rho - 1.0).powi(3));
             self.nu = 2.0;
             let j_new = problem.jacobian(&x_new)?;
+            if self.decrement_tol > 0.0 {
+                self.last_decrement =
+                    gauss_newton_decrement(&x_new, &r_new, &j_new, &self.lower, &self.upper);
+            }
             Ok((
                 state
                     .param(x_new)
@@ -169,7 +185,10 @@ where
     }
 
     fn terminate(&mut self, _state: &LmState) -> TerminationStatus {
-        if self.last_rel_decrease < self.ftol || self.last_step < self.xtol {
+        if self.last_rel_decrease < self.ftol
+            || self.last_step < self.xtol
+            || self.last_decrement < self.decrement_tol
+        {
             return TerminationStatus::Terminated(TerminationReason::SolverConverged);
         }
         if self.lambda > 1e16 {
@@ -178,6 +197,42 @@ where
             ));
         }
         TerminationStatus::NotTerminated
+    }
+}
+
+/// The decrease of `½‖r‖²` that the full Gauss–Newton step from `x` predicts,
+/// `½ gᵀ (JᵀJ)⁻¹ g` with `g = Jᵀr`, over the parameters free to move: one at a bound whose
+/// descent direction `−g` points out of the box is held. Infinite when `JᵀJ` over the free
+/// parameters is singular (the model cannot say how far the optimum is).
+pub fn gauss_newton_decrement(
+    x: &[f64],
+    r: &[f64],
+    j: &Mat<f64>,
+    lower: &[f64],
+    upper: &[f64],
+) -> f64 {
+    let n = x.len();
+    let rv = Mat::<f64>::from_fn(r.len(), 1, |i, _| r[i]);
+    let g = j.transpose() * &rv;
+    let free: Vec<usize> = (0..n)
+        .filter(|&i| {
+            let gi = g[(i, 0)];
+            !((x[i] <= lower[i] && gi > 0.0) || (x[i] >= upper[i] && gi < 0.0))
+        })
+        .collect();
+    if free.is_empty() {
+        return 0.0;
+    }
+    let jtj = j.transpose() * j;
+    let m = free.len();
+    let a = Mat::<f64>::from_fn(m, m, |p, q| jtj[(free[p], free[q])]);
+    let gf = Mat::<f64>::from_fn(m, 1, |p, _| g[(free[p], 0)]);
+    match a.llt(faer::Side::Lower) {
+        Ok(llt) => {
+            let d = llt.solve(&gf);
+            0.5 * (0..m).map(|p| gf[(p, 0)] * d[(p, 0)]).sum::<f64>()
+        }
+        Err(_) => f64::INFINITY,
     }
 }
 

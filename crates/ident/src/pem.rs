@@ -49,7 +49,8 @@
 //!
 //! The filter, per run: the mean is integrated by RK4 (steps ≤ 0.5 ms) on the measured
 //! torque, the covariance by `P ← Φ P Φᵀ + Q_d` with `Φ` the third-order Taylor series of
-//! `exp(AΔ)` and `A = ∂f/∂x` exact (dual numbers, [`sandvib_model::dual`]). Every measured
+//! `exp(AΔ)` and `A = ∂f/∂x` exact (dual numbers, [`sandvib_model::dual`]), in
+//! [`crate::kalman`] and compiled for AVX2 where the CPU has it. Every measured
 //! sample updates the state at its own instant ([`sandvib_model::Samples`]), one scalar at
 //! a time, with the Joseph form of the covariance update written in O(n²). Nothing is
 //! allocated per step. The measured torque's noise enters as process noise on the motor.
@@ -57,7 +58,8 @@
 //! The optimizer is the bounded Levenberg–Marquardt of [`crate::lm`] on the residuals
 //! `e_k/√S_k` and `√ln(S_k/R_k)` (their squares sum to the negative log-likelihood up to a
 //! constant, and `S_k ≥ R_k` keeps the root real), with a parallel forward-difference
-//! Jacobian. Parameter uncertainty is the sandwich (robust) covariance
+//! Jacobian, stopped when the Gauss–Newton model leaves less than 0.01 of the negative
+//! log-likelihood to gain (the optimum within 0.14 standard errors). Parameter uncertainty is the sandwich (robust) covariance
 //! `I⁻¹ B I⁻¹`: `I` the Fisher information from the exact Gaussian-likelihood
 //! Gauss–Newton form, `B` the covariance of the score summed over blocks of `block` seconds,
 //! so that innovations that are not white (the model does not explain everything) widen the
@@ -80,7 +82,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 /// Filter states: the eight model states without the distance, then the surface chain
 /// `h₁`, the two low-pass sections' height and slope `y₁, u₁, y₂, u₂`, and the slow part
 /// `m` that the high-pass removes (`h = y₂ − m`).
-pub const NX: usize = 14;
+pub use crate::kalman::NX;
+use crate::kalman::{self, Mx, Vx};
 const H1: usize = 8;
 const Y1: usize = 9;
 const U1: usize = 10;
@@ -91,8 +94,6 @@ const M: usize = 13;
 /// low-pass.
 const BUTTERWORTH: [f64; 2] = [0.923_879_532_511_286_7, 0.382_683_432_365_089_8];
 
-type Vx = [f64; NX];
-type Mx = [[f64; NX]; NX];
 type D = Dual<NX>;
 
 pub use crate::estimates::{InnovationStats, PemReport, SurfaceModel};
@@ -563,6 +564,7 @@ impl Filt<'_> {
         }
     }
 
+    #[inline(always)]
     fn jac_f(&self, s: &Vx, t_m: f64) -> Mx {
         let sd: [D; NX] = std::array::from_fn(|i| D::var(s[i], i));
         let fd = self.f(&sd, t_m);
@@ -574,6 +576,7 @@ impl Filt<'_> {
     }
 
     /// RK4 of the mean over `dt` in steps of at most 0.5 ms.
+    #[inline(always)]
     fn advance_mean(&self, s: &mut Vx, t: f64, dt: f64, input: &Sampled) {
         let n = ((dt / 5e-4) - 1e-9).ceil().max(1.0) as usize;
         let h = dt / n as f64;
@@ -600,122 +603,44 @@ fn axpy(x: &Vx, a: f64, k: &Vx) -> Vx {
     o
 }
 
-#[inline(always)]
-fn matmul(a: &Mx, b: &Mx) -> Mx {
-    let mut c = [[0.0; NX]; NX];
-    for i in 0..NX {
-        for k in 0..NX {
-            let aik = a[i][k];
-            if aik != 0.0 {
-                for j in 0..NX {
-                    c[i][j] += aik * b[k][j];
-                }
-            }
-        }
-    }
-    c
-}
-
-/// `P ← Φ P Φᵀ + Q_d` over `dt` with `A` the Jacobian at the interval's start and `q` the
-/// diagonal of the continuous process-noise intensity.
-///
-/// `Φ = I + AΔ(I + AΔ/2 + (AΔ)²/6)`, the third-order Taylor series of `exp(AΔ)` in Horner
-/// form (two products with the sparse `AΔ` on the left instead of a dense cube), and `Q_d`
-/// summed over the few states that carry process noise (the motor and the surface's
-/// driving state): together a third less work per interval than the plain series.
-fn propagate_cov(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
-    let mut ad = *a;
-    for row in &mut ad {
-        for v in row.iter_mut() {
-            *v *= dt;
-        }
-    }
-    let ad2 = matmul(&ad, &ad);
-    let mut inner = [[0.0; NX]; NX];
-    for i in 0..NX {
-        for j in 0..NX {
-            inner[i][j] = ad[i][j] / 2.0 + ad2[i][j] / 6.0;
-        }
-        inner[i][i] += 1.0;
-    }
-    let mut phi = matmul(&ad, &inner);
-    for (i, row) in phi.iter_mut().enumerate() {
-        row[i] += 1.0;
-    }
-    let pp = matmul(&phi, p);
-    // Φ P Φᵀ, symmetric by construction of the sum order below.
-    let mut out = [[0.0; NX]; NX];
-    for i in 0..NX {
-        for j in 0..=i {
-            let mut acc = 0.0;
-            for k in 0..NX {
-                acc += pp[i][k] * phi[j][k];
-            }
-            out[i][j] = acc;
-            out[j][i] = acc;
-        }
-    }
-    // Q_d = QΔ + (AQ + QAᵀ)Δ²/2 + AQAᵀΔ³/3 for diagonal Q.
-    let mut aqa = [[0.0; NX]; NX];
-    for k in (0..NX).filter(|&k| q[k] != 0.0) {
-        for i in 0..NX {
-            let w = ad[i][k] * q[k];
-            if w != 0.0 {
-                for j in 0..=i {
-                    aqa[i][j] += w * ad[j][k];
-                }
-            }
-        }
-    }
-    for i in 0..NX {
-        for j in 0..=i {
-            let mut v = aqa[i][j] * dt / 3.0;
-            if i == j {
-                v += q[i] * dt;
-            }
-            v += 0.5 * dt * (ad[i][j] * q[j] + q[i] * ad[j][i]);
-            out[i][j] += v;
-            if i != j {
-                out[j][i] += v;
-            }
-        }
-    }
-    *p = out;
-}
-
-/// Scalar measurement update with the Joseph form, written in O(n²):
-/// `P' = (I − K H) P (I − K H)ᵀ + K R Kᵀ = P − K uᵀ − u Kᵀ + S K Kᵀ` with `u = P Hᵀ`,
-/// `S = H u + R`, `K = u / S`. Returns `(e, S)`.
-fn update(s: &mut Vx, p: &mut Mx, hrow: &Vx, e: f64, r: f64) -> f64 {
-    let mut u = [0.0; NX];
-    for i in 0..NX {
-        let mut acc = 0.0;
-        for j in 0..NX {
-            acc += p[i][j] * hrow[j];
-        }
-        u[i] = acc;
-    }
-    let hu: f64 = (0..NX).map(|i| hrow[i] * u[i]).sum();
-    let sv = hu.max(0.0) + r;
-    let mut k = [0.0; NX];
-    for i in 0..NX {
-        k[i] = u[i] / sv;
-        s[i] += k[i] * e;
-    }
-    for i in 0..NX {
-        for j in 0..=i {
-            let v = p[i][j] - k[i] * u[j] - u[i] * k[j] + sv * k[i] * k[j];
-            p[i][j] = v;
-            p[j][i] = v;
-        }
-    }
-    sv
-}
-
-/// Runs the filter over one run.
 /// Runs the filter over one run; with `track`, also records the filtered surface height
 /// `(distance, h)` after every measurement update.
+///
+/// The pass is compiled twice, for the x86-64 baseline and for AVX2, and runs as the CPU
+/// allows ([`pulp::Arch::dispatch`], detected once and cached): everything it calls is
+/// inlined into it (the covariance kernels of [`crate::kalman`], the model's right-hand
+/// side on dual numbers), so their loops along rows and the dual numbers' gradient arrays
+/// become four-lane instructions. Lanes are different elements, never parts of one sum, and
+/// Rust contracts no multiply-add, so both builds give the same bits.
 fn filter_run(
+    run: &PreparedRun,
+    params: &Params,
+    surface: &SurfaceModel,
+    track: Option<&mut SurfaceTrack>,
+) -> Result<Vec<Innov>, Error> {
+    struct Pass<'a, 'b> {
+        run: &'a PreparedRun,
+        params: &'a Params,
+        surface: &'a SurfaceModel,
+        track: Option<&'b mut SurfaceTrack>,
+    }
+    impl pulp::WithSimd for Pass<'_, '_> {
+        type Output = Result<Vec<Innov>, Error>;
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
+            filter_pass(self.run, self.params, self.surface, self.track)
+        }
+    }
+    pulp::Arch::new().dispatch(Pass {
+        run,
+        params,
+        surface,
+        track,
+    })
+}
+
+#[inline(always)]
+fn filter_pass(
     run: &PreparedRun,
     params: &Params,
     surface: &SurfaceModel,
@@ -784,7 +709,7 @@ fn filter_run(
             q[H1] = 2.0 * filt.alpha * s[idx::V].abs() * filt.sigma2;
             let gi = ((t * run.grid_rate) as usize).min(run.q_input.len().saturating_sub(1));
             q[idx::OMEGA_M] = run.q_motor + run.q_input.get(gi).copied().unwrap_or(0.0);
-            propagate_cov(&mut p, &a, &q, dt);
+            kalman::propagate(&mut p, &a, &q, dt);
             let v_before = s[idx::V];
             filt.advance_mean(&mut s, t, dt, &run.input);
             distance += 0.5 * (v_before + s[idx::V]) * dt;
@@ -800,7 +725,7 @@ fn filter_run(
         let hd = filt.h(&sd, t_m, m.ch);
         let e = m.y - hd.v;
         let r = run.r[m.ch as usize];
-        let sv = update(&mut s, &mut p, &hd.d, e, r);
+        let sv = kalman::update(&mut s, &mut p, &hd.d, e, r);
         if !(sv.is_finite() && sv > 0.0) {
             return Err(Error::msg(format!(
                 "the innovation variance is not positive at t = {:.3} s",
@@ -1015,8 +940,13 @@ pub fn fit(
     // open set); a relative decrease below 1e-8 is under 1e-3 of it, far below what moves
     // a parameter within its interval, and the last iterations of a 1e-10 tolerance were
     // a fifth of the fit's time there.
+    // And the cost is a negative log-likelihood, so how far the optimum still is has an
+    // absolute scale: when the Gauss–Newton model says at most 0.01 is left to gain, the
+    // optimum lies within √0.02 = 0.14 standard errors (Fisher metric) of the current
+    // point. On the sample set the last six iterations of 26 gained 0.09 together.
     let mut lm = LevenbergMarquardt::new(problem.to_opt(lower), problem.to_opt(upper));
     lm.ftol = 1e-8;
+    lm.decrement_tol = 1e-2;
     let observer = progress.map(|report| ProgressObserver {
         start: 0,
         starts: 1,

@@ -112,3 +112,68 @@ fn jacobian_does_not_depend_on_the_thread_count() {
         }
     }
 }
+
+/// On a linear problem `r = J x − b` the Gauss–Newton model is exact: the decrement at any
+/// point is the cost there less the least-squares minimum, and with one parameter pressed
+/// against its bound it is the gain of the others alone.
+#[test]
+fn gauss_newton_decrement_is_the_remaining_gain_of_a_linear_problem() {
+    use faer::linalg::solvers::Solve;
+    use sandvib_ident::lm::gauss_newton_decrement;
+    // Columns 1, t and t² at ten points; b from x = (1, −2, 0.5) plus a deterministic wiggle,
+    // so the minimum cost is not zero.
+    let t: Vec<f64> = (0..10).map(|i| i as f64 * 0.3).collect();
+    let j = Mat::<f64>::from_fn(10, 3, |k, c| t[k].powi(c as i32));
+    let b: Vec<f64> = t
+        .iter()
+        .enumerate()
+        .map(|(k, t)| 1.0 - 2.0 * t + 0.5 * t * t + 0.01 * (k as f64 * 1.7).sin())
+        .collect();
+    let cost = |x: &[f64]| -> f64 {
+        0.5 * (0..10)
+            .map(|k| ((0..3).map(|c| j[(k, c)] * x[c]).sum::<f64>() - b[k]).powi(2))
+            .sum::<f64>()
+    };
+    let res = |x: &[f64]| -> Vec<f64> {
+        (0..10)
+            .map(|k| (0..3).map(|c| j[(k, c)] * x[c]).sum::<f64>() - b[k])
+            .collect()
+    };
+    let wide = (vec![-1e3; 3], vec![1e3; 3]);
+    let x = [3.0, 1.0, -1.0];
+    let d = gauss_newton_decrement(&x, &res(&x), &j, &wide.0, &wide.1);
+    // The minimum by the normal equations.
+    let jtj = j.transpose() * &j;
+    let rv = Mat::<f64>::from_fn(10, 1, |k, _| b[k]);
+    let xs = jtj
+        .llt(faer::Side::Lower)
+        .unwrap()
+        .solve(&(j.transpose() * &rv));
+    let xs: Vec<f64> = (0..3).map(|c| xs[(c, 0)]).collect();
+    let want = cost(&x) - cost(&xs);
+    assert!(
+        (d - want).abs() < 1e-9 * want,
+        "decrement {d}, remaining gain {want}"
+    );
+    assert!(gauss_newton_decrement(&xs, &res(&xs), &j, &wide.0, &wide.1) < 1e-20);
+
+    // x₀ held at a lower bound of 3 (the minimum wants it near 1, so the gradient pushes it
+    // out of the box): the gain is that of x₁, x₂ with x₀ = 3.
+    let lower = vec![3.0, -1e3, -1e3];
+    assert!(
+        res(&x).iter().sum::<f64>() > 0.0,
+        "∂cost/∂x₀ must push x₀ below 3"
+    );
+    let d_held = gauss_newton_decrement(&x, &res(&x), &j, &lower, &wide.1);
+    let j12 = Mat::<f64>::from_fn(10, 2, |k, c| j[(k, c + 1)]);
+    let b12 = Mat::<f64>::from_fn(10, 1, |k, _| b[k] - 3.0 * j[(k, 0)]);
+    let x12 = (j12.transpose() * &j12)
+        .llt(faer::Side::Lower)
+        .unwrap()
+        .solve(&(j12.transpose() * &b12));
+    let want_held = cost(&x) - cost(&[3.0, x12[(0, 0)], x12[(1, 0)]]);
+    assert!(
+        (d_held - want_held).abs() < 1e-9 * want_held && d_held < want,
+        "held decrement {d_held}, remaining gain {want_held} (free {want})"
+    );
+}
