@@ -9,11 +9,13 @@
 //! k_slip ×1.8, tau_kt ×0.75) with the defaults of `sandvib fit` (every noise estimated).
 //!
 //! ```text
-//! cargo run --release -p sandvib-ident --example coverage -- [DAYS] [FIRST_SEED] [MAX_ITERATIONS]
+//! cargo build --release --workspace --example coverage
+//! target/release/examples/coverage [DAYS] [FIRST_SEED] [MAX_ITERATIONS]
 //! ```
 //!
-//! Prints one line per day and, per parameter, how many intervals held the truth and the
-//! median |error|. Reported in BENCHMARKS.md. The variants there are set by environment
+//! (`--workspace`, so that the features resolve as for the binary and the release build of
+//! polars is reused.) Prints one line per day and, per parameter, how many intervals held the
+//! truth and the median |error|. Reported in BENCHMARKS.md. The variants there are set by environment
 //! variables: `COVERAGE_WLMAX=M` (the surface model's longest wavelength, default 6 m, as
 //! `sandvib fit`), `COVERAGE_WLMAX_FREE=1` (estimate it), `COVERAGE_OTHER_LOAD=vehicles/…`
 //! (the third run's vehicle), `COVERAGE_SAND=FILE` (another truth), `COVERAGE_PROFILE=1`
