@@ -24,26 +24,6 @@ pub const NX: usize = 14;
 pub type Vx = [f64; NX];
 pub type Mx = [[f64; NX]; NX];
 
-/// `P ← Φ P Φᵀ + Q_d` over `dt` with `A` the Jacobian at the interval's start and `q` the
-/// diagonal of the continuous process-noise intensity.
-///
-/// `Φ = I + AΔ(I + AΔ/2 + (AΔ)²/6)`, the third-order Taylor series of `exp(AΔ)` in Horner
-/// form (two products with the sparse `AΔ` on the left instead of a dense cube), and `Q_d`
-/// summed over the few states that carry process noise (the motor and the surface's
-/// driving state): together a third less work per interval than the plain series.
-#[inline(always)]
-pub fn propagate(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
-    propagate_cov(p, a, q, dt);
-}
-
-/// Scalar measurement update with the Joseph form, written in O(n²):
-/// `P' = (I − K H) P (I − K H)ᵀ + K R Kᵀ = P − K uᵀ − u Kᵀ + S K Kᵀ` with `u = P Hᵀ`,
-/// `S = H u + R`, `K = u / S`, and the state moved by `K e`. Returns `S`.
-#[inline(always)]
-pub fn update(s: &mut Vx, p: &mut Mx, hrow: &Vx, e: f64, r: f64) -> f64 {
-    update_joseph(s, p, hrow, e, r)
-}
-
 /// `c = a b`, skipping the zeros of `a` (the sparse `AΔ` on the left). Two rows of `c` at a
 /// time, held in registers, so that each row of `b` is loaded once for both; every element
 /// is still summed over `k` in order (adding a skipped `0 · b` would change no bit: a sum
@@ -78,8 +58,15 @@ fn mirror_lower(m: &mut Mx) {
     }
 }
 
+/// `P ← Φ P Φᵀ + Q_d` over `dt` with `A` the Jacobian at the interval's start and `q` the
+/// diagonal of the continuous process-noise intensity.
+///
+/// `Φ = I + AΔ(I + AΔ/2 + (AΔ)²/6)`, the third-order Taylor series of `exp(AΔ)` in Horner
+/// form (two products with the sparse `AΔ` on the left instead of a dense cube), and `Q_d`
+/// summed over the few states that carry process noise (the motor and the surface's
+/// driving state): together a third less work per interval than the plain series.
 #[inline(always)]
-fn propagate_cov(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
+pub fn propagate(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
     let mut ad = *a;
     for row in &mut ad {
         for v in row.iter_mut() {
@@ -135,8 +122,11 @@ fn propagate_cov(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
     *p = out;
 }
 
+/// Scalar measurement update with the Joseph form, written in O(n²):
+/// `P' = (I − K H) P (I − K H)ᵀ + K R Kᵀ = P − K uᵀ − u Kᵀ + S K Kᵀ` with `u = P Hᵀ`,
+/// `S = H u + R`, `K = u / S`, and the state moved by `K e`. Returns `S`.
 #[inline(always)]
-fn update_joseph(s: &mut Vx, p: &mut Mx, hrow: &Vx, e: f64, r: f64) -> f64 {
+pub fn update(s: &mut Vx, p: &mut Mx, hrow: &Vx, e: f64, r: f64) -> f64 {
     // u = P hᵀ along rows: P is exactly symmetric, so row j of P is its column j and every
     // u_i is summed over j in order. A speed channel's row is one-hot.
     let mut u = [0.0; NX];

@@ -59,8 +59,8 @@
 //! `e_k/√S_k` and `√ln(S_k/R_k)` (their squares sum to the negative log-likelihood up to a
 //! constant, and `S_k ≥ R_k` keeps the root real), with a parallel forward-difference
 //! Jacobian, stopped when the Gauss–Newton model leaves less than 0.01 of the negative
-//! log-likelihood to gain (the optimum within 0.14 standard errors). Parameter uncertainty is the sandwich (robust) covariance
-//! `I⁻¹ B I⁻¹`: `I` the Fisher information from the exact Gaussian-likelihood
+//! log-likelihood to gain (the optimum within 0.14 standard errors). Parameter uncertainty
+//! is the sandwich (robust) covariance `I⁻¹ B I⁻¹`: `I` the Fisher information from the exact Gaussian-likelihood
 //! Gauss–Newton form, `B` the covariance of the score summed over blocks of `block` seconds,
 //! so that innovations that are not white (the model does not explain everything) widen the
 //! intervals instead of being ignored. An independent prototype found Hessian-only
