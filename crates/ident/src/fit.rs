@@ -486,6 +486,9 @@ impl Jacobian for FitProblem<'_> {
     }
 }
 
+/// Plain Gauss–Newton on the scaled residuals.
+impl crate::lm::WorkingResiduals for FitProblem<'_> {}
+
 /// What a fit found.
 #[derive(Debug, Clone)]
 pub struct FitResult {
@@ -567,7 +570,8 @@ pub(crate) fn solve<P>(
 ) -> Result<(Vec<f64>, f64, u64, P), Error>
 where
     P: Operator<Param = Vec<f64>, Output = Vec<f64>>
-        + Jacobian<Param = Vec<f64>, Jacobian = Mat<f64>>,
+        + Jacobian<Param = Vec<f64>, Jacobian = Mat<f64>>
+        + crate::lm::WorkingResiduals,
 {
     let mut exec = Executor::new(problem, lm).configure(|s| s.param(z0).max_iters(max_iters));
     if let Some(obs) = observer {

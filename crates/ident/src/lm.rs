@@ -3,9 +3,18 @@
 //! argmin has no Levenberg–Marquardt and no bounds (PITFALLS). This one minimizes
 //! `½‖r(x)‖²` for an operator that gives the residuals `r` and their Jacobian `J`: each
 //! iteration solves `(JᵀJ + λ D) δ = −Jᵀr` (D the diagonal of JᵀJ, Marquardt's scaling) by
-//! a faer Cholesky factorization, projects `x + δ` onto the box of bounds, and accepts the
-//! step when the cost falls, adapting λ by the gain ratio (Nielsen's update). It runs under
+//! a faer Cholesky factorization over the parameters not held at a bound (one at a bound that
+//! the descent direction pushes out of the box is held), projects `x + δ` onto the box of
+//! bounds (or, where that would turn the step uphill, shortens it to the first bound), and
+//! accepts the step when the cost falls, adapting λ by the gain ratio (Nielsen's update).
+//! Optionally each step adds the geodesic acceleration ([`LevenbergMarquardt::geodesic`]).
+//! It runs under
 //! argmin's `Executor`, so observers, iteration limits and timeouts apply as to any solver.
+//!
+//! A problem may give the solver's linear model working residuals `w` instead of `r`
+//! ([`WorkingResiduals`]): the model is then `½‖w + J δ‖²`, so that `Jᵀw` is the gradient
+//! and `JᵀJ` the curvature, while steps are still accepted on the cost `½‖r‖²`. That is
+//! how a likelihood whose residuals include variance terms gets Fisher scoring.
 
 use argmin::core::{
     Error, IterState, Jacobian, KV, Operator, Problem, Solver, TerminationReason, TerminationStatus,
@@ -33,6 +42,11 @@ pub struct LevenbergMarquardt {
     /// is a negative log-likelihood, a remaining decrease `δ` puts the optimum within
     /// `√(2δ)` standard errors of the current point.
     pub decrement_tol: f64,
+    /// Add the geodesic acceleration to each step (Transtrum and Sethna, 2012): the second
+    /// derivative of the model along the step, from one more evaluation at this fraction of
+    /// it, bends the step along a curved valley of the cost. Zero (the default) turns it
+    /// off.
+    pub geodesic: f64,
     lambda: f64,
     nu: f64,
     last_rel_decrease: f64,
@@ -48,6 +62,7 @@ impl LevenbergMarquardt {
             ftol: 1e-10,
             xtol: 1e-10,
             decrement_tol: 0.0,
+            geodesic: 0.0,
             lambda: 1e-3,
             nu: 2.0,
             last_rel_decrease: f64::INFINITY,
@@ -56,10 +71,94 @@ impl LevenbergMarquardt {
         }
     }
 
+    /// The geodesic acceleration `a = −(JᵀJ + λD)⁻¹ Jᵀ r_vv` for the velocity `v`, with
+    /// `r_vv ≈ (2/h) ((r(x + h v) − r(x))/h − J v)`; `None` when `x + h v` leaves the box
+    /// or its evaluation fails.
+    fn acceleration<O: Operator<Param = Vec<f64>, Output = Vec<f64>> + WorkingResiduals>(
+        &self,
+        problem: &mut Problem<O>,
+        at: &At<'_>,
+        v: &[f64],
+        damped: &Damped<'_>,
+    ) -> Option<Vec<f64>> {
+        let At { x, r, j } = *at;
+        let Damped { free, llt } = *damped;
+        let h = self.geodesic;
+        let xh: Vec<f64> = x.iter().zip(v).map(|(a, b)| a + h * b).collect();
+        if xh
+            .iter()
+            .enumerate()
+            .any(|(i, v)| *v < self.lower[i] || *v > self.upper[i])
+        {
+            return None;
+        }
+        let rh = problem.apply(&xh).ok()?;
+        if rh.len() != r.len() {
+            return None;
+        }
+        let moved = problem.problem.as_ref()?.model_change(r, &rh);
+        let n = x.len();
+        let rvv = Mat::<f64>::from_fn(r.len(), 1, |k, _| {
+            let jv: f64 = (0..n).map(|i| j[(k, i)] * v[i]).sum();
+            2.0 / h * (moved[k] / h - jv)
+        });
+        let rhs = j.transpose() * &rvv;
+        let neg = Mat::<f64>::from_fn(free.len(), 1, |p, _| -rhs[(free[p], 0)]);
+        let sol = llt.solve(&neg);
+        let mut acc = vec![0.0; n];
+        for (p, &i) in free.iter().enumerate() {
+            acc[i] = sol[(p, 0)];
+        }
+        acc.iter().all(|a| a.is_finite()).then_some(acc)
+    }
+
+    /// The decrease of the quadratic model `½‖w + J δ‖²` from `½‖w‖²` for the step `δ`.
+    fn model_decrease(&self, w: &[f64], j: &Mat<f64>, step: &[f64]) -> f64 {
+        let n = step.len();
+        let moved: Vec<f64> = (0..w.len())
+            .map(|k| w[k] + (0..n).map(|i| j[(k, i)] * step[i]).sum::<f64>())
+            .collect();
+        cost_of(w) - cost_of(&moved)
+    }
+
     fn project(&self, x: &mut [f64]) {
         for (i, v) in x.iter_mut().enumerate() {
             *v = v.clamp(self.lower[i], self.upper[i]);
         }
+    }
+}
+
+/// The point a step starts from: parameters, residuals and their Jacobian.
+#[derive(Clone, Copy)]
+struct At<'a> {
+    x: &'a [f64],
+    r: &'a [f64],
+    j: &'a Mat<f64>,
+}
+
+/// The damped normal equations a step was solved from, over the free parameters.
+#[derive(Clone, Copy)]
+struct Damped<'a> {
+    free: &'a [usize],
+    llt: &'a faer::linalg::solvers::Llt<f64>,
+}
+
+/// What the solver's linear model works on: by default the residuals themselves
+/// (Gauss–Newton). A problem whose Jacobian is not `∂r` but the rows of another quadratic
+/// model of the same cost (such as the Fisher information of a likelihood) returns the
+/// matching working residuals `w`: `Jᵀw` must be the gradient of `½‖r‖²`.
+pub trait WorkingResiduals {
+    /// The working residuals at residuals `r` (`None`: `r` itself).
+    fn working(&self, _r: &[f64]) -> Option<Vec<f64>> {
+        None
+    }
+
+    /// How far the model's coordinates moved from residuals `r` to `r_new`, in the
+    /// coordinates whose derivative the Jacobian is at `r`'s point (by default the
+    /// residuals: `r_new − r`). The geodesic acceleration takes its second derivative from
+    /// it.
+    fn model_change(&self, r: &[f64], r_new: &[f64]) -> Vec<f64> {
+        r_new.iter().zip(r).map(|(a, b)| a - b).collect()
     }
 }
 
@@ -70,7 +169,8 @@ fn cost_of(r: &[f64]) -> f64 {
 impl<O> Solver<O, LmState> for LevenbergMarquardt
 where
     O: Operator<Param = Vec<f64>, Output = Vec<f64>>
-        + Jacobian<Param = Vec<f64>, Jacobian = Mat<f64>>,
+        + Jacobian<Param = Vec<f64>, Jacobian = Mat<f64>>
+        + WorkingResiduals,
 {
     fn name(&self) -> &str {
         "Levenberg-Marquardt (bounded)"
@@ -97,7 +197,8 @@ where
         let j = problem.jacobian(&x)?;
         let cost = cost_of(&r);
         if self.decrement_tol > 0.0 {
-            self.last_decrement = gauss_newton_decrement(&x, &r, &j, &self.lower, &self.upper);
+            let w = working(problem, &r);
+            self.last_decrement = gauss_newton_decrement(&x, &w, &j, &self.lower, &self.upper);
         }
         Ok((state.param(x).residuals(r).jacobian(j).cost(cost), None))
     }
@@ -118,17 +219,28 @@ where
             .ok_or_else(|| Error::msg("no Jacobian"))?;
         let cost = state.get_cost();
         let n = x.len();
+        let w = working(problem, &r);
         let jtj = j.transpose() * &j;
-        let rv = Mat::<f64>::from_fn(r.len(), 1, |i, _| r[i]);
+        let rv = Mat::<f64>::from_fn(w.len(), 1, |i, _| w[i]);
         let g = j.transpose() * &rv;
-        let mut a = jtj.clone();
-        for i in 0..n {
-            // Marquardt's scaling, floored so that a parameter the data do not see still moves.
-            a[(i, i)] += self.lambda * jtj[(i, i)].max(1e-12);
+        // A parameter at a bound that the descent direction pushes further out is held: the
+        // step is solved over the others. Projecting a step that moved it as well can turn
+        // the step uphill (on run 01 of the open set alone, a1 at its bound: 15 rejected
+        // steps in a row before the hold).
+        let free = free_set(&x, &g, &self.lower, &self.upper);
+        let m = free.len();
+        if m == 0 {
+            self.last_decrement = 0.0;
+            return Ok((state.param(x).residuals(r).jacobian(j).cost(cost), None));
         }
-        let neg_g = Mat::<f64>::from_fn(n, 1, |i, _| -g[(i, 0)]);
-        let delta = match a.llt(faer::Side::Lower) {
-            Ok(llt) => llt.solve(&neg_g),
+        let mut a = Mat::<f64>::from_fn(m, m, |p, q| jtj[(free[p], free[q])]);
+        for (p, &i) in free.iter().enumerate() {
+            // Marquardt's scaling, floored so that a parameter the data do not see still moves.
+            a[(p, p)] += self.lambda * jtj[(i, i)].max(1e-12);
+        }
+        let neg_g = Mat::<f64>::from_fn(m, 1, |p, _| -g[(free[p], 0)]);
+        let llt = match a.llt(faer::Side::Lower) {
+            Ok(llt) => llt,
             Err(_) => {
                 // Not positive definite at this λ: damp harder and try again next iteration.
                 self.lambda *= self.nu;
@@ -136,14 +248,79 @@ where
                 return Ok((state.param(x).residuals(r).jacobian(j).cost(cost), None));
             }
         };
-        let mut x_new: Vec<f64> = (0..n).map(|i| x[i] + delta[(i, 0)]).collect();
+        let delta = llt.solve(&neg_g);
+        let mut v = vec![0.0; n];
+        for (p, &i) in free.iter().enumerate() {
+            v[i] = delta[(p, 0)];
+        }
+        // The quadratic model's decrease is judged on the velocity alone: the acceleration
+        // follows the curvature that the model does not have.
+        let velocity = v.clone();
+        let at = At {
+            x: &x,
+            r: &r,
+            j: &j,
+        };
+        let damped = Damped {
+            free: &free,
+            llt: &llt,
+        };
+        if self.geodesic > 0.0
+            && let Some(acc) = self.acceleration(problem, &at, &v, &damped)
+        {
+            let norm = |u: &[f64]| u.iter().map(|a| a * a).sum::<f64>().sqrt();
+            // Transtrum's bound: an acceleration larger than this share of the velocity
+            // means the quadratic model is not to be trusted that far.
+            if 2.0 * norm(&acc) <= 0.75 * norm(&v) {
+                for (vi, ai) in v.iter_mut().zip(&acc) {
+                    *vi += 0.5 * ai;
+                }
+            }
+        }
+        // Into the box: each coordinate clipped to its bound; when that turns the step
+        // uphill in the quadratic model, the whole step is instead shortened to the first
+        // bound it meets, which it then meets exactly, so that the next iteration holds that
+        // parameter (run 01 of the open set alone: four steps rejected in a row as a1
+        // reached its bound, before this).
+        let mut x_new: Vec<f64> = (0..n).map(|i| x[i] + v[i]).collect();
         self.project(&mut x_new);
-        let step: Vec<f64> = (0..n).map(|i| x_new[i] - x[i]).collect();
-        // Predicted decrease of the quadratic model for the projected step.
-        let jd: Vec<f64> = (0..r.len())
-            .map(|k| (0..n).map(|i| j[(k, i)] * step[i]).sum())
+        let mut model_step: Vec<f64> = (0..n)
+            .map(|i| (x[i] + velocity[i]).clamp(self.lower[i], self.upper[i]) - x[i])
             .collect();
-        let predicted = cost - cost_of(&r.iter().zip(&jd).map(|(a, b)| a + b).collect::<Vec<_>>());
+        if self.model_decrease(&w, &j, &model_step) <= 0.0 {
+            // A parameter already at a bound that the step would push out stays there.
+            for i in 0..n {
+                if (x[i] <= self.lower[i] && v[i] < 0.0) || (x[i] >= self.upper[i] && v[i] > 0.0) {
+                    v[i] = 0.0;
+                }
+            }
+            let mut t = 1.0;
+            let mut hit = None;
+            for i in 0..n {
+                let bound = if v[i] < 0.0 {
+                    self.lower[i]
+                } else {
+                    self.upper[i]
+                };
+                if v[i] != 0.0 {
+                    let ti = (bound - x[i]) / v[i];
+                    if ti < t {
+                        t = ti.max(0.0);
+                        hit = Some((i, bound));
+                    }
+                }
+            }
+            x_new = (0..n).map(|i| x[i] + t * v[i]).collect();
+            if let Some((i, bound)) = hit {
+                x_new[i] = bound;
+            }
+            self.project(&mut x_new);
+            model_step = (0..n)
+                .map(|i| if v[i] == 0.0 { 0.0 } else { t * velocity[i] })
+                .collect();
+        }
+        let step: Vec<f64> = (0..n).map(|i| x_new[i] - x[i]).collect();
+        let predicted = self.model_decrease(&w, &j, &model_step);
         // A trial point whose simulation fails (diverges) is a rejected step, not the end of
         // the fit: the damping grows and the step shrinks back towards where it worked.
         let r_new = problem.apply(&x_new).unwrap_or_default();
@@ -166,8 +343,9 @@ where
             self.nu = 2.0;
             let j_new = problem.jacobian(&x_new)?;
             if self.decrement_tol > 0.0 {
+                let w_new = working(problem, &r_new);
                 self.last_decrement =
-                    gauss_newton_decrement(&x_new, &r_new, &j_new, &self.lower, &self.upper);
+                    gauss_newton_decrement(&x_new, &w_new, &j_new, &self.lower, &self.upper);
             }
             Ok((
                 state
@@ -200,8 +378,28 @@ where
     }
 }
 
+/// The parameters free to move at `x` with gradient `g`: all but those at a bound whose
+/// descent direction `−g` points out of the box.
+fn free_set(x: &[f64], g: &Mat<f64>, lower: &[f64], upper: &[f64]) -> Vec<usize> {
+    (0..x.len())
+        .filter(|&i| {
+            let gi = g[(i, 0)];
+            !((x[i] <= lower[i] && gi > 0.0) || (x[i] >= upper[i] && gi < 0.0))
+        })
+        .collect()
+}
+
+/// The problem's working residuals at `r` ([`WorkingResiduals`]), or `r`.
+fn working<O: WorkingResiduals>(problem: &Problem<O>, r: &[f64]) -> Vec<f64> {
+    problem
+        .problem
+        .as_ref()
+        .and_then(|p| p.working(r))
+        .unwrap_or_else(|| r.to_vec())
+}
+
 /// The decrease of `½‖r‖²` that the full Gauss–Newton step from `x` predicts,
-/// `½ gᵀ (JᵀJ)⁻¹ g` with `g = Jᵀr`, over the parameters free to move: one at a bound whose
+/// `½ gᵀ (JᵀJ)⁻¹ g` with `g = Jᵀr` (`r` the working residuals, [`WorkingResiduals`]), over the parameters free to move: one at a bound whose
 /// descent direction `−g` points out of the box is held. Infinite when `JᵀJ` over the free
 /// parameters is singular (the model cannot say how far the optimum is).
 pub fn gauss_newton_decrement(
@@ -211,15 +409,9 @@ pub fn gauss_newton_decrement(
     lower: &[f64],
     upper: &[f64],
 ) -> f64 {
-    let n = x.len();
     let rv = Mat::<f64>::from_fn(r.len(), 1, |i, _| r[i]);
     let g = j.transpose() * &rv;
-    let free: Vec<usize> = (0..n)
-        .filter(|&i| {
-            let gi = g[(i, 0)];
-            !((x[i] <= lower[i] && gi > 0.0) || (x[i] >= upper[i] && gi < 0.0))
-        })
-        .collect();
+    let free = free_set(x, &g, lower, upper);
     if free.is_empty() {
         return 0.0;
     }
@@ -257,6 +449,14 @@ impl ResidualCache {
         Ok(r)
     }
 
+    /// The residuals last remembered, when they are for `z`.
+    pub fn cached(&self, z: &[f64]) -> Option<Vec<f64>> {
+        match &*self.0.lock().expect("no panic holds this lock") {
+            Some((zc, r)) if zc == z => Some(r.clone()),
+            _ => None,
+        }
+    }
+
     /// The forward-difference Jacobian of `f` at `z` ([`fd_jacobian`]), with the cached
     /// residuals as its base when they are for `z`. The perturbed points do not replace the
     /// cache.
@@ -264,10 +464,9 @@ impl ResidualCache {
     where
         F: Fn(&[f64]) -> Result<Vec<f64>, Error> + Sync,
     {
-        let cached = self.0.lock().expect("no panic holds this lock").clone();
-        let r0 = match cached {
-            Some((zc, r)) if zc == z => r,
-            _ => self.residuals(z, f)?,
+        let r0 = match self.cached(z) {
+            Some(r) => r,
+            None => self.residuals(z, f)?,
         };
         fd_jacobian(f, z, &r0, upper, 1e-5)
     }

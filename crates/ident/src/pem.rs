@@ -57,9 +57,12 @@
 //!
 //! The optimizer is the bounded Levenberg–Marquardt of [`crate::lm`] on the residuals
 //! `e_k/√S_k` and `√ln(S_k/R_k)` (their squares sum to the negative log-likelihood up to a
-//! constant, and `S_k ≥ R_k` keeps the root real), with a parallel forward-difference
-//! Jacobian, stopped when the Gauss–Newton model leaves less than 0.01 of the negative
-//! log-likelihood to gain (the optimum within 0.14 standard errors). Parameter uncertainty
+//! constant, and `S_k ≥ R_k` keeps the root real), as Fisher scoring: its Jacobian has the
+//! rows `∂e_k/√S_k` and `∂ln S_k/√2` (so `JᵀJ` is the Fisher information), by parallel
+//! forward differences of `e/√S` and `ln S`, with the working residuals that make `Jᵀw` the
+//! gradient, and the geodesic acceleration for curved valleys. It stops when the quadratic
+//! model leaves less than 0.01 of the negative log-likelihood to gain (the optimum within
+//! 0.14 standard errors). Parameter uncertainty
 //! is the sandwich (robust) covariance `I⁻¹ B I⁻¹`: `I` the Fisher information from the exact Gaussian-likelihood
 //! Gauss–Newton form, `B` the covariance of the score summed over blocks of `block` seconds,
 //! so that innovations that are not white (the model does not explain everything) widen the
@@ -354,6 +357,32 @@ impl<'a> PemProblem<'a> {
         Ok(self.residuals_of(&self.innovations(values)?))
     }
 
+    /// Per run, how many innovations are in the likelihood: the residuals are, run after
+    /// run, that many `e/√S` and then as many `√ln(S/R)`.
+    fn layout(&self) -> impl Iterator<Item = usize> + '_ {
+        self.runs
+            .iter()
+            .map(|r| r.meas.len() - r.first.min(r.meas.len()))
+    }
+
+    /// What the Jacobian is taken of: the residuals with `ln(S/R)` in place of its root,
+    /// which is smooth where `S` approaches `R`.
+    fn log_variances(&self, values: &[f64]) -> Result<Vec<f64>, Error> {
+        let mut r = self.residuals(values)?;
+        self.square_roots_in_place(&mut r);
+        Ok(r)
+    }
+
+    fn square_roots_in_place(&self, r: &mut [f64]) {
+        let mut offset = 0;
+        for n in self.layout().collect::<Vec<_>>() {
+            for v in &mut r[offset + n..offset + 2 * n] {
+                *v *= *v;
+            }
+            offset += 2 * n;
+        }
+    }
+
     /// Names of the full parameter vector.
     pub fn names(&self) -> Vec<&'static str> {
         let mut n: Vec<&'static str> = self.fit.free.iter().map(|id| id.name()).collect();
@@ -490,13 +519,80 @@ impl Operator for PemProblem<'_> {
     }
 }
 
+/// The Jacobian in Fisher-scoring form: per innovation the rows `∂e/√S` (that is
+/// `∂(e/√S) + ½ (e/√S) ∂ln S`) and `∂ln S/√2`, whose `JᵀJ` is the Fisher information of the
+/// Gaussian likelihood. The rows of plain Gauss–Newton, `∂(e/√S)` and `∂√ln(S/R)`, put
+/// `(∂ln S)²/(4 ln(S/R))` in place of `½(∂ln S)²`: where `S` is mostly measurement noise
+/// (`S/R` near 1) that overstates the curvature along everything that moves `S` many times
+/// over, and the solver crept along such directions (run 01 of the open set alone: 70
+/// iterations, the last 40 gaining 10 of 1.4e4 together).
 impl Jacobian for PemProblem<'_> {
     type Param = Vec<f64>;
     type Jacobian = Mat<f64>;
     fn jacobian(&self, z: &Vec<f64>) -> Result<Mat<f64>, Error> {
         let upper = self.to_opt(&self.upper);
-        self.last
-            .jacobian(z, &|x: &[f64]| self.residuals(&self.from_opt(x)), &upper)
+        let r0 = match self.last.cached(z) {
+            Some(r) => r,
+            None => self
+                .last
+                .residuals(z, |x: &[f64]| self.residuals(&self.from_opt(x)))?,
+        };
+        let mut base = r0.clone();
+        self.square_roots_in_place(&mut base);
+        let mut j = crate::lm::fd_jacobian(
+            &|x: &[f64]| self.log_variances(&self.from_opt(x)),
+            z,
+            &base,
+            &upper,
+            1e-5,
+        )?;
+        let mut offset = 0;
+        for n in self.layout() {
+            for k in 0..n {
+                let (a, b) = (offset + k, offset + n + k);
+                for c in 0..j.ncols() {
+                    let dln = j[(b, c)];
+                    j[(a, c)] += 0.5 * r0[a] * dln;
+                    j[(b, c)] = dln / std::f64::consts::SQRT_2;
+                }
+            }
+            offset += 2 * n;
+        }
+        Ok(j)
+    }
+}
+
+/// The working residuals of Fisher scoring that go with the Jacobian's rows: `e/√S` and
+/// `(1 − e²/S)/√2`, so that `Jᵀw` is the gradient of the negative log-likelihood.
+impl crate::lm::WorkingResiduals for PemProblem<'_> {
+    fn working(&self, r: &[f64]) -> Option<Vec<f64>> {
+        let mut w = r.to_vec();
+        let mut offset = 0;
+        for n in self.layout() {
+            for k in 0..n {
+                let r1 = r[offset + k];
+                w[offset + n + k] = (1.0 - r1 * r1) / std::f64::consts::SQRT_2;
+            }
+            offset += 2 * n;
+        }
+        Some(w)
+    }
+
+    /// The Jacobian's rows are derivatives of `e/√S₀` (`S₀` held at `r`'s point) and
+    /// `ln S/√2`.
+    fn model_change(&self, r: &[f64], r_new: &[f64]) -> Vec<f64> {
+        let mut d = vec![0.0; r.len()];
+        let mut offset = 0;
+        for n in self.layout() {
+            for k in 0..n {
+                let (a, b) = (offset + k, offset + n + k);
+                let dln = r_new[b] * r_new[b] - r[b] * r[b];
+                d[a] = r_new[a] * (0.5 * dln).exp() - r[a];
+                d[b] = dln / std::f64::consts::SQRT_2;
+            }
+            offset += 2 * n;
+        }
+        d
     }
 }
 
@@ -947,6 +1043,11 @@ pub fn fit(
     let mut lm = LevenbergMarquardt::new(problem.to_opt(lower), problem.to_opt(upper));
     lm.ftol = 1e-8;
     lm.decrement_tol = 1e-2;
+    // Run 01 of the open set alone (one load: a0 and a1 slide along a curved valley, a1 to
+    // its bound): 80 iterations without the acceleration (the limit, not converged), 34 with;
+    // on the sample and the open set it changes the iterations by one and costs one filter
+    // pass per iteration.
+    lm.geodesic = 0.1;
     let observer = progress.map(|report| ProgressObserver {
         start: 0,
         starts: 1,
@@ -970,10 +1071,10 @@ pub fn fit(
     let j = problem.jacobian(&z)?;
     let nll_final = 0.5 * r.iter().map(|v| v * v).sum::<f64>();
 
-    // Fisher information in Gauss–Newton form: rows ∂(e/√S) and ∂(ln S)/√2, rebuilt from
-    // the residual rows r1 = e/√S and r2 = √ln(S/R): ∂ln S = 2 r2 ∂r2 and
-    // ∂e/√S = ∂r1 + ½ r1 ∂ln S. The robust middle B sums the score of ½(e²/S + ln S),
-    // r1 ∂r1 + r2 ∂r2, over blocks of `block` seconds within each run.
+    // The Fisher information is JᵀJ of the Jacobian's rows ∂e/√S and ∂(ln S)/√2. The robust
+    // middle B sums the score of ½(e²/S + ln S), Jᵀw row pair by row pair, over blocks of
+    // `block` seconds within each run.
+    let w = crate::lm::WorkingResiduals::working(&problem, &r).expect("always given");
     let mut info = Mat::<f64>::zeros(n, n);
     let mut bmat = Mat::<f64>::zeros(n, n);
     let add_outer = |m: &mut Mat<f64>, g: &[f64; MAX_FREE]| {
@@ -995,13 +1096,11 @@ pub fn fit(
                 block_start = inn.t;
             }
             let (a, b) = (offset + k, offset + len + k);
-            let (r1, r2) = (r[a], r[b]);
             let (mut g1, mut g2) = ([0.0; MAX_FREE], [0.0; MAX_FREE]);
             for c in 0..n {
-                let dln = 2.0 * r2 * j[(b, c)];
-                g1[c] = j[(a, c)] + 0.5 * r1 * dln;
-                g2[c] = dln / std::f64::consts::SQRT_2;
-                block[c] += r1 * j[(a, c)] + r2 * j[(b, c)];
+                g1[c] = j[(a, c)];
+                g2[c] = j[(b, c)];
+                block[c] += g1[c] * w[a] + g2[c] * w[b];
             }
             add_outer(&mut info, &g1);
             add_outer(&mut info, &g2);

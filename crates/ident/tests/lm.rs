@@ -47,6 +47,8 @@ impl Jacobian for Decay {
     }
 }
 
+impl sandvib_ident::lm::WorkingResiduals for Decay {}
+
 /// Runs the solver from `x0` within the bounds and returns the best parameters.
 fn solve(problem: Decay, x0: Vec<f64>, lower: Vec<f64>) -> (Vec<f64>, f64) {
     let upper = problem.upper.clone();
@@ -175,5 +177,152 @@ fn gauss_newton_decrement_is_the_remaining_gain_of_a_linear_problem() {
     assert!(
         (d_held - want_held).abs() < 1e-9 * want_held && d_held < want,
         "held decrement {d_held}, remaining gain {want_held} (free {want})"
+    );
+}
+
+/// Rosenbrock's valley as least squares, `r = (10 (y − x²), 1 − x)`: a curved valley where
+/// plain Levenberg–Marquardt creeps.
+struct Valley;
+
+impl Operator for Valley {
+    type Param = Vec<f64>;
+    type Output = Vec<f64>;
+    fn apply(&self, p: &Vec<f64>) -> Result<Vec<f64>, Error> {
+        Ok(vec![10.0 * (p[1] - p[0] * p[0]), 1.0 - p[0]])
+    }
+}
+
+impl Jacobian for Valley {
+    type Param = Vec<f64>;
+    type Jacobian = Mat<f64>;
+    fn jacobian(&self, p: &Vec<f64>) -> Result<Mat<f64>, Error> {
+        let j = [[-20.0 * p[0], 10.0], [-1.0, 0.0]];
+        Ok(Mat::from_fn(2, 2, |k, i| j[k][i]))
+    }
+}
+
+impl sandvib_ident::lm::WorkingResiduals for Valley {}
+
+/// Iterations to the optimum of `problem` from `x0` (and the point reached).
+fn iterations<O>(problem: O, lm: LevenbergMarquardt, x0: Vec<f64>) -> (u64, Vec<f64>)
+where
+    O: Operator<Param = Vec<f64>, Output = Vec<f64>>
+        + Jacobian<Param = Vec<f64>, Jacobian = Mat<f64>>
+        + sandvib_ident::lm::WorkingResiduals,
+{
+    let res = Executor::new(problem, lm)
+        .configure(|s| s.param(x0).max_iters(500))
+        .run()
+        .unwrap();
+    (
+        res.state.get_iter(),
+        res.state.get_best_param().unwrap().clone(),
+    )
+}
+
+/// From Rosenbrock's start (−1.2, 1): 34 iterations plain, 30 with the acceleration
+/// (2026-12-17).
+#[test]
+fn geodesic_acceleration_follows_a_curved_valley() {
+    let bounds = || (vec![-5.0; 2], vec![5.0; 2]);
+    let (lo, hi) = bounds();
+    let (plain, p) = iterations(Valley, LevenbergMarquardt::new(lo, hi), vec![-1.2, 1.0]);
+    assert!(
+        (p[0] - 1.0).abs() < 1e-6 && (p[1] - 1.0).abs() < 1e-6,
+        "{p:?}"
+    );
+    let (lo, hi) = bounds();
+    let mut lm = LevenbergMarquardt::new(lo, hi);
+    lm.geodesic = 0.1;
+    let (accelerated, p) = iterations(Valley, lm, vec![-1.2, 1.0]);
+    assert!(
+        (p[0] - 1.0).abs() < 1e-6 && (p[1] - 1.0).abs() < 1e-6,
+        "{p:?}"
+    );
+    assert!(
+        accelerated < plain,
+        "{accelerated} iterations with the acceleration, {plain} without"
+    );
+}
+
+/// The variance of Gaussian samples by maximum likelihood, in the prediction-error fit's
+/// residuals `y/σ` and `√ln(σ²/R)` (their squares sum to the negative log-likelihood up to a
+/// constant), parameter `ln σ`. With `fisher` the Jacobian and working residuals are those
+/// of Fisher scoring (rows `∂y/σ = 0` and `∂ln σ²/√2`, working residuals `y/σ` and
+/// `(1 − y²/σ²)/√2`); without, plain Gauss–Newton on the residuals.
+struct Variance {
+    y: Vec<f64>,
+    r: f64,
+    fisher: bool,
+}
+
+impl Operator for Variance {
+    type Param = Vec<f64>;
+    type Output = Vec<f64>;
+    fn apply(&self, p: &Vec<f64>) -> Result<Vec<f64>, Error> {
+        let s = (2.0 * p[0]).exp();
+        let mut r: Vec<f64> = self.y.iter().map(|y| y / s.sqrt()).collect();
+        r.extend(self.y.iter().map(|_| (s / self.r).ln().max(0.0).sqrt()));
+        Ok(r)
+    }
+}
+
+impl Jacobian for Variance {
+    type Param = Vec<f64>;
+    type Jacobian = Mat<f64>;
+    fn jacobian(&self, p: &Vec<f64>) -> Result<Mat<f64>, Error> {
+        let n = self.y.len();
+        if self.fisher {
+            return Ok(Mat::from_fn(2 * n, 1, |k, _| {
+                if k < n { 0.0 } else { std::f64::consts::SQRT_2 }
+            }));
+        }
+        let r0 = self.apply(p)?;
+        fd_jacobian(&|x: &[f64]| self.apply(&x.to_vec()), p, &r0, &[10.0], 1e-7)
+    }
+}
+
+impl sandvib_ident::lm::WorkingResiduals for Variance {
+    fn working(&self, r: &[f64]) -> Option<Vec<f64>> {
+        if !self.fisher {
+            return None;
+        }
+        let n = self.y.len();
+        let mut w = r.to_vec();
+        for k in 0..n {
+            w[n + k] = (1.0 - r[k] * r[k]) / std::f64::consts::SQRT_2;
+        }
+        Some(w)
+    }
+}
+
+/// From σ = 2: 5 iterations by Fisher scoring, 12 by Gauss–Newton (2026-12-17).
+#[test]
+fn fisher_scoring_finds_a_variance_where_gauss_newton_creeps() {
+    // Twenty deterministic samples, mean square 1.0 exactly after scaling; R well below it.
+    let raw: Vec<f64> = (0..20).map(|k| (k as f64 * 2.3).sin() + 0.1).collect();
+    let ms = raw.iter().map(|v| v * v).sum::<f64>() / raw.len() as f64;
+    let y: Vec<f64> = raw.iter().map(|v| v / ms.sqrt()).collect();
+    let run = |fisher: bool| {
+        let mut lm = LevenbergMarquardt::new(vec![-10.0], vec![10.0]);
+        lm.decrement_tol = 1e-10;
+        iterations(
+            Variance {
+                y: y.clone(),
+                r: 0.5,
+                fisher,
+            },
+            lm,
+            vec![2.0_f64.ln()],
+        )
+    };
+    // The maximum-likelihood σ² is the mean square, 1.
+    let (scoring, p) = run(true);
+    assert!(p[0].abs() < 1e-6, "ln σ = {}", p[0]);
+    let (gauss_newton, p) = run(false);
+    assert!(p[0].abs() < 1e-4, "ln σ = {}", p[0]);
+    assert!(
+        scoring < gauss_newton,
+        "{scoring} iterations by Fisher scoring, {gauss_newton} by Gauss–Newton"
     );
 }
