@@ -639,24 +639,18 @@ impl Filt<'_> {
         out
     }
 
-    /// The model output measured by channel `ch`.
+    /// The acceleration an accelerometer channel measures (`ch` 3: the body's, 4: the
+    /// knuckle's); each speed channel measures a state and is read off directly.
     #[inline(always)]
     fn h<T: Scalar>(&self, s: &[T; NX], t_m: f64, ch: u8) -> T {
-        match ch {
-            0 => s[idx::OMEGA_M],
-            1 => s[idx::OMEGA_W],
-            2 => s[idx::V],
-            _ => {
-                let x = model_state(s);
-                let ev = self.plant.eval_t(&x, T::cst(t_m), s[Y] - s[M]);
-                if ch == 3 {
-                    -ev.dx[idx::V_M2]
-                } else {
-                    let v = s[idx::V].abs();
-                    let h_dot = v * s[U] - v * self.alpha * (s[Y] - s[M]);
-                    self.plant.a_tire_t(&x, &ev, h_dot)
-                }
-            }
+        let x = model_state(s);
+        let ev = self.plant.eval_t(&x, T::cst(t_m), s[Y] - s[M]);
+        if ch == 3 {
+            -ev.dx[idx::V_M2]
+        } else {
+            let v = s[idx::V].abs();
+            let h_dot = v * s[U] - v * self.alpha * (s[Y] - s[M]);
+            self.plant.a_tire_t(&x, &ev, h_dot)
         }
     }
 
@@ -816,12 +810,24 @@ fn filter_pass(
                 )));
             }
         }
-        let t_m = run.input.at(m.t);
-        let sd: [D; NX] = std::array::from_fn(|i| D::var(s[i], i));
-        let hd = filt.h(&sd, t_m, m.ch);
-        let e = m.y - hd.v;
+        // A speed channel measures one state: its row is one-hot, and the dual numbers
+        // (the same value and row, bit for bit) are left out.
+        let (hv, hrow) = match m.ch {
+            0..=2 => {
+                let i = [idx::OMEGA_M, idx::OMEGA_W, idx::V][m.ch as usize];
+                let mut row = [0.0; NX];
+                row[i] = 1.0;
+                (s[i], row)
+            }
+            _ => {
+                let sd: [D; NX] = std::array::from_fn(|i| D::var(s[i], i));
+                let hd = filt.h(&sd, run.input.at(m.t), m.ch);
+                (hd.v, hd.d)
+            }
+        };
+        let e = m.y - hv;
         let r = run.r[m.ch as usize];
-        let sv = kalman::update(&mut s, &mut p, &hd.d, e, r);
+        let sv = kalman::update(&mut s, &mut p, &hrow, e, r);
         if !(sv.is_finite() && sv > 0.0) {
             return Err(Error::msg(format!(
                 "the innovation variance is not positive at t = {:.3} s",
