@@ -8,8 +8,8 @@
 //! bounds (or, where that would turn the step uphill, shortens it to the first bound), and
 //! accepts the step when the cost falls, adapting λ by the gain ratio (Nielsen's update).
 //! Optionally each step adds the geodesic acceleration ([`LevenbergMarquardt::geodesic`]).
-//! It runs under
-//! argmin's `Executor`, so observers, iteration limits and timeouts apply as to any solver.
+//! It runs under argmin's `Executor`, so observers, iteration limits and timeouts apply as
+//! to any solver.
 //!
 //! A problem may give the solver's linear model working residuals `w` instead of `r`
 //! ([`WorkingResiduals`]): the model is then `½‖w + J δ‖²`, so that `Jᵀw` is the gradient
@@ -224,13 +224,13 @@ where
         let rv = Mat::<f64>::from_fn(w.len(), 1, |i, _| w[i]);
         let g = j.transpose() * &rv;
         // A parameter at a bound that the descent direction pushes further out is held: the
-        // step is solved over the others. Projecting a step that moved it as well can turn
-        // the step uphill (on run 01 of the open set alone, a1 at its bound: 15 rejected
-        // steps in a row before the hold).
+        // step is solved over the others, the same parameters the decrement test counts.
         let free = free_set(&x, &g, &self.lower, &self.upper);
         let m = free.len();
         if m == 0 {
+            // Every parameter is held: nothing can move, whichever test is on.
             self.last_decrement = 0.0;
+            self.last_step = 0.0;
             return Ok((state.param(x).residuals(r).jacobian(j).cost(cost), None));
         }
         let mut a = Mat::<f64>::from_fn(m, m, |p, q| jtj[(free[p], free[q])]);
@@ -280,14 +280,15 @@ where
         // Into the box: each coordinate clipped to its bound; when that turns the step
         // uphill in the quadratic model, the whole step is instead shortened to the first
         // bound it meets, which it then meets exactly, so that the next iteration holds that
-        // parameter (run 01 of the open set alone: four steps rejected in a row as a1
-        // reached its bound, before this).
+        // parameter (run 01 of the open set alone: three steps rejected in a row as a1
+        // reached its bound, before this; 43 iterations then, 34 now).
         let mut x_new: Vec<f64> = (0..n).map(|i| x[i] + v[i]).collect();
         self.project(&mut x_new);
-        let mut model_step: Vec<f64> = (0..n)
+        let model_step: Vec<f64> = (0..n)
             .map(|i| (x[i] + velocity[i]).clamp(self.lower[i], self.upper[i]) - x[i])
             .collect();
-        if self.model_decrease(&w, &j, &model_step) <= 0.0 {
+        let mut predicted = self.model_decrease(&w, &j, &model_step);
+        if predicted <= 0.0 {
             // A parameter already at a bound that the step would push out stays there.
             for i in 0..n {
                 if (x[i] <= self.lower[i] && v[i] < 0.0) || (x[i] >= self.upper[i] && v[i] > 0.0) {
@@ -315,12 +316,12 @@ where
                 x_new[i] = bound;
             }
             self.project(&mut x_new);
-            model_step = (0..n)
+            let model_step: Vec<f64> = (0..n)
                 .map(|i| if v[i] == 0.0 { 0.0 } else { t * velocity[i] })
                 .collect();
+            predicted = self.model_decrease(&w, &j, &model_step);
         }
         let step: Vec<f64> = (0..n).map(|i| x_new[i] - x[i]).collect();
-        let predicted = self.model_decrease(&w, &j, &model_step);
         // A trial point whose simulation fails (diverges) is a rejected step, not the end of
         // the fit: the damping grows and the step shrinks back towards where it worked.
         let r_new = problem.apply(&x_new).unwrap_or_default();
@@ -399,8 +400,9 @@ fn working<O: WorkingResiduals>(problem: &Problem<O>, r: &[f64]) -> Vec<f64> {
 }
 
 /// The decrease of `½‖r‖²` that the full Gauss–Newton step from `x` predicts,
-/// `½ gᵀ (JᵀJ)⁻¹ g` with `g = Jᵀr` (`r` the working residuals, [`WorkingResiduals`]), over the parameters free to move: one at a bound whose
-/// descent direction `−g` points out of the box is held. Infinite when `JᵀJ` over the free
+/// `½ gᵀ (JᵀJ)⁻¹ g` with `g = Jᵀr` (`r` the working residuals, [`WorkingResiduals`]), over
+/// the parameters free to move: one at a bound whose descent direction `−g` points out of
+/// the box is held. Infinite when `JᵀJ` over the free
 /// parameters is singular (the model cannot say how far the optimum is).
 pub fn gauss_newton_decrement(
     x: &[f64],

@@ -62,9 +62,8 @@
 //! forward differences of `e/√S` and `ln S`, with the working residuals that make `Jᵀw` the
 //! gradient, and the geodesic acceleration for curved valleys. It stops when the quadratic
 //! model leaves less than 0.01 of the negative log-likelihood to gain (the optimum within
-//! 0.14 standard errors). Parameter uncertainty
-//! is the sandwich (robust) covariance `I⁻¹ B I⁻¹`: `I` the Fisher information from the exact Gaussian-likelihood
-//! Gauss–Newton form, `B` the covariance of the score summed over blocks of `block` seconds,
+//! 0.14 standard errors). Parameter uncertainty is the sandwich (robust) covariance
+//! `I⁻¹ B I⁻¹`: `I` the Fisher information (`JᵀJ` of those rows), `B` the covariance of the score summed over blocks of `block` seconds,
 //! so that innovations that are not white (the model does not explain everything) widen the
 //! intervals instead of being ignored. An independent prototype found Hessian-only
 //! intervals missing the truth for 5 of 7 parameters; the coverage study in BENCHMARKS.md
@@ -357,30 +356,41 @@ impl<'a> PemProblem<'a> {
         Ok(self.residuals_of(&self.innovations(values)?))
     }
 
-    /// Per run, how many innovations are in the likelihood: the residuals are, run after
-    /// run, that many `e/√S` and then as many `√ln(S/R)`.
-    fn layout(&self) -> impl Iterator<Item = usize> + '_ {
-        self.runs
-            .iter()
-            .map(|r| r.meas.len() - r.first.min(r.meas.len()))
+    /// Per innovation in the likelihood, the indices of its two residuals: run after run,
+    /// the residuals are the run's `e/√S` and then as many `√ln(S/R)`.
+    fn row_pairs(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let mut offset = 0;
+        self.runs.iter().flat_map(move |run| {
+            let n = run.meas.len() - run.first.min(run.meas.len());
+            let start = offset;
+            offset += 2 * n;
+            (start..start + n).map(move |a| (a, a + n))
+        })
     }
 
     /// What the Jacobian is taken of: the residuals with `ln(S/R)` in place of its root,
     /// which is smooth where `S` approaches `R`.
     fn log_variances(&self, values: &[f64]) -> Result<Vec<f64>, Error> {
         let mut r = self.residuals(values)?;
-        self.square_roots_in_place(&mut r);
+        self.square_the_roots(&mut r);
         Ok(r)
     }
 
-    fn square_roots_in_place(&self, r: &mut [f64]) {
-        let mut offset = 0;
-        for n in self.layout().collect::<Vec<_>>() {
-            for v in &mut r[offset + n..offset + 2 * n] {
-                *v *= *v;
-            }
-            offset += 2 * n;
+    /// `√ln(S/R)` → `ln(S/R)` in a residual vector.
+    fn square_the_roots(&self, r: &mut [f64]) {
+        for (_, b) in self.row_pairs() {
+            r[b] *= r[b];
         }
+    }
+
+    /// The working residuals of Fisher scoring that go with the Jacobian's rows: `e/√S`
+    /// and `(1 − e²/S)/√2`, so that `Jᵀw` is the gradient of the negative log-likelihood.
+    fn working_residuals(&self, r: &[f64]) -> Vec<f64> {
+        let mut w = r.to_vec();
+        for (a, b) in self.row_pairs() {
+            w[b] = (1.0 - r[a] * r[a]) / std::f64::consts::SQRT_2;
+        }
+        w
     }
 
     /// Names of the full parameter vector.
@@ -524,8 +534,8 @@ impl Operator for PemProblem<'_> {
 /// Gaussian likelihood. The rows of plain Gauss–Newton, `∂(e/√S)` and `∂√ln(S/R)`, put
 /// `(∂ln S)²/(4 ln(S/R))` in place of `½(∂ln S)²`: where `S` is mostly measurement noise
 /// (`S/R` near 1) that overstates the curvature along everything that moves `S` many times
-/// over, and the solver crept along such directions (run 01 of the open set alone: 70
-/// iterations, the last 40 gaining 10 of 1.4e4 together).
+/// over. On the open set Fisher scoring took 18 iterations and 156 evaluations where
+/// Gauss–Newton took 22 and 187.
 impl Jacobian for PemProblem<'_> {
     type Param = Vec<f64>;
     type Jacobian = Mat<f64>;
@@ -538,7 +548,7 @@ impl Jacobian for PemProblem<'_> {
                 .residuals(z, |x: &[f64]| self.residuals(&self.from_opt(x)))?,
         };
         let mut base = r0.clone();
-        self.square_roots_in_place(&mut base);
+        self.square_the_roots(&mut base);
         let mut j = crate::lm::fd_jacobian(
             &|x: &[f64]| self.log_variances(&self.from_opt(x)),
             z,
@@ -546,51 +556,31 @@ impl Jacobian for PemProblem<'_> {
             &upper,
             1e-5,
         )?;
-        let mut offset = 0;
-        for n in self.layout() {
-            for k in 0..n {
-                let (a, b) = (offset + k, offset + n + k);
-                for c in 0..j.ncols() {
-                    let dln = j[(b, c)];
-                    j[(a, c)] += 0.5 * r0[a] * dln;
-                    j[(b, c)] = dln / std::f64::consts::SQRT_2;
-                }
+        for (a, b) in self.row_pairs() {
+            for c in 0..j.ncols() {
+                let dln = j[(b, c)];
+                j[(a, c)] += 0.5 * r0[a] * dln;
+                j[(b, c)] = dln / std::f64::consts::SQRT_2;
             }
-            offset += 2 * n;
         }
         Ok(j)
     }
 }
 
-/// The working residuals of Fisher scoring that go with the Jacobian's rows: `e/√S` and
-/// `(1 − e²/S)/√2`, so that `Jᵀw` is the gradient of the negative log-likelihood.
+/// Fisher scoring ([`PemProblem::working_residuals`]).
 impl crate::lm::WorkingResiduals for PemProblem<'_> {
     fn working(&self, r: &[f64]) -> Option<Vec<f64>> {
-        let mut w = r.to_vec();
-        let mut offset = 0;
-        for n in self.layout() {
-            for k in 0..n {
-                let r1 = r[offset + k];
-                w[offset + n + k] = (1.0 - r1 * r1) / std::f64::consts::SQRT_2;
-            }
-            offset += 2 * n;
-        }
-        Some(w)
+        Some(self.working_residuals(r))
     }
 
     /// The Jacobian's rows are derivatives of `e/√S₀` (`S₀` held at `r`'s point) and
     /// `ln S/√2`.
     fn model_change(&self, r: &[f64], r_new: &[f64]) -> Vec<f64> {
         let mut d = vec![0.0; r.len()];
-        let mut offset = 0;
-        for n in self.layout() {
-            for k in 0..n {
-                let (a, b) = (offset + k, offset + n + k);
-                let dln = r_new[b] * r_new[b] - r[b] * r[b];
-                d[a] = r_new[a] * (0.5 * dln).exp() - r[a];
-                d[b] = dln / std::f64::consts::SQRT_2;
-            }
-            offset += 2 * n;
+        for (a, b) in self.row_pairs() {
+            let dln = r_new[b] * r_new[b] - r[b] * r[b];
+            d[a] = r_new[a] * (0.5 * dln).exp() - r[a];
+            d[b] = dln / std::f64::consts::SQRT_2;
         }
         d
     }
@@ -1080,7 +1070,7 @@ pub fn fit(
     // The Fisher information is JᵀJ of the Jacobian's rows ∂e/√S and ∂(ln S)/√2. The robust
     // middle B sums the score of ½(e²/S + ln S), Jᵀw row pair by row pair, over blocks of
     // `block` seconds within each run.
-    let w = crate::lm::WorkingResiduals::working(&problem, &r).expect("always given");
+    let w = problem.working_residuals(&r);
     let mut info = Mat::<f64>::zeros(n, n);
     let mut bmat = Mat::<f64>::zeros(n, n);
     let add_outer = |m: &mut Mat<f64>, g: &[f64; MAX_FREE]| {

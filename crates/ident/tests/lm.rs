@@ -49,16 +49,28 @@ impl Jacobian for Decay {
 
 impl sandvib_ident::lm::WorkingResiduals for Decay {}
 
-/// Runs the solver from `x0` within the bounds and returns the best parameters.
+/// Runs the solver from `x0` within the bounds and returns the best parameters and cost.
 fn solve(problem: Decay, x0: Vec<f64>, lower: Vec<f64>) -> (Vec<f64>, f64) {
     let upper = problem.upper.clone();
-    let res = Executor::new(problem, LevenbergMarquardt::new(lower, upper))
+    let (p, cost, _) = run(problem, LevenbergMarquardt::new(lower, upper), x0);
+    (p, cost)
+}
+
+/// Runs `lm` on `problem` from `x0`: the best point, its cost and the iterations taken.
+fn run<O>(problem: O, lm: LevenbergMarquardt, x0: Vec<f64>) -> (Vec<f64>, f64, u64)
+where
+    O: Operator<Param = Vec<f64>, Output = Vec<f64>>
+        + Jacobian<Param = Vec<f64>, Jacobian = Mat<f64>>
+        + sandvib_ident::lm::WorkingResiduals,
+{
+    let res = Executor::new(problem, lm)
         .configure(|s| s.param(x0).max_iters(200))
         .run()
         .unwrap();
     (
         res.state.get_best_param().unwrap().clone(),
         res.state.get_best_cost(),
+        res.state.get_iter(),
     )
 }
 
@@ -203,30 +215,13 @@ impl Jacobian for Valley {
 
 impl sandvib_ident::lm::WorkingResiduals for Valley {}
 
-/// Iterations to the optimum of `problem` from `x0` (and the point reached).
-fn iterations<O>(problem: O, lm: LevenbergMarquardt, x0: Vec<f64>) -> (u64, Vec<f64>)
-where
-    O: Operator<Param = Vec<f64>, Output = Vec<f64>>
-        + Jacobian<Param = Vec<f64>, Jacobian = Mat<f64>>
-        + sandvib_ident::lm::WorkingResiduals,
-{
-    let res = Executor::new(problem, lm)
-        .configure(|s| s.param(x0).max_iters(500))
-        .run()
-        .unwrap();
-    (
-        res.state.get_iter(),
-        res.state.get_best_param().unwrap().clone(),
-    )
-}
-
 /// From Rosenbrock's start (−1.2, 1): 34 iterations plain, 30 with the acceleration
 /// (2026-12-17).
 #[test]
 fn geodesic_acceleration_follows_a_curved_valley() {
     let bounds = || (vec![-5.0; 2], vec![5.0; 2]);
     let (lo, hi) = bounds();
-    let (plain, p) = iterations(Valley, LevenbergMarquardt::new(lo, hi), vec![-1.2, 1.0]);
+    let (p, _, plain) = run(Valley, LevenbergMarquardt::new(lo, hi), vec![-1.2, 1.0]);
     assert!(
         (p[0] - 1.0).abs() < 1e-6 && (p[1] - 1.0).abs() < 1e-6,
         "{p:?}"
@@ -234,7 +229,7 @@ fn geodesic_acceleration_follows_a_curved_valley() {
     let (lo, hi) = bounds();
     let mut lm = LevenbergMarquardt::new(lo, hi);
     lm.geodesic = 0.1;
-    let (accelerated, p) = iterations(Valley, lm, vec![-1.2, 1.0]);
+    let (p, _, accelerated) = run(Valley, lm, vec![-1.2, 1.0]);
     assert!(
         (p[0] - 1.0).abs() < 1e-6 && (p[1] - 1.0).abs() < 1e-6,
         "{p:?}"
@@ -303,10 +298,10 @@ fn fisher_scoring_finds_a_variance_where_gauss_newton_creeps() {
     let raw: Vec<f64> = (0..20).map(|k| (k as f64 * 2.3).sin() + 0.1).collect();
     let ms = raw.iter().map(|v| v * v).sum::<f64>() / raw.len() as f64;
     let y: Vec<f64> = raw.iter().map(|v| v / ms.sqrt()).collect();
-    let run = |fisher: bool| {
+    let fit = |fisher: bool| {
         let mut lm = LevenbergMarquardt::new(vec![-10.0], vec![10.0]);
         lm.decrement_tol = 1e-10;
-        iterations(
+        let (p, _, iterations) = run(
             Variance {
                 y: y.clone(),
                 r: 0.5,
@@ -314,12 +309,13 @@ fn fisher_scoring_finds_a_variance_where_gauss_newton_creeps() {
             },
             lm,
             vec![2.0_f64.ln()],
-        )
+        );
+        (iterations, p)
     };
     // The maximum-likelihood σ² is the mean square, 1.
-    let (scoring, p) = run(true);
+    let (scoring, p) = fit(true);
     assert!(p[0].abs() < 1e-6, "ln σ = {}", p[0]);
-    let (gauss_newton, p) = run(false);
+    let (gauss_newton, p) = fit(false);
     assert!(p[0].abs() < 1e-4, "ln σ = {}", p[0]);
     assert!(
         scoring < gauss_newton,
