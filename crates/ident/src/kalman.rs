@@ -11,11 +11,17 @@
 //! lanes, with no `unsafe` of ours and no `target-cpu` flag that would make the binary
 //! crash on an older CPU.
 //!
-//! The results are bit-identical to the plain scalar loops they replace and across CPUs:
-//! every element is still summed in the same order (the vector lanes are different
-//! elements, never parts of one sum), Rust does not contract `a * b + c` into a fused
-//! multiply-add, and the symmetric results are computed in full and then mirrored from the
-//! lower triangle, as the scalar version computed the lower triangle only.
+//! The time step never forms `Φ`: `A` has about 50 nonzeros of 196, but `Φ`, its
+//! third-order Taylor series, is dense (`(AΔ)³` fills in), so `Φ P Φᵀ = Φ (Φ P)ᵀ` is taken as
+//! two Horner series of sparse products with `A` ([`SparseA`]). Every function here writes
+//! into arrays it is given, as a returned 14 × 14 array was copied (1.5 kB) at each return.
+//! Measured on run 01 of the open set (callgrind, 1 thread, one iteration): 6.32e9
+//! instructions before, 5.19e9 after; the fits 16–22 % faster (BENCHMARKS.md).
+//!
+//! The results do not depend on the CPU: the vector lanes are different elements, never
+//! parts of one sum, and Rust does not contract `a * b + c` into a fused multiply-add. The
+//! symmetric results are computed in full and then mirrored from the lower triangle, so `P`
+//! stays exactly symmetric.
 
 /// Filter states: the eight model states without the distance, then the surface chain
 /// (see [`crate::pem`]).
@@ -24,28 +30,59 @@ pub const NX: usize = 14;
 pub type Vx = [f64; NX];
 pub type Mx = [[f64; NX]; NX];
 
-/// `c = a b`, skipping the zeros of `a` (the sparse `AΔ` on the left). Two rows of `c` at a
-/// time, held in registers, so that each row of `b` is loaded once for both; every element
-/// is still summed over `k` in order (adding a skipped `0 · b` would change no bit: a sum
-/// that starts at +0 is never −0).
-#[inline(always)]
-fn matmul(a: &Mx, b: &Mx) -> Mx {
-    let mut c = [[0.0; NX]; NX];
-    for i in (0..NX).step_by(2) {
-        let (mut c0, mut c1) = ([0.0; NX], [0.0; NX]);
-        for k in 0..NX {
-            let (x0, x1) = (a[i][k], a[i + 1][k]);
-            if x0 != 0.0 || x1 != 0.0 {
-                for j in 0..NX {
-                    c0[j] += x0 * b[k][j];
-                    c1[j] += x1 * b[k][j];
+/// The state Jacobian `A` of one covariance interval with the columns of each row's
+/// nonzeros: about 50 of its 196 elements are nonzero (the model's states couple to few
+/// others, the surface chain is a line), and every product of the covariance step has `A`
+/// on the left.
+#[derive(Debug, Clone)]
+pub struct SparseA {
+    a: Mx,
+    len: [u8; NX],
+    col: [[u8; NX]; NX],
+}
+
+impl SparseA {
+    #[inline(always)]
+    pub fn new(a: Mx) -> Self {
+        let mut len = [0u8; NX];
+        let mut col = [[0u8; NX]; NX];
+        for i in 0..NX {
+            for k in 0..NX {
+                if a[i][k] != 0.0 {
+                    col[i][len[i] as usize] = k as u8;
+                    len[i] += 1;
                 }
             }
         }
-        c[i] = c0;
-        c[i + 1] = c1;
+        SparseA { a, len, col }
     }
-    c
+
+    /// `out = b + w A t`, along rows.
+    #[inline(always)]
+    fn horner_stage(&self, b: &Mx, t: &Mx, w: f64, out: &mut Mx) {
+        for i in 0..NX {
+            let mut acc = [0.0; NX];
+            for n in 0..self.len[i] as usize {
+                let k = self.col[i][n] as usize;
+                let (v, tk) = (self.a[i][k], &t[k]);
+                for j in 0..NX {
+                    acc[j] += v * tk[j];
+                }
+            }
+            for j in 0..NX {
+                out[i][j] = b[i][j] + acc[j] * w;
+            }
+        }
+    }
+
+    /// `out = Φ b` for `Φ = I + AΔ(I + AΔ/2 (I + AΔ/3))`, the third-order Taylor series of
+    /// `exp(AΔ)` in Horner form: three sparse products along rows (`tmp` is scratch).
+    #[inline(always)]
+    fn phi_times(&self, b: &Mx, dt: f64, tmp: &mut Mx, out: &mut Mx) {
+        self.horner_stage(b, b, dt / 3.0, out);
+        self.horner_stage(b, out, dt / 2.0, tmp);
+        self.horner_stage(b, tmp, dt, out);
+    }
 }
 
 /// Copies the lower triangle onto the upper.
@@ -61,65 +98,59 @@ fn mirror_lower(m: &mut Mx) {
 /// `P ← Φ P Φᵀ + Q_d` over `dt` with `A` the Jacobian at the interval's start and `q` the
 /// diagonal of the continuous process-noise intensity.
 ///
-/// `Φ = I + AΔ(I + AΔ/2 + (AΔ)²/6)`, the third-order Taylor series of `exp(AΔ)` in Horner
-/// form (two products with the sparse `AΔ` on the left instead of a dense cube), and `Q_d`
-/// summed over the few states that carry process noise (the motor and the surface's
-/// driving state): together a third less work per interval than the plain series.
+/// `Φ` is the third-order Taylor series of `exp(AΔ)`, never formed: `ΦPΦᵀ = Φ (ΦP)ᵀ` (P is
+/// symmetric), and each of the two products with `Φ` is three sparse products with `A` in
+/// Horner form, about 4200 multiply-adds where forming `Φ` (dense: `(AΔ)³` fills in) and
+/// multiplying by it took about 6500. `Q_d` is summed over the nonzeros it has: the few
+/// states that carry process noise (the motor and the surface's driving state) and those
+/// `A` couples them to. Both measured in BENCHMARKS.md.
 #[inline(always)]
-pub fn propagate(p: &mut Mx, a: &Mx, q: &Vx, dt: f64) {
-    let mut ad = *a;
-    for row in &mut ad {
-        for v in row.iter_mut() {
-            *v *= dt;
-        }
-    }
-    let ad2 = matmul(&ad, &ad);
-    let mut inner = [[0.0; NX]; NX];
+pub fn propagate(p: &mut Mx, a: &SparseA, q: &Vx, dt: f64) {
+    let (mut tmp, mut phi_p, mut pphit) = ([[0.0; NX]; NX], [[0.0; NX]; NX], [[0.0; NX]; NX]);
+    a.phi_times(p, dt, &mut tmp, &mut phi_p);
     for i in 0..NX {
         for j in 0..NX {
-            inner[i][j] = ad[i][j] / 2.0 + ad2[i][j] / 6.0;
-        }
-        inner[i][i] += 1.0;
-    }
-    let mut phi = matmul(&ad, &inner);
-    for (i, row) in phi.iter_mut().enumerate() {
-        row[i] += 1.0;
-    }
-    let pp = matmul(&phi, p);
-    // (ΦP)Φᵀ along rows of Φᵀ: element (i, j) is Σ_k (ΦP)_ik Φ_jk summed over k in order.
-    let mut phit = [[0.0; NX]; NX];
-    for i in 0..NX {
-        for j in 0..NX {
-            phit[j][i] = phi[i][j];
+            pphit[j][i] = phi_p[i][j];
         }
     }
-    // The upper triangle is overwritten from the lower below, with Q_d added.
-    let mut out = matmul(&pp, &phit);
-    // Q_d = QΔ + (AQ + QAᵀ)Δ²/2 + AQAᵀΔ³/3 for diagonal Q.
-    let mut aqa = [[0.0; NX]; NX];
+    a.phi_times(&pphit, dt, &mut tmp, p);
+    // Symmetric exactly: the lower triangle onto the upper.
+    mirror_lower(p);
+    add_process_noise(p, a, q, dt);
+}
+
+/// `P += Q_d = QΔ + (AQ + QAᵀ)Δ²/2 + AQAᵀΔ³/3` for diagonal `Q`: per state `k` with noise
+/// and `v` column `k` of `AΔ`, `q_k Δ (e_k e_kᵀ + (v e_kᵀ + e_k vᵀ)/2 + v vᵀ/3)`, over the
+/// nonzeros of `v` only, each value added to both of its mirrored elements (P stays exactly
+/// symmetric).
+#[inline(always)]
+fn add_process_noise(p: &mut Mx, a: &SparseA, q: &Vx, dt: f64) {
     for k in (0..NX).filter(|&k| q[k] != 0.0) {
+        let qk = q[k] * dt;
+        let (mut nz, mut v, mut n) = ([0usize; NX], [0.0; NX], 0);
         for i in 0..NX {
-            let w = ad[i][k] * q[k];
-            if w != 0.0 {
-                for j in 0..=i {
-                    aqa[i][j] += w * ad[j][k];
+            if a.a[i][k] != 0.0 {
+                nz[n] = i;
+                v[n] = a.a[i][k] * dt;
+                n += 1;
+            }
+        }
+        p[k][k] += qk;
+        for m in 0..n {
+            let (i, vi) = (nz[m], v[m]);
+            let half = 0.5 * qk * vi;
+            p[i][k] += half;
+            p[k][i] += half;
+            for l in 0..=m {
+                let j = nz[l];
+                let x = qk * vi * v[l] / 3.0;
+                p[i][j] += x;
+                if i != j {
+                    p[j][i] += x;
                 }
             }
         }
     }
-    for i in 0..NX {
-        for j in 0..=i {
-            let mut v = aqa[i][j] * dt / 3.0;
-            if i == j {
-                v += q[i] * dt;
-            }
-            v += 0.5 * dt * (ad[i][j] * q[j] + q[i] * ad[j][i]);
-            let x = out[i][j] + v;
-            out[i][j] = x;
-            out[j][i] = x;
-        }
-    }
-    *p = out;
 }
 
 /// Scalar measurement update with the Joseph form, written in O(n²):
@@ -195,30 +226,27 @@ mod tests {
         (p, a, q)
     }
 
-    /// The step against the textbook formula in plain loops (Φ as the full series
-    /// `I + AΔ + (AΔ)²/2 + (AΔ)³/6`, `ΦPΦᵀ` as a triple sum), and symmetric exactly.
-    #[test]
-    fn propagation_matches_the_plain_formula() {
-        let (p0, a, q) = case();
-        let dt = 1e-3;
-        let mut p = p0;
-        propagate(&mut p, &a, &q, dt);
-        let ad: Vec<Vec<f64>> = a
+    type Dense = Vec<Vec<f64>>;
+
+    fn mul(x: &Dense, y: &Dense) -> Dense {
+        (0..NX)
+            .map(|i| {
+                (0..NX)
+                    .map(|j| (0..NX).map(|k| x[i][k] * y[k][j]).sum())
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// `AΔ` and the textbook `Φ = I + AΔ + (AΔ)²/2 + (AΔ)³/6` in plain loops.
+    fn plain_phi(a: &Mx, dt: f64) -> (Dense, Dense) {
+        let ad: Dense = a
             .iter()
             .map(|r| r.iter().map(|v| v * dt).collect())
             .collect();
-        let mul = |x: &Vec<Vec<f64>>, y: &Vec<Vec<f64>>| -> Vec<Vec<f64>> {
-            (0..NX)
-                .map(|i| {
-                    (0..NX)
-                        .map(|j| (0..NX).map(|k| x[i][k] * y[k][j]).sum())
-                        .collect()
-                })
-                .collect()
-        };
         let ad2 = mul(&ad, &ad);
         let ad3 = mul(&ad2, &ad);
-        let phi: Vec<Vec<f64>> = (0..NX)
+        let phi = (0..NX)
             .map(|i| {
                 (0..NX)
                     .map(|j| {
@@ -227,8 +255,20 @@ mod tests {
                     .collect()
             })
             .collect();
-        let pv: Vec<Vec<f64>> = p0.iter().map(|r| r.to_vec()).collect();
-        let phit: Vec<Vec<f64>> = (0..NX)
+        (ad, phi)
+    }
+
+    /// The step against the textbook formula (`ΦPΦᵀ` as a triple sum), and symmetric
+    /// exactly.
+    #[test]
+    fn propagation_matches_the_plain_formula() {
+        let (p0, a, q) = case();
+        let dt = 1e-3;
+        let mut p = p0;
+        propagate(&mut p, &SparseA::new(a), &q, dt);
+        let (ad, phi) = plain_phi(&a, dt);
+        let pv: Dense = p0.iter().map(|r| r.to_vec()).collect();
+        let phit: Dense = (0..NX)
             .map(|i| (0..NX).map(|j| phi[j][i]).collect())
             .collect();
         let fpf = mul(&mul(&phi, &pv), &phit);

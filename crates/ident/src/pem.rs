@@ -785,7 +785,7 @@ fn filter_pass(
         // Propagate to the measurement in intervals of at most 2 ms, each with its own A.
         while m.t > t + 1e-12 {
             let dt = (m.t - t).min(MAX_DT);
-            let a = filt.jac_f(&s, run.input.at(t));
+            let a = kalman::SparseA::new(filt.jac_f(&s, run.input.at(t)));
             q[H1] = 2.0 * filt.alpha * s[idx::V].abs() * filt.sigma2;
             let gi = ((t * run.grid_rate) as usize).min(run.q_input.len().saturating_sub(1));
             q[idx::OMEGA_M] = run.q_motor + run.q_input.get(gi).copied().unwrap_or(0.0);
