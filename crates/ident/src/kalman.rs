@@ -16,7 +16,8 @@
 //! two Horner series of sparse products with `A` ([`SparseA`]). Every function here writes
 //! into arrays it is given, as a returned 14 × 14 array was copied (1.5 kB) at each return.
 //! Measured on run 01 of the open set (callgrind, 1 thread, one iteration): 6.32e9
-//! instructions before, 5.19e9 after; the fits 16–22 % faster (BENCHMARKS.md).
+//! instructions before, 5.06e9 after; the sample fit 18 % faster, run 01 alone 28 %
+//! (BENCHMARKS.md).
 //!
 //! The results do not depend on the CPU: the vector lanes are different elements, never
 //! parts of one sum, and Rust does not contract `a * b + c` into a fused multiply-add. The
@@ -44,15 +45,17 @@ pub struct SparseA {
 impl SparseA {
     #[inline(always)]
     pub fn new(a: Mx) -> Self {
+        // Branch-free: every column is written at the next free place, which moves on
+        // only past a nonzero.
         let mut len = [0u8; NX];
         let mut col = [[0u8; NX]; NX];
         for i in 0..NX {
+            let mut n = 0usize;
             for k in 0..NX {
-                if a[i][k] != 0.0 {
-                    col[i][len[i] as usize] = k as u8;
-                    len[i] += 1;
-                }
+                col[i][n] = k as u8;
+                n += usize::from(a[i][k] != 0.0);
             }
+            len[i] = n as u8;
         }
         SparseA { a, len, col }
     }
@@ -100,10 +103,10 @@ fn mirror_lower(m: &mut Mx) {
 ///
 /// `Φ` is the third-order Taylor series of `exp(AΔ)`, never formed: `ΦPΦᵀ = Φ (ΦP)ᵀ` (P is
 /// symmetric), and each of the two products with `Φ` is three sparse products with `A` in
-/// Horner form, about 4200 multiply-adds where forming `Φ` (dense: `(AΔ)³` fills in) and
-/// multiplying by it took about 6500. `Q_d` is summed over the nonzeros it has: the few
-/// states that carry process noise (the motor and the surface's driving state) and those
-/// `A` couples them to. Both measured in BENCHMARKS.md.
+/// Horner form: by count 6 × 14 × (about 50 nonzeros) ≈ 4200 multiply-adds, where forming
+/// `Φ` (dense: `(AΔ)³` fills in) and multiplying by it took about 6500. `Q_d` is summed over
+/// the nonzeros it has: the few states that carry process noise (the motor and the
+/// surface's driving state) and those `A` couples them to. The time is in BENCHMARKS.md.
 #[inline(always)]
 pub fn propagate(p: &mut Mx, a: &SparseA, q: &Vx, dt: f64) {
     let (mut tmp, mut phi_p, mut pphit) = ([[0.0; NX]; NX], [[0.0; NX]; NX], [[0.0; NX]; NX]);
