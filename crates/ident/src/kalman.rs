@@ -16,7 +16,7 @@
 //! two Horner series of sparse products with `A` ([`SparseA`]). Every function here writes
 //! into arrays it is given, as a returned 14 × 14 array was copied (1.5 kB) at each return.
 //! Measured on run 01 of the open set (callgrind, 1 thread, one iteration): 6.32e9
-//! instructions before, 5.06e9 after; the sample fit 18 % faster, run 01 alone 28 %
+//! instructions before, 5.01e9 after; the sample fit 18 % faster, run 01 alone 28 %
 //! (BENCHMARKS.md).
 //!
 //! The results do not depend on the CPU: the vector lanes are different elements, never
@@ -45,15 +45,21 @@ pub struct SparseA {
 impl SparseA {
     #[inline(always)]
     pub fn new(a: Mx) -> Self {
-        // Branch-free: every column is written at the next free place, which moves on
-        // only past a nonzero.
+        // Per row a bit mask of the nonzeros (compares without branches), then its set bits
+        // in order: 5.06e9 → 5.01e9 instructions on run 01 capped at one iteration
+        // (callgrind), against a compare and a store at every element.
         let mut len = [0u8; NX];
         let mut col = [[0u8; NX]; NX];
         for i in 0..NX {
-            let mut n = 0usize;
-            for k in 0..NX {
-                col[i][n] = k as u8;
-                n += usize::from(a[i][k] != 0.0);
+            let mut mask = a[i]
+                .iter()
+                .enumerate()
+                .fold(0u32, |m, (k, v)| m | (u32::from(*v != 0.0) << k));
+            let mut n = 0;
+            while mask != 0 {
+                col[i][n] = mask.trailing_zeros() as u8;
+                mask &= mask - 1;
+                n += 1;
             }
             len[i] = n as u8;
         }
