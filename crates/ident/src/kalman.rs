@@ -16,7 +16,7 @@
 //! two Horner series of sparse products with `A` ([`SparseA`]). Every function here writes
 //! into arrays it is given, as a returned 14 × 14 array was copied (1.5 kB) at each return.
 //! Measured on run 01 of the open set (callgrind, 1 thread, one iteration): 6.32e9
-//! instructions before, 5.01e9 after; the sample fit 18 % faster, run 01 alone 28 %
+//! instructions before, 5.01e9 after; the sample fit 17 % faster, run 01 alone 28 %
 //! (BENCHMARKS.md).
 //!
 //! The results do not depend on the CPU: the vector lanes are different elements, never

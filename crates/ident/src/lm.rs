@@ -451,11 +451,19 @@ impl ResidualCache {
         Ok(r)
     }
 
-    /// The residuals last remembered, when they are for `z`.
-    pub fn cached(&self, z: &[f64]) -> Option<Vec<f64>> {
-        match &*self.0.lock().expect("no panic holds this lock") {
+    /// The residuals at `z` as the base of a Jacobian: the remembered ones when they are
+    /// for `z`, else `f(z)`, then remembered.
+    pub fn base<F>(&self, z: &[f64], f: F) -> Result<Vec<f64>, Error>
+    where
+        F: Fn(&[f64]) -> Result<Vec<f64>, Error>,
+    {
+        let cached = match &*self.0.lock().expect("no panic holds this lock") {
             Some((zc, r)) if zc == z => Some(r.clone()),
             _ => None,
+        };
+        match cached {
+            Some(r) => Ok(r),
+            None => self.residuals(z, f),
         }
     }
 
@@ -466,10 +474,7 @@ impl ResidualCache {
     where
         F: Fn(&[f64]) -> Result<Vec<f64>, Error> + Sync,
     {
-        let r0 = match self.cached(z) {
-            Some(r) => r,
-            None => self.residuals(z, f)?,
-        };
+        let r0 = self.base(z, f)?;
         fd_jacobian(f, z, &r0, upper, 1e-5)
     }
 }

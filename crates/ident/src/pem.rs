@@ -541,12 +541,9 @@ impl Jacobian for PemProblem<'_> {
     type Jacobian = Mat<f64>;
     fn jacobian(&self, z: &Vec<f64>) -> Result<Mat<f64>, Error> {
         let upper = self.to_opt(&self.upper);
-        let r0 = match self.last.cached(z) {
-            Some(r) => r,
-            None => self
-                .last
-                .residuals(z, |x: &[f64]| self.residuals(&self.from_opt(x)))?,
-        };
+        let r0 = self
+            .last
+            .base(z, |x: &[f64]| self.residuals(&self.from_opt(x)))?;
         let mut base = r0.clone();
         self.square_the_roots(&mut base);
         let mut j = crate::lm::fd_jacobian(
