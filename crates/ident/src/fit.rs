@@ -558,16 +558,28 @@ impl Observe<LmState> for ProgressObserver {
     }
 }
 
+/// What [`solve`] ends with.
+pub(crate) struct Solved<P> {
+    /// The best point and its cost.
+    pub z: Vec<f64>,
+    pub cost: f64,
+    pub iterations: u64,
+    /// The problem back (for its counters and caches).
+    pub problem: P,
+    /// The Jacobian the solver holds at `z` (`None` when it ended elsewhere), so that the
+    /// uncertainty need not difference the model once more.
+    pub jacobian: Option<Mat<f64>>,
+}
+
 /// Runs the Levenberg–Marquardt solver on `problem` from `z0` under argmin's executor, with
-/// progress when an observer is given. Returns the best point, its cost, the iterations and
-/// the problem back (for its counters).
+/// progress when an observer is given.
 pub(crate) fn solve<P>(
     problem: P,
     lm: LevenbergMarquardt,
     z0: Vec<f64>,
     max_iters: u64,
     observer: Option<ProgressObserver>,
-) -> Result<(Vec<f64>, f64, u64, P), Error>
+) -> Result<Solved<P>, Error>
 where
     P: Operator<Param = Vec<f64>, Output = Vec<f64>>
         + Jacobian<Param = Vec<f64>, Jacobian = Mat<f64>>
@@ -577,17 +589,30 @@ where
     if let Some(obs) = observer {
         exec = exec.add_observer(obs, ObserverMode::Always);
     }
-    let res = exec.run()?;
+    let mut res = exec.run()?;
     let z = res
         .state
         .get_best_param()
         .ok_or_else(|| Error::msg("the fit produced no parameters"))?
         .clone();
+    // The solver only ever moves to a point of lower cost, so its current point is the best
+    // one; the check keeps that an assumption that cannot go wrong silently.
+    let jacobian = if res.state.get_param() == Some(&z) {
+        res.state.take_jacobian()
+    } else {
+        None
+    };
     let problem = res
         .problem
         .problem
         .ok_or_else(|| Error::msg("the solver did not hand the problem back"))?;
-    Ok((z, res.state.get_best_cost(), res.state.get_iter(), problem))
+    Ok(Solved {
+        z,
+        cost: res.state.get_best_cost(),
+        iterations: res.state.get_iter(),
+        problem,
+        jacobian,
+    })
 }
 
 /// How one start of a multi-start fit ended.
@@ -669,7 +694,13 @@ pub fn fit_with_progress(
                 report: report.clone(),
             });
             let lm = LevenbergMarquardt::new(lo.clone(), hi.clone());
-            let (z, cost, iters, problem) = solve(problem, lm, z0, settings.max_iters, observer)?;
+            let Solved {
+                z,
+                cost,
+                iterations: iters,
+                problem,
+                ..
+            } = solve(problem, lm, z0, settings.max_iters, observer)?;
             Ok((z, cost, iters, problem.simulations.load(Ordering::Relaxed)))
         })
         .collect();
