@@ -19,10 +19,17 @@
 //! instructions before, 5.01e9 after; the sample fit 17 % faster, run 01 alone 28 %
 //! (BENCHMARKS.md).
 //!
+//! The products and the update are written with explicit fused multiply-adds
+//! ([`f64::mul_add`]): one instruction in the AVX2 build (x86-64-v3 has FMA) where `a * b + c`
+//! took two, as Rust never contracts them on its own. Run 01 of the open set, 1 thread, two
+//! iterations, median ms per filter pass over three alternating rounds of five fits: 44.3,
+//! 44.0, 42.1 before, 40.7, 40.6, 41.1 after (valgrind cannot run the FMA build).
+//!
 //! The results do not depend on the CPU: the vector lanes are different elements, never
-//! parts of one sum, and Rust does not contract `a * b + c` into a fused multiply-add. The
-//! symmetric results are computed in full and then mirrored from the lower triangle, so `P`
-//! stays exactly symmetric.
+//! parts of one sum, and a fused multiply-add is rounded once, exactly, whether it is the
+//! instruction or (in the baseline build, on a CPU without AVX2) the C library's `fma`,
+//! which is slower but gives the same bits. The symmetric results are computed in full and
+//! then mirrored from the lower triangle, so `P` stays exactly symmetric.
 
 /// Filter states: the eight model states without the distance, then the surface chain
 /// (see [`crate::pem`]).
@@ -75,11 +82,11 @@ impl SparseA {
                 let k = self.col[i][n] as usize;
                 let (v, tk) = (self.a[i][k], &t[k]);
                 for j in 0..NX {
-                    acc[j] += v * tk[j];
+                    acc[j] = v.mul_add(tk[j], acc[j]);
                 }
             }
             for j in 0..NX {
-                out[i][j] = b[i][j] + acc[j] * w;
+                out[i][j] = acc[j].mul_add(w, b[i][j]);
             }
         }
     }
@@ -174,21 +181,21 @@ pub fn update(s: &mut Vx, p: &mut Mx, hrow: &Vx, e: f64, r: f64) -> f64 {
         let h = hrow[j];
         if h != 0.0 {
             for i in 0..NX {
-                u[i] += p[j][i] * h;
+                u[i] = p[j][i].mul_add(h, u[i]);
             }
         }
     }
-    let hu: f64 = (0..NX).map(|i| hrow[i] * u[i]).sum();
+    let hu: f64 = (0..NX).fold(0.0, |acc, i| hrow[i].mul_add(u[i], acc));
     let sv = hu.max(0.0) + r;
     let mut k = [0.0; NX];
     for i in 0..NX {
         k[i] = u[i] / sv;
-        s[i] += k[i] * e;
+        s[i] = k[i].mul_add(e, s[i]);
     }
     for i in 0..NX {
         let (ki, ui, ski) = (k[i], u[i], sv * k[i]);
         for j in 0..NX {
-            p[i][j] = p[i][j] - ki * u[j] - ui * k[j] + ski * k[j];
+            p[i][j] = ski.mul_add(k[j], (-ui).mul_add(k[j], (-ki).mul_add(u[j], p[i][j])));
         }
     }
     mirror_lower(p);

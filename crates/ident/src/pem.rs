@@ -690,7 +690,8 @@ fn axpy(x: &Vx, a: f64, k: &Vx) -> Vx {
 /// inlined into it (the covariance kernels of [`crate::kalman`], the model's right-hand
 /// side on dual numbers), so their loops along rows and the dual numbers' gradient arrays
 /// become four-lane instructions. Lanes are different elements, never parts of one sum, and
-/// Rust contracts no multiply-add, so both builds give the same bits.
+/// the only fused multiply-adds are explicit ones, rounded once on either build
+/// ([`crate::kalman`]), so both builds give the same bits.
 fn filter_run(
     run: &PreparedRun,
     params: &Params,
