@@ -1,10 +1,61 @@
 //! `sandvib inspect`: what a log holds, printed as a table or as JSON.
 
 use anyhow::Result;
+use sandvib_ingest::csv_read::ColumnInfo;
+use sandvib_ingest::mcap_read::TopicInfo;
+use sandvib_ingest::mdf_read::GroupInfo;
 use sandvib_ingest::{ChannelMap, Format, mcap_read};
-use serde_json::json;
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
+
+/// The document `inspect --json` prints: the file, its `format` (`mcap`, `mdf4` or `csv`),
+/// and what that format holds.
+#[derive(Debug, Serialize)]
+struct Report<'a> {
+    file: String,
+    #[serde(flatten)]
+    content: Content<'a>,
+}
+
+#[derive(Debug, Serialize)]
+#[serde(tag = "format", rename_all = "lowercase")]
+enum Content<'a> {
+    Mcap {
+        topics: &'a [TopicInfo],
+        /// MCAP metadata records by name.
+        metadata: &'a BTreeMap<String, BTreeMap<String, String>>,
+        attachments: Vec<AttachmentInfo<'a>>,
+    },
+    #[serde(rename = "mdf4")]
+    Mdf {
+        version: &'a str,
+        /// The recording's start, ISO 8601 UTC.
+        start_utc: String,
+        groups: &'a [GroupInfo],
+    },
+    Csv {
+        rows: usize,
+        columns: &'a [ColumnInfo],
+    },
+}
+
+/// An MCAP attachment without its bytes.
+#[derive(Debug, Serialize)]
+struct AttachmentInfo<'a> {
+    name: &'a str,
+    media_type: &'a str,
+    bytes: usize,
+}
+
+fn print_json(log: &Path, content: Content<'_>) -> Result<()> {
+    let report = Report {
+        file: log.display().to_string(),
+        content,
+    };
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(())
+}
 
 /// Lists what a log holds, like `mcap info`.
 pub fn inspect(log: &Path, json_out: bool, separator: &str, decimal_comma: bool) -> Result<()> {
@@ -12,14 +63,23 @@ pub fn inspect(log: &Path, json_out: bool, separator: &str, decimal_comma: bool)
         Format::Mcap => {
             let (topics, meta) = mcap_read::inspect(log)?;
             if json_out {
-                let v = json!({
-                    "file": log.display().to_string(),
-                    "format": "mcap",
-                    "topics": topics,
-                    "metadata": meta.metadata,
-                    "attachments": meta.attachments.iter().map(|a| json!({"name": a.name, "media_type": a.media_type, "bytes": a.data.len()})).collect::<Vec<_>>(),
-                });
-                println!("{}", serde_json::to_string_pretty(&v)?);
+                let attachments = meta
+                    .attachments
+                    .iter()
+                    .map(|a| AttachmentInfo {
+                        name: &a.name,
+                        media_type: &a.media_type,
+                        bytes: a.data.len(),
+                    })
+                    .collect();
+                print_json(
+                    log,
+                    Content::Mcap {
+                        topics: &topics,
+                        metadata: &meta.metadata,
+                        attachments,
+                    },
+                )?;
             } else {
                 println!("{}: MCAP, {} channel(s)", log.display(), topics.len());
                 println!(
@@ -53,14 +113,14 @@ pub fn inspect(log: &Path, json_out: bool, separator: &str, decimal_comma: bool)
         Format::Mdf => {
             let info = sandvib_ingest::mdf_read::inspect(log)?;
             if json_out {
-                let v = json!({
-                    "file": log.display().to_string(),
-                    "format": "mdf4",
-                    "version": info.version,
-                    "start_utc": sandvib_ingest::utc::format(info.start_ns),
-                    "groups": info.groups,
-                });
-                println!("{}", serde_json::to_string_pretty(&v)?);
+                print_json(
+                    log,
+                    Content::Mdf {
+                        version: &info.version,
+                        start_utc: sandvib_ingest::utc::format(info.start_ns),
+                        groups: &info.groups,
+                    },
+                )?;
             } else {
                 println!(
                     "{}: MDF {}, started {}, {} channel group(s)",
@@ -107,12 +167,13 @@ pub fn inspect(log: &Path, json_out: bool, separator: &str, decimal_comma: bool)
             map.csv.decimal_comma = decimal_comma;
             let (cols, rows) = sandvib_ingest::csv_read::inspect(log, &map)?;
             if json_out {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(
-                        &json!({"file": log.display().to_string(), "format": "csv", "rows": rows, "columns": cols})
-                    )?
-                );
+                print_json(
+                    log,
+                    Content::Csv {
+                        rows,
+                        columns: &cols,
+                    },
+                )?;
             } else {
                 println!(
                     "{}: CSV, {rows} row(s), {} column(s)",

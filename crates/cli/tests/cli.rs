@@ -735,3 +735,32 @@ fn run_on_mf4_runs_gives_the_fit_of_the_same_runs_as_mcap() {
         ["ev-heavy-off-200", "ev-loaded-off-200", "ev-off-150"]
     );
 }
+
+/// `inspect --json` on one log of each format, as snapshots: the document is typed
+/// (`inspect::Report`), and a change to its fields shows up in review. The paths are
+/// relative to the repository, so nothing needs redacting.
+#[test]
+fn inspect_json_snapshots() {
+    let cases: [(&str, &[&str]); 3] = [
+        ("inspect-mcap", &["data-samples/logs/ev-on-220.mcap"]),
+        ("inspect-mdf4", &["data-samples/mdf/ev-off-150.mf4"]),
+        (
+            "inspect-csv",
+            &[
+                "data-samples/logs/ev-off-180.csv",
+                "--separator",
+                ";",
+                "--decimal-comma",
+            ],
+        ),
+    ];
+    for (name, args) in cases {
+        let mut all = vec!["inspect", "--json"];
+        all.extend_from_slice(args);
+        let out = sandvib(&all);
+        ok(&out);
+        let text = String::from_utf8(out.stdout).expect("JSON is UTF-8");
+        serde_json::from_str::<serde_json::Value>(&text).expect("inspect --json prints JSON");
+        insta::assert_snapshot!(name, text);
+    }
+}
