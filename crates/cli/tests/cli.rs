@@ -1,6 +1,6 @@
 //! The command-line interface end to end: the binary on the shipped files.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn root() -> PathBuf {
@@ -35,6 +35,13 @@ fn on_sample_pipeline(command: &str) -> PathBuf {
         "--force",
     ]));
     dir
+}
+
+/// The sample pipeline's `fit` output, run once for the tests that read it (two tests that
+/// each ran it into the same directory raced each other).
+fn sample_fit() -> &'static Path {
+    static FIT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    FIT.get_or_init(|| on_sample_pipeline("fit"))
 }
 
 const EV: &str = "data-samples/vehicles/ev-csuv.toml";
@@ -160,8 +167,12 @@ fn run_refuses_a_non_empty_out_dir() {
     assert!(dir.join("old.txt").exists());
 }
 
+/// A fresh directory for one test's files under cargo's scratch directory for integration
+/// tests (`target/tmp`), emptied when a test asks for it again: one per tag and not per
+/// process, so runs no longer pile up under /tmp (1 268 such directories had), and what a
+/// failed test wrote is still there to look at.
 fn tempdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sandvib-cli-{tag}-{}", std::process::id()));
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("sandvib-cli-{tag}"));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -454,7 +465,7 @@ fn inspect_and_ingest_the_sample_logs() {
 
 #[test]
 fn fit_writes_fit_json_and_a_sand_file_that_loads() {
-    let dir = on_sample_pipeline("fit");
+    let dir = sample_fit();
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("fit.json")).unwrap()).unwrap();
     for name in ["f0", "c0", "a0", "a1", "e0", "k_slip", "tau_kt"] {
@@ -488,7 +499,7 @@ fn fit_writes_fit_json_and_a_sand_file_that_loads() {
 
 #[test]
 fn synthesize_from_a_fit_carries_provenance_and_refuses_a_poor_fit() {
-    let fit = on_sample_pipeline("fit");
+    let fit = sample_fit();
     let sand = fit.join("sand-fitted.toml");
     let json = fit.join("fit.json");
     let out_dir = fit.join("cal");

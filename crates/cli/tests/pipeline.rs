@@ -18,8 +18,12 @@ fn sandvib(args: &[&str], threads: Option<&str>) -> Output {
     c.output().expect("run sandvib")
 }
 
+/// A fresh directory for one test's files under cargo's scratch directory for integration
+/// tests (`target/tmp`), emptied when a test asks for it again: one per tag and not per
+/// process, so runs no longer pile up under /tmp (1 268 such directories had), and what a
+/// failed test wrote is still there to look at.
 fn tempdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sandvib-pipe-{tag}-{}", std::process::id()));
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("sandvib-pipe-{tag}"));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d

@@ -13,8 +13,14 @@ pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// A fresh directory for one test's files under cargo's scratch directory for integration
+/// tests (`target/tmp`), emptied when a test asks for it again: one per tag and not per
+/// process, so runs no longer pile up under /tmp (1 268 such directories had), and what a
+/// failed test wrote is still there to look at.
 pub fn tempdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sandvib-ingest-{tag}-{}", std::process::id()));
+    // The examples that share this module get no CARGO_TARGET_TMPDIR from cargo.
+    let scratch = option_env!("CARGO_TARGET_TMPDIR").map_or_else(std::env::temp_dir, PathBuf::from);
+    let d = scratch.join(format!("sandvib-ingest-{tag}"));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
