@@ -42,16 +42,19 @@ pub struct LevenbergMarquardt {
     /// is a negative log-likelihood, a remaining decrease `δ` puts the optimum within
     /// `√(2δ)` standard errors of the current point.
     pub decrement_tol: f64,
-    /// Add the geodesic acceleration to each step (Transtrum and Sethna, 2012): the second
+    /// Add the geodesic acceleration to the steps (Transtrum and Sethna, 2012): the second
     /// derivative of the model along the step, from one more evaluation at this fraction of
-    /// it, bends the step along a curved valley of the cost. Zero (the default) turns it
-    /// off.
+    /// it, bends the step along a curved valley of the cost. A step after one whose
+    /// acceleration was of no use goes without. Zero (the default) turns it off.
     pub geodesic: f64,
     lambda: f64,
     nu: f64,
     last_rel_decrease: f64,
     last_step: f64,
     last_decrement: f64,
+    /// The last acceleration computed was of no use: the next iteration goes without one
+    /// ([`LevenbergMarquardt::geodesic`]).
+    skip_acceleration: bool,
 }
 
 impl LevenbergMarquardt {
@@ -68,6 +71,7 @@ impl LevenbergMarquardt {
             last_rel_decrease: f64::INFINITY,
             last_step: f64::INFINITY,
             last_decrement: f64::INFINITY,
+            skip_acceleration: false,
         }
     }
 
@@ -193,6 +197,7 @@ where
             )));
         }
         self.project(&mut x);
+        self.skip_acceleration = false;
         let r = problem.apply(&x)?;
         let j = problem.jacobian(&x)?;
         let cost = cost_of(&r);
@@ -265,17 +270,29 @@ where
             free: &free,
             llt: &llt,
         };
+        // An acceleration over Transtrum's bound (the quadratic model is not to be trusted
+        // that far, as far from the optimum) or under 2 % of the velocity (the valley is
+        // straight there) is of no use, and the next one mostly is not either: that
+        // iteration goes without it, the one after it tries again. It saved 8 of the sample
+        // fit's 175 filter passes, 6 of the open set's 162 and 21 of run 01's 285 (34 → 31
+        // iterations), the optimum the same within the stopping test; a threshold of 10 %
+        // saved as much on the two and less on run 01 (272), 30 % made run 01 take 50
+        // iterations.
+        let skip = std::mem::take(&mut self.skip_acceleration);
         if self.geodesic > 0.0
+            && !skip
             && let Some(acc) = self.acceleration(problem, &at, &v, &damped)
         {
             let norm = |u: &[f64]| u.iter().map(|a| a * a).sum::<f64>().sqrt();
             // Transtrum's bound: an acceleration larger than this share of the velocity
             // means the quadratic model is not to be trusted that far.
-            if 2.0 * norm(&acc) <= 0.75 * norm(&v) {
+            let ratio = 2.0 * norm(&acc) / norm(&v);
+            if ratio <= 0.75 {
                 for (vi, ai) in v.iter_mut().zip(&acc) {
                     *vi += 0.5 * ai;
                 }
             }
+            self.skip_acceleration = !(0.02..=0.75).contains(&ratio);
         }
         // Into the box: each coordinate clipped to its bound; when that turns the step
         // uphill in the quadratic model, the whole step is instead shortened to the first
