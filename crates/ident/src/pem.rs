@@ -1016,11 +1016,9 @@ pub fn fit(
             "{n} free parameters: the prediction-error fit takes at most {MAX_FREE}"
         )));
     }
-    let (x0, lower, upper) = (
-        problem.initial.clone(),
-        problem.lower.clone(),
-        problem.upper.clone(),
-    );
+    // The start is reported with the result; the problem itself goes to the solver.
+    let x0 = problem.initial.clone();
+    let (lower, upper) = (&problem.lower, &problem.upper);
     for (i, name) in names.iter().enumerate() {
         if !(lower[i] <= x0[i] && x0[i] <= upper[i]) {
             return Err(Error::msg(format!(
@@ -1040,13 +1038,14 @@ pub fn fit(
     // absolute scale: when the Gauss–Newton model says at most 0.01 is left to gain, the
     // optimum lies within √0.02 = 0.14 standard errors (Fisher metric) of the current
     // point. On the sample set the last six iterations of 26 gained 0.09 together.
-    let mut lm = LevenbergMarquardt::new(problem.to_opt(&lower), problem.to_opt(&upper));
+    let mut lm = LevenbergMarquardt::new(problem.to_opt(lower), problem.to_opt(upper));
     lm.ftol = 1e-8;
     lm.decrement_tol = 1e-2;
     // Run 01 of the open set alone (one load: a0 and a1 slide along a curved valley, a1 to
-    // its bound): 80 iterations without the acceleration (the limit, not converged), 34 with;
-    // on the sample and the open set it changes the iterations by one and costs one filter
-    // pass per iteration.
+    // its bound): 80 iterations without the acceleration (the limit, not converged), 34 with
+    // (31 since it is skipped after a useless one, `LevenbergMarquardt::geodesic`); on the
+    // sample and the open set it changes the iterations by one and costs one filter pass per
+    // iteration it is computed in.
     lm.geodesic = 0.1;
     let observer = progress.map(|report| ProgressObserver {
         start: 0,
@@ -1058,7 +1057,8 @@ pub fn fit(
     let estimate = problem.from_opt(&z);
     // One filter run at the estimate gives the innovations and the residuals. The Jacobian
     // is the one the solver ended with there, else differenced on those residuals: nine
-    // filter passes fewer, 185 → 175 on the sample fit (the result the same bit for bit).
+    // filter passes fewer (with the solver's first evaluation taken from `r0`, 185 → 175 on
+    // the sample fit when it landed, the result the same bit for bit).
     let outs = problem.innovations(&estimate)?;
     let r = problem
         .last
