@@ -45,32 +45,63 @@ pub type Mx = [[f64; NX]; NX];
 #[derive(Debug, Clone)]
 pub struct SparseA {
     a: Mx,
+    /// Per row a bit mask of the nonzeros, and its set bits in order.
+    mask: [u16; NX],
     len: [u8; NX],
     col: [[u8; NX]; NX],
 }
 
+impl Default for SparseA {
+    /// All zeros.
+    fn default() -> Self {
+        SparseA {
+            a: [[0.0; NX]; NX],
+            mask: [0; NX],
+            len: [0; NX],
+            col: [[0; NX]; NX],
+        }
+    }
+}
+
 impl SparseA {
-    #[inline(always)]
     pub fn new(a: Mx) -> Self {
-        // Per row a bit mask of the nonzeros (compares without branches), then its set bits
-        // in order: 5.06e9 → 5.01e9 instructions on run 01 capped at one iteration
-        // (callgrind), against a compare and a store at every element.
-        let mut len = [0u8; NX];
-        let mut col = [[0u8; NX]; NX];
+        let mut s = SparseA::default();
+        *s.values_mut() = a;
+        s.refresh();
+        s
+    }
+
+    /// The values, to be overwritten in place (then [`SparseA::refresh`]): the filter keeps
+    /// one `SparseA` for a whole pass and writes each interval's Jacobian into it.
+    #[inline(always)]
+    pub fn values_mut(&mut self) -> &mut Mx {
+        &mut self.a
+    }
+
+    /// Finds the nonzeros of the values last written. The pattern is the model's structure,
+    /// the same from one interval to the next unless a branch switches (a wheel lifting,
+    /// the vehicle stopping), so a row's column list is rebuilt only when its mask changed:
+    /// the masks alone took 83 ns, building the lists as well 198 ns per interval
+    /// (`examples/kalman_kernels.rs`).
+    #[inline(always)]
+    pub fn refresh(&mut self) {
         for i in 0..NX {
-            let mut mask = a[i]
+            // Compares without branches.
+            let m = self.a[i]
                 .iter()
                 .enumerate()
-                .fold(0u32, |m, (k, v)| m | (u32::from(*v != 0.0) << k));
-            let mut n = 0;
-            while mask != 0 {
-                col[i][n] = mask.trailing_zeros() as u8;
-                mask &= mask - 1;
-                n += 1;
+                .fold(0u16, |m, (k, v)| m | (u16::from(*v != 0.0) << k));
+            if m != self.mask[i] {
+                self.mask[i] = m;
+                let (mut bits, mut n) = (m, 0);
+                while bits != 0 {
+                    self.col[i][n] = bits.trailing_zeros() as u8;
+                    bits &= bits - 1;
+                    n += 1;
+                }
+                self.len[i] = n as u8;
             }
-            len[i] = n as u8;
         }
-        SparseA { a, len, col }
     }
 
     /// `out = b + w A t`, along rows.
@@ -101,6 +132,27 @@ impl SparseA {
     }
 }
 
+/// Working arrays of [`propagate`], kept by the caller across steps: every element is
+/// written before it is read, and zeroing three 14 × 14 arrays at every step showed as
+/// 2–3 % of a filter pass in `memset` (perf, run 01).
+#[derive(Debug, Clone)]
+pub struct Scratch {
+    tmp: Mx,
+    phi_p: Mx,
+    pphit: Mx,
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        let zero = [[0.0; NX]; NX];
+        Scratch {
+            tmp: zero,
+            phi_p: zero,
+            pphit: zero,
+        }
+    }
+}
+
 /// Copies the lower triangle onto the upper.
 #[inline(always)]
 fn mirror_lower(m: &mut Mx) {
@@ -121,15 +173,15 @@ fn mirror_lower(m: &mut Mx) {
 /// the nonzeros it has: the few states that carry process noise (the motor and the
 /// surface's driving state) and those `A` couples them to. The time is in BENCHMARKS.md.
 #[inline(always)]
-pub fn propagate(p: &mut Mx, a: &SparseA, q: &Vx, dt: f64) {
-    let (mut tmp, mut phi_p, mut pphit) = ([[0.0; NX]; NX], [[0.0; NX]; NX], [[0.0; NX]; NX]);
-    a.phi_times(p, dt, &mut tmp, &mut phi_p);
+pub fn propagate(p: &mut Mx, a: &SparseA, q: &Vx, dt: f64, scratch: &mut Scratch) {
+    let Scratch { tmp, phi_p, pphit } = scratch;
+    a.phi_times(p, dt, tmp, phi_p);
     for i in 0..NX {
         for j in 0..NX {
             pphit[j][i] = phi_p[i][j];
         }
     }
-    a.phi_times(&pphit, dt, &mut tmp, p);
+    a.phi_times(pphit, dt, tmp, p);
     // Symmetric exactly: the lower triangle onto the upper.
     mirror_lower(p);
     add_process_noise(p, a, q, dt);
@@ -279,10 +331,15 @@ mod tests {
     #[test]
     fn propagation_matches_the_plain_formula() {
         let (p0, a, q) = case();
-        let dt = 1e-3;
         let mut p = p0;
-        propagate(&mut p, &SparseA::new(a), &q, dt);
-        let (ad, phi) = plain_phi(&a, dt);
+        propagate(&mut p, &SparseA::new(a), &q, 1e-3, &mut Scratch::default());
+        assert_matches_plain_step(&p, &p0, &a, &q, 1e-3);
+    }
+
+    /// `p` against `Φ p0 Φᵀ + Q_d` for `A = a` by the textbook formula (a triple sum), and
+    /// symmetric exactly.
+    fn assert_matches_plain_step(p: &Mx, p0: &Mx, a: &Mx, q: &Vx, dt: f64) {
+        let (ad, phi) = plain_phi(a, dt);
         let pv: Dense = p0.iter().map(|r| r.to_vec()).collect();
         let phit: Dense = (0..NX)
             .map(|i| (0..NX).map(|j| phi[j][i]).collect())
@@ -305,6 +362,35 @@ mod tests {
                     "P[{i}][{j}] not symmetric"
                 );
             }
+        }
+    }
+
+    /// A `SparseA` refreshed in place after its pattern changed (a nonzero gone, one
+    /// added), and again with the same pattern and new values, steps by the textbook
+    /// formula each time.
+    #[test]
+    fn refreshed_pattern_steps_by_the_plain_formula() {
+        let (p0, a, q) = case();
+        let mut b = a;
+        let zero = (0..NX).find(|&k| b[3][k] == 0.0).expect("row 3 has a zero");
+        b[3][zero] = 12.5;
+        let first = (0..NX)
+            .find(|&k| b[0][k] != 0.0)
+            .expect("row 0 has a nonzero");
+        b[0][first] = 0.0;
+        let mut c = b;
+        for row in &mut c {
+            for v in row.iter_mut() {
+                *v *= 1.5;
+            }
+        }
+        let mut kept = SparseA::new(a);
+        for next in [b, c, a] {
+            *kept.values_mut() = next;
+            kept.refresh();
+            let mut p = p0;
+            propagate(&mut p, &kept, &q, 1e-3, &mut Scratch::default());
+            assert_matches_plain_step(&p, &p0, &next, &q, 1e-3);
         }
     }
 

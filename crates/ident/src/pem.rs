@@ -643,15 +643,14 @@ impl Filt<'_> {
         }
     }
 
+    /// `∂f/∂x` at `s`, written into `a`.
     #[inline(always)]
-    fn jac_f(&self, s: &Vx, t_m: f64) -> Mx {
+    fn jac_f(&self, s: &Vx, t_m: f64, a: &mut Mx) {
         let sd: [D; NX] = std::array::from_fn(|i| D::var(s[i], i));
         let fd = self.f(&sd, t_m);
-        let mut a = [[0.0; NX]; NX];
         for i in 0..NX {
             a[i] = fd[i].d;
         }
-        a
     }
 
     /// RK4 of the mean over `dt` in steps of at most 0.5 ms.
@@ -777,6 +776,7 @@ fn filter_pass(
     }
     let mut q = [0.0; NX];
     q[idx::OMEGA_M] = run.q_motor;
+    let (mut scratch, mut sparse) = (kalman::Scratch::default(), kalman::SparseA::default());
     let mut innov = Vec::with_capacity(run.meas.len() - run.first.min(run.meas.len()));
     let mut t = 0.0;
     let mut distance = 0.0;
@@ -785,11 +785,12 @@ fn filter_pass(
         // Propagate to the measurement in intervals of at most 2 ms, each with its own A.
         while m.t > t + 1e-12 {
             let dt = (m.t - t).min(MAX_DT);
-            let a = kalman::SparseA::new(filt.jac_f(&s, run.input.at(t)));
+            filt.jac_f(&s, run.input.at(t), sparse.values_mut());
+            sparse.refresh();
             q[H1] = 2.0 * filt.alpha * s[idx::V].abs() * filt.sigma2;
             let gi = ((t * run.grid_rate) as usize).min(run.q_input.len().saturating_sub(1));
             q[idx::OMEGA_M] = run.q_motor + run.q_input.get(gi).copied().unwrap_or(0.0);
-            kalman::propagate(&mut p, &a, &q, dt);
+            kalman::propagate(&mut p, &sparse, &q, dt, &mut scratch);
             let v_before = s[idx::V];
             filt.advance_mean(&mut s, t, dt, &run.input);
             distance += 0.5 * (v_before + s[idx::V]) * dt;

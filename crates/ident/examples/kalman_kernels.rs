@@ -1,0 +1,172 @@
+//! Time per call of the prediction-error filter's covariance kernels ([`sandvib_ident::kalman`])
+//! on a state Jacobian of the open set's run 01 (`data/state-jacobian-run01.txt`):
+//! `SparseA::refresh` (finding the nonzeros), `propagate` (one 2 ms covariance step) and
+//! `update` (one scalar measurement, alternately a speed channel's one-hot row and an
+//! accelerometer's dense one).
+//!
+//! Why: a whole fit on this shared machine varies by ±15 % from one run to the next, which
+//! hides a kernel change of a few per cent; the minimum over many short batches of one
+//! kernel does not. Run through `pulp::Arch::dispatch` like the filter pass, so the AVX2
+//! build is what is timed where the CPU has it.
+//!
+//! `cargo run --release -p sandvib-ident --example kalman_kernels [batches]`
+
+use sandvib_ident::kalman::{self, Mx, NX, Scratch, SparseA};
+use std::time::Instant;
+
+/// Calls per timed batch.
+const CALLS: usize = 20_000;
+
+fn read_jacobian() -> Result<Mx, String> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/examples/data/state-jacobian-run01.txt"
+    );
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
+    let mut a = [[0.0; NX]; NX];
+    let rows: Vec<&str> = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .collect();
+    if rows.len() != NX {
+        return Err(format!("{path}: {} rows, expected {NX}", rows.len()));
+    }
+    for (i, line) in rows.iter().enumerate() {
+        let v: Vec<f64> = line
+            .split_whitespace()
+            .map(|x| {
+                x.parse::<f64>()
+                    .map_err(|e| format!("{path}, row {i}: `{x}`: {e}"))
+            })
+            .collect::<Result<_, _>>()?;
+        if v.len() != NX {
+            return Err(format!(
+                "{path}, row {i}: {} values, expected {NX}",
+                v.len()
+            ));
+        }
+        a[i].copy_from_slice(&v);
+    }
+    Ok(a)
+}
+
+#[derive(Clone, Copy)]
+enum Kernel {
+    Refresh,
+    Propagate,
+    Update,
+}
+
+struct Batch<'a> {
+    kernel: Kernel,
+    a: &'a Mx,
+}
+
+impl pulp::WithSimd for Batch<'_> {
+    type Output = f64;
+    /// Nanoseconds per call over one batch.
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) -> f64 {
+        let mut p = [[0.0; NX]; NX];
+        for (i, row) in p.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x = if i == j {
+                    2.0
+                } else {
+                    0.1 / (1.0 + (i + j) as f64)
+                };
+            }
+        }
+        let mut q = [0.0; NX];
+        q[0] = 2.5;
+        q[8] = 1e-6;
+        let sparse = SparseA::new(*self.a);
+        let mut scratch = Scratch::default();
+        let (one_hot, dense) = {
+            let (mut h1, mut h2) = ([0.0; NX], [0.0; NX]);
+            h1[0] = 1.0;
+            for j in [3, 4, 5, 6, 7, 11, 13] {
+                h2[j] = 0.3 * j as f64;
+            }
+            (h1, h2)
+        };
+        let mut s = [0.0; NX];
+        let mut work = SparseA::default();
+        let start = Instant::now();
+        for k in 0..CALLS {
+            match self.kernel {
+                Kernel::Refresh => {
+                    // Alternate two patterns' worth of values so that every other call
+                    // really rebuilds, as a pattern change would, and the others do not.
+                    let vals = work.values_mut();
+                    *vals = *std::hint::black_box(self.a);
+                    if k % 64 == 0 {
+                        vals[0][5] = 1.0;
+                    }
+                    work.refresh();
+                    std::hint::black_box(&work);
+                }
+                Kernel::Propagate => {
+                    kalman::propagate(
+                        std::hint::black_box(&mut p),
+                        &sparse,
+                        &q,
+                        2e-3,
+                        &mut scratch,
+                    );
+                    // Keep P bounded over the batch.
+                    for i in 0..NX {
+                        p[i][i] = p[i][i].min(10.0);
+                    }
+                }
+                Kernel::Update => {
+                    let h = if k % 2 == 0 { &one_hot } else { &dense };
+                    let sv = kalman::update(std::hint::black_box(&mut s), &mut p, h, 0.01, 1.0);
+                    std::hint::black_box(sv);
+                    for i in 0..NX {
+                        p[i][i] += 0.5;
+                    }
+                }
+            }
+        }
+        start.elapsed().as_nanos() as f64 / CALLS as f64
+    }
+}
+
+fn main() {
+    let batches: usize = match std::env::args().nth(1).map(|s| s.parse()) {
+        None => 40,
+        Some(Ok(n)) if n > 0 => n,
+        Some(_) => {
+            eprintln!("usage: kalman_kernels [batches > 0]");
+            std::process::exit(2);
+        }
+    };
+    let a = match read_jacobian() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+    };
+    let kernels = [
+        ("SparseA::refresh", Kernel::Refresh),
+        ("propagate", Kernel::Propagate),
+        ("update", Kernel::Update),
+    ];
+    let mut best = [f64::INFINITY; 3];
+    // Interleaved, so that a slow moment of the machine hits every kernel alike.
+    for _ in 0..batches {
+        for (b, (_, kernel)) in best.iter_mut().zip(&kernels) {
+            let t = pulp::Arch::new().dispatch(Batch {
+                kernel: *kernel,
+                a: &a,
+            });
+            *b = b.min(t);
+        }
+    }
+    println!("minimum over {batches} batches of {CALLS} calls:");
+    for ((name, _), b) in kernels.iter().zip(&best) {
+        println!("  {name:<18} {b:7.0} ns");
+    }
+}
