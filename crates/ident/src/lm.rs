@@ -447,10 +447,6 @@ pub fn gauss_newton_decrement(
     }
 }
 
-/// Forward-difference Jacobian of `f` at `x`, columns evaluated in parallel with rayon.
-/// The step of parameter i is `h_rel · max(|x_i|, 1)`, taken backwards at an upper bound so
-/// that no evaluation leaves the box. Column order is fixed, so the result does not depend
-/// on the number of threads.
 /// The residuals a problem evaluated last, so that the forward-difference Jacobian the
 /// solver asks for right after them at the same point reuses them as its base. Shared by
 /// every problem type that implements argmin's `Operator` and `Jacobian` by differences.
@@ -496,6 +492,10 @@ impl ResidualCache {
     }
 }
 
+/// Forward-difference Jacobian of `f` at `x`, columns evaluated in parallel with rayon.
+/// The step of parameter i is `h_rel · max(|x_i|, 1)`, taken backwards at an upper bound so
+/// that no evaluation leaves the box. Column order is fixed, so the result does not depend
+/// on the number of threads.
 pub fn fd_jacobian<F>(
     f: &F,
     x: &[f64],

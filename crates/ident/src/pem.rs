@@ -55,6 +55,11 @@
 //! a time, with the Joseph form of the covariance update written in O(n²). Nothing is
 //! allocated per step. The measured torque's noise enters as process noise on the motor.
 //!
+//! The start of the surface's corner λ_c, when it is estimated, is the best of a grid by
+//! the likelihood at the start (`corner_start`): far from the course's value the likelihood
+//! is dominated by it, and from the default 2 m the sample fit took 19 iterations where from
+//! the grid's 0.5 m it takes 7.
+//!
 //! The optimizer is the bounded Levenberg–Marquardt of [`crate::lm`] on the residuals
 //! `e_k/√S_k` and `√ln(S_k/R_k)` (their squares sum to the negative log-likelihood up to a
 //! constant, and `S_k ≥ R_k` keeps the root real), as Fisher scoring: its Jacobian has the
@@ -933,6 +938,62 @@ pub fn surface_track(
 // ---------------------------------------------------------------------------------------
 // The fit.
 
+/// Factors on the configured start of the low-pass corner that [`corner_start`] tries.
+const CORNER_GRID: [f64; 7] = [0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0];
+
+/// The start of the surface's low-pass corner λ_c when it is estimated: of the configured
+/// start times 2^k, k = −3 … 3 (within its bounds), the one with the lowest negative
+/// log-likelihood at the start of the other parameters, one filter pass each, in parallel.
+/// Its residuals stay in the problem's cache, so the solver's first evaluation is this one.
+///
+/// Why: λ_c decides how much short-wavelength surface the filter expects, and so the
+/// knuckle accelerometer's innovation variance; far from the course's value the likelihood
+/// is dominated by it. From the recovery start with λ_c at the default 2 m the sample fit's
+/// negative log-likelihood starts at 6.0e6 and takes 19 iterations to its optimum 6.49e4;
+/// from 0.6 m (the estimate there, and on the open set) it starts at 6.9e4 and takes 8, the
+/// open set 17 → 9, run 01 alone 31 → 24, to the same optima.
+fn corner_start(problem: &PemProblem, x0: &mut [f64]) -> Result<(), Error> {
+    use rayon::prelude::*;
+    let Some(pos) = problem
+        .extra
+        .iter()
+        .position(|p| *p == SurfaceParam::WavelengthMin)
+    else {
+        return Ok(());
+    };
+    let i = problem.fit.free.len() + pos;
+    let (lo, hi) = (problem.lower[i], problem.upper[i]);
+    let mut candidates: Vec<f64> = CORNER_GRID
+        .iter()
+        .map(|f| (x0[i] * f).clamp(lo, hi))
+        .collect();
+    candidates.dedup();
+    let tried: Vec<Option<(f64, Vec<f64>)>> = candidates
+        .par_iter()
+        .map(|&c| {
+            let mut v = x0.to_vec();
+            v[i] = c;
+            let r = problem.residuals(&v).ok()?;
+            let nll = 0.5 * r.iter().map(|x| x * x).sum::<f64>();
+            nll.is_finite().then_some((nll, r))
+        })
+        .collect();
+    // The first of equal likelihoods, so that the choice does not depend on the threads.
+    let best = tried
+        .into_iter()
+        .zip(&candidates)
+        .filter_map(|(t, c)| t.map(|(nll, r)| (nll, r, *c)))
+        .reduce(|a, b| if b.0 < a.0 { b } else { a });
+    // Where the filter fails at every candidate the configured start stays, and the
+    // solver's first evaluation reports why.
+    if let Some((_, r, c)) = best {
+        x0[i] = c;
+        let z0 = problem.to_opt(x0);
+        problem.last.residuals(&z0, |_| Ok(r.clone()))?;
+    }
+    Ok(())
+}
+
 /// RMS of `h` over RMS of `h₁` for the surface model: the OU spectrum `2α/(α² + k²)`
 /// through the Butterworth sections `Π β⁴/((β² − k²)² + (2ζβk)²)` and the high-pass
 /// `k²/(α² + k²)`,
@@ -1039,6 +1100,8 @@ pub fn fit(
             )));
         }
     }
+    let mut x0 = x0;
+    corner_start(&problem, &mut x0)?;
     let z0 = problem.to_opt(&x0);
     let r0 = problem.apply(&z0)?;
     let nll_initial = 0.5 * r0.iter().map(|v| v * v).sum::<f64>();

@@ -51,6 +51,14 @@ fn runs(which: &[(&str, &str)]) -> Vec<FitRun> {
         .collect()
 }
 
+/// Runs 01 and 03: the EV at two static loads.
+fn two_loads() -> Vec<FitRun> {
+    runs(&[
+        ("run01_ev_protobuf.mcap", "ev.toml"),
+        ("run03_evloaded_protobuf.mcap", "ev-loaded.toml"),
+    ])
+}
+
 fn settings(start: &Params, max_iters: u64) -> (FitSettings, PemSettings) {
     let factors = [1.0; 7];
     let mut fit = common::settings_from(start, &factors, max_iters);
@@ -149,14 +157,39 @@ fn report(res: &sandvib_ident::fit::FitResult) {
     eprintln!("{:#?}", res.warnings);
 }
 
+/// The surface corner's start is the best of its grid by the likelihood: from 2 m (the
+/// default) runs 01 and 03 start at 0.5 m, next to the course's corner (the fits estimate
+/// about 0.6 m), where the likelihood at the start is far higher than at 2 m (measured:
+/// negative log-likelihood 5.36e5 against 4.19e6).
+#[test]
+fn the_corner_start_is_chosen_by_the_likelihood() {
+    let runs = two_loads();
+    // No iterations: the result is the start.
+    let (fit_s, pem) = settings(&runs[0].params, 0);
+    assert_eq!(pem.surface.wavelength_min, 2.0);
+    let chosen = fit(&runs, &fit_s, &pem, None).unwrap().pem.unwrap();
+    let mut held = pem.clone();
+    held.surface.wavelength_min_free = false;
+    let at_default = fit(&runs, &fit_s, &held, None).unwrap().pem.unwrap();
+    eprintln!(
+        "start {} m: NLL {:.6e}; at 2 m: {:.6e}",
+        chosen.model.wavelength_min, chosen.nll_initial, at_default.nll_initial
+    );
+    assert_eq!(chosen.model.wavelength_min, 0.5);
+    assert_eq!(at_default.model.wavelength_min, 2.0);
+    assert!(
+        chosen.nll_initial < 0.5 * at_default.nll_initial,
+        "{} against {}",
+        chosen.nll_initial,
+        at_default.nll_initial
+    );
+}
+
 /// Runs and Jacobian columns are parallel tasks collected in a fixed order: a few iterations
 /// on one and on two threads give bit-identical estimates and likelihoods.
 #[test]
 fn estimates_do_not_depend_on_the_thread_count() {
-    let runs = runs(&[
-        ("run01_ev_protobuf.mcap", "ev.toml"),
-        ("run03_evloaded_protobuf.mcap", "ev-loaded.toml"),
-    ]);
+    let runs = two_loads();
     let (fit_s, pem) = settings(&runs[0].params, 3);
     let on = |threads: usize| {
         rayon::ThreadPoolBuilder::new()
