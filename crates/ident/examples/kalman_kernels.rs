@@ -96,8 +96,9 @@ impl pulp::WithSimd for Batch<'_> {
         for k in 0..CALLS {
             match self.kernel {
                 Kernel::Refresh => {
-                    // Alternate two patterns' worth of values so that every other call
-                    // really rebuilds, as a pattern change would, and the others do not.
+                    // Every 64th call adds a nonzero and the next removes it again, so that
+                    // two calls in 64 rebuild a row's list, as a branch switching would, and
+                    // the others find the pattern unchanged.
                     let vals = work.values_mut();
                     *vals = *std::hint::black_box(self.a);
                     if k % 64 == 0 {

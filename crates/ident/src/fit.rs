@@ -742,7 +742,7 @@ pub fn fit_with_progress(
     let j = problem.jacobian(&z)?;
     let simulations = simulations + problem.simulations.load(Ordering::Relaxed) - before;
     let (n, m) = (z.len(), r.len());
-    let cost_final = 0.5 * r.iter().map(|v| v * v).sum::<f64>();
+    let cost_final = crate::lm::cost_of(&r);
     // Residuals of neighbouring samples are correlated; count effective samples from the
     // lag-1 autocorrelation ρ: n_eff = n (1 − ρ)/(1 + ρ).
     let mean = r.iter().sum::<f64>() / m as f64;

@@ -166,7 +166,9 @@ pub trait WorkingResiduals {
     }
 }
 
-fn cost_of(r: &[f64]) -> f64 {
+/// The least-squares cost `½‖r‖²` (for the prediction-error fit, the negative
+/// log-likelihood up to a constant).
+pub fn cost_of(r: &[f64]) -> f64 {
     0.5 * r.iter().map(|v| v * v).sum::<f64>()
 }
 

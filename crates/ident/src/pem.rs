@@ -950,8 +950,9 @@ const CORNER_GRID: [f64; 7] = [0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0];
 /// knuckle accelerometer's innovation variance; far from the course's value the likelihood
 /// is dominated by it. From the recovery start with λ_c at the default 2 m the sample fit's
 /// negative log-likelihood starts at 6.0e6 and takes 19 iterations to its optimum 6.49e4;
-/// from 0.6 m (the estimate there, and on the open set) it starts at 6.9e4 and takes 8, the
-/// open set 17 → 9, run 01 alone 31 → 24, to the same optima.
+/// from the grid's choice, 0.5 m (the fits estimate 0.6 m there and on the open set), it
+/// starts at 6.6e4 and takes 7, the open set 17 → 8, run 01 alone 31 → 29, to the same
+/// optima.
 fn corner_start(problem: &PemProblem, x0: &mut [f64]) -> Result<(), Error> {
     use rayon::prelude::*;
     let Some(pos) = problem
@@ -974,7 +975,7 @@ fn corner_start(problem: &PemProblem, x0: &mut [f64]) -> Result<(), Error> {
             let mut v = x0.to_vec();
             v[i] = c;
             let r = problem.residuals(&v).ok()?;
-            let nll = 0.5 * r.iter().map(|x| x * x).sum::<f64>();
+            let nll = crate::lm::cost_of(&r);
             nll.is_finite().then_some((nll, r))
         })
         .collect();
@@ -1090,7 +1091,7 @@ pub fn fit(
         )));
     }
     // The start is reported with the result; the problem itself goes to the solver.
-    let x0 = problem.initial.clone();
+    let mut x0 = problem.initial.clone();
     let (lower, upper) = (&problem.lower, &problem.upper);
     for (i, name) in names.iter().enumerate() {
         if !(lower[i] <= x0[i] && x0[i] <= upper[i]) {
@@ -1100,11 +1101,10 @@ pub fn fit(
             )));
         }
     }
-    let mut x0 = x0;
     corner_start(&problem, &mut x0)?;
     let z0 = problem.to_opt(&x0);
     let r0 = problem.apply(&z0)?;
-    let nll_initial = 0.5 * r0.iter().map(|v| v * v).sum::<f64>();
+    let nll_initial = crate::lm::cost_of(&r0);
     // The negative log-likelihood is of the order of the number of samples (≈ 8e4 on the
     // open set); a relative decrease below 1e-8 is under 1e-3 of it, far below what moves
     // a parameter within its interval, and the last iterations of a 1e-10 tolerance were
@@ -1142,7 +1142,7 @@ pub fn fit(
         Some(j) => j,
         None => problem.jacobian(&z)?,
     };
-    let nll_final = 0.5 * r.iter().map(|v| v * v).sum::<f64>();
+    let nll_final = crate::lm::cost_of(&r);
 
     // The Fisher information is JᵀJ of the Jacobian's rows ∂e/√S and ∂(ln S)/√2. The robust
     // middle B sums the score of ½(e²/S + ln S), Jᵀw row pair by row pair, over blocks of
