@@ -7,7 +7,9 @@
 //! the descent direction pushes out of the box is held), projects `x + δ` onto the box of
 //! bounds (or, where that would turn the step uphill, shortens it to the first bound), and
 //! accepts the step when the cost falls, adapting λ by the gain ratio (Nielsen's update).
-//! Optionally each step adds the geodesic acceleration ([`LevenbergMarquardt::geodesic`]).
+//! Optionally each step adds the geodesic acceleration ([`LevenbergMarquardt::geodesic`]),
+//! and a coordinate that is the logarithm of a parameter that may be zero is lowered in the
+//! parameter itself ([`LevenbergMarquardt::linear_decrease`]).
 //! It runs under argmin's `Executor`, so observers, iteration limits and timeouts apply as
 //! to any solver.
 //!
@@ -47,6 +49,21 @@ pub struct LevenbergMarquardt {
     /// it, bends the step along a curved valley of the cost. A step after one whose
     /// acceleration was of no use goes without. Zero (the default) turns it off.
     pub geodesic: f64,
+    /// Coordinates that are the logarithm of a parameter `p` that may be zero (empty:
+    /// none). A step `δ < 0` in one is solved in the coordinate, where the damping and the
+    /// scale suit a positive parameter, but taken in `p` itself: `p ← p (1 + δ)`, so the
+    /// coordinate moves by `ln(1 + δ)`, to its lower bound where `1 + δ ≤ 0`, and the step
+    /// is judged by the linear model in `p`. A step up stays `p ← p e^δ`.
+    ///
+    /// Why: the model of a parameter whose best value is at zero, or below its lower bound,
+    /// is linear in `p`, and in log steps `p` approaches the bound by a factor of at most
+    /// about e per iteration; and a relation linear in the parameters, such as a static
+    /// sinkage `a0 F_z + a1` that one load cannot split, is a straight valley in them and a
+    /// curved one in their logarithms. Open-set run 01 alone (a1 to its lower bound): 29
+    /// iterations in log steps, 9 so. Upward steps taken the same way cost iterations on
+    /// generated test days, whose start has f0 at half its value (`examples/coverage`, ten
+    /// days: 196 iterations against 162; with only the downward steps so, 164).
+    pub linear_decrease: Vec<bool>,
     lambda: f64,
     nu: f64,
     last_rel_decrease: f64,
@@ -66,6 +83,7 @@ impl LevenbergMarquardt {
             xtol: 1e-10,
             decrement_tol: 0.0,
             geodesic: 0.0,
+            linear_decrease: Vec::new(),
             lambda: 1e-3,
             nu: 2.0,
             last_rel_decrease: f64::INFINITY,
@@ -88,7 +106,9 @@ impl LevenbergMarquardt {
         let At { x, r, j } = *at;
         let Damped { free, llt } = *damped;
         let h = self.geodesic;
-        let xh: Vec<f64> = x.iter().zip(v).map(|(a, b)| a + h * b).collect();
+        let xh: Vec<f64> = (0..x.len())
+            .map(|i| self.advance(i, x[i], h * v[i]))
+            .collect();
         if xh
             .iter()
             .enumerate()
@@ -123,6 +143,38 @@ impl LevenbergMarquardt {
             .map(|k| w[k] + (0..n).map(|i| j[(k, i)] * step[i]).sum::<f64>())
             .collect();
         cost_of(w) - cost_of(&moved)
+    }
+
+    /// Whether a step `s` in coordinate `i` is taken in the parameter itself
+    /// ([`LevenbergMarquardt::linear_decrease`]).
+    fn in_parameter(&self, i: usize, s: f64) -> bool {
+        s < 0.0 && self.linear_decrease.get(i).copied().unwrap_or(false)
+    }
+
+    /// Coordinate `i` at `x` after the step `s`, not yet projected onto the box.
+    fn advance(&self, i: usize, x: f64, s: f64) -> f64 {
+        if !self.in_parameter(i, s) {
+            x + s
+        } else if s > -1.0 {
+            x + s.ln_1p()
+        } else {
+            self.lower[i]
+        }
+    }
+
+    /// The step of the linear model that moved coordinate `i` by `dx`: `dx`, or the
+    /// relative change of the parameter `e^dx − 1` where the step is taken in it.
+    fn model_coordinate(&self, i: usize, dx: f64) -> f64 {
+        if self.in_parameter(i, dx) {
+            dx.exp_m1()
+        } else {
+            dx
+        }
+    }
+
+    /// The fraction `t` of the step `s` from `x` at which coordinate `i` reaches `bound`.
+    fn fraction_to(&self, i: usize, x: f64, s: f64, bound: f64) -> f64 {
+        self.model_coordinate(i, bound - x) / s
     }
 
     fn project(&self, x: &mut [f64]) {
@@ -301,10 +353,13 @@ where
         // bound it meets, which it then meets exactly, so that the next iteration holds that
         // parameter (run 01 of the open set alone: three steps rejected in a row as a1
         // reached its bound, before this; 43 iterations then, 34 now).
-        let mut x_new: Vec<f64> = (0..n).map(|i| x[i] + v[i]).collect();
+        let mut x_new: Vec<f64> = (0..n).map(|i| self.advance(i, x[i], v[i])).collect();
         self.project(&mut x_new);
         let model_step: Vec<f64> = (0..n)
-            .map(|i| (x[i] + velocity[i]).clamp(self.lower[i], self.upper[i]) - x[i])
+            .map(|i| {
+                let moved = self.advance(i, x[i], velocity[i]);
+                self.model_coordinate(i, moved.clamp(self.lower[i], self.upper[i]) - x[i])
+            })
             .collect();
         let mut predicted = self.model_decrease(&w, &j, &model_step);
         if predicted <= 0.0 {
@@ -323,14 +378,14 @@ where
                     self.upper[i]
                 };
                 if v[i] != 0.0 {
-                    let ti = (bound - x[i]) / v[i];
+                    let ti = self.fraction_to(i, x[i], v[i], bound);
                     if ti < t {
                         t = ti.max(0.0);
                         hit = Some((i, bound));
                     }
                 }
             }
-            x_new = (0..n).map(|i| x[i] + t * v[i]).collect();
+            x_new = (0..n).map(|i| self.advance(i, x[i], t * v[i])).collect();
             if let Some((i, bound)) = hit {
                 x_new[i] = bound;
             }

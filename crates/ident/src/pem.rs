@@ -65,7 +65,9 @@
 //! constant, and `S_k ≥ R_k` keeps the root real), as Fisher scoring: its Jacobian has the
 //! rows `∂e_k/√S_k` and `∂ln S_k/√2` (so `JᵀJ` is the Fisher information), by parallel
 //! forward differences of `e/√S` and `ln S`, with the working residuals that make `Jᵀw` the
-//! gradient, and the geodesic acceleration for curved valleys. It stops when the quadratic
+//! gradient, and the geodesic acceleration for curved valleys; f0, c0, a0 and a1, which may
+//! be zero, are lowered in the parameters themselves rather than in their logarithms, so a
+//! parameter one load cannot determine reaches its bound in a step. It stops when the quadratic
 //! model leaves less than 0.01 of the negative log-likelihood to gain (the optimum within
 //! 0.14 standard errors). Parameter uncertainty is the sandwich (robust) covariance
 //! `I⁻¹ B I⁻¹`: `I` the Fisher information (`JᵀJ` of those rows), `B` the covariance of the score summed over blocks of `block` seconds,
@@ -1122,6 +1124,13 @@ pub fn fit(
     // sample and the open set it changes the iterations by one and costs one filter pass per
     // iteration it is computed in.
     lm.geodesic = 0.1;
+    // The sand parameters that may be zero (f0, c0, a0, a1) are lowered in the parameter
+    // itself (`LevenbergMarquardt::linear_decrease`): run 01 alone 29 → 9 iterations (221 →
+    // 105 passes), the sample set and the open set the same iterations and optima.
+    let n_model = fit.free.len();
+    lm.linear_decrease = (0..n)
+        .map(|i| problem.log[i] && i < n_model && !fit.free[i].info().positive)
+        .collect();
     let observer = progress.map(|report| ProgressObserver {
         start: 0,
         starts: 1,
@@ -1262,7 +1271,6 @@ pub fn fit(
             coloured.join(", ")
         ));
     }
-    let n_model = fit.free.len();
     // The windowed fit percent at the estimate, as the output-error fit reports it, but with
     // each window on the surface the filter tracked under its run: on a flat surface the
     // windows miss the surface-driven part of the speeds, and on a sand with 20 % more slip

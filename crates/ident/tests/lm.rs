@@ -322,3 +322,64 @@ fn fisher_scoring_finds_a_variance_where_gauss_newton_creeps() {
         "{scoring} iterations by Fisher scoring, {gauss_newton} by Gauss–Newton"
     );
 }
+
+/// A static sinkage `a0 W + a1` at one load `W`, which the data pin down (weight 100), and a
+/// weak pull of `a0` towards 1.5 (weight 0.1), whose sinkage leaves `a1 = −0.5`: the
+/// answer holds `a1` at its lower bound 10⁻³ and `a0 = 1 − 10⁻³`. Fitted in the logarithms
+/// of both, as the prediction-error fit does, so that the valley `a0 + a1 = 1` is curved.
+struct Sinkage;
+
+impl Sinkage {
+    fn values(p: &[f64]) -> (f64, f64) {
+        (p[0].exp(), p[1].exp())
+    }
+}
+
+impl Operator for Sinkage {
+    type Param = Vec<f64>;
+    type Output = Vec<f64>;
+    fn apply(&self, p: &Vec<f64>) -> Result<Vec<f64>, Error> {
+        let (a0, a1) = Sinkage::values(p);
+        Ok(vec![100.0 * (a0 + a1 - 1.0), 0.1 * (a0 - 1.5)])
+    }
+}
+
+impl Jacobian for Sinkage {
+    type Param = Vec<f64>;
+    type Jacobian = Mat<f64>;
+    fn jacobian(&self, p: &Vec<f64>) -> Result<Mat<f64>, Error> {
+        let (a0, a1) = Sinkage::values(p);
+        let j = [[100.0 * a0, 100.0 * a1], [0.1 * a0, 0.0]];
+        Ok(Mat::from_fn(2, 2, |k, i| j[k][i]))
+    }
+}
+
+impl sandvib_ident::lm::WorkingResiduals for Sinkage {}
+
+/// From a0 = a1 = 0.5: 126 iterations with every step in the logarithms, 46 with the
+/// decreases taken in the parameters themselves (2026-12-18); both end with `a1` on its
+/// bound.
+#[test]
+fn linear_decreases_reach_a_bound_along_a_linear_valley() {
+    let bounds = || (vec![1e-3f64.ln(); 2], vec![10f64.ln(); 2]);
+    let solve = |linear: bool| {
+        let (lo, hi) = bounds();
+        let mut lm = LevenbergMarquardt::new(lo, hi);
+        lm.decrement_tol = 1e-12;
+        if linear {
+            lm.linear_decrease = vec![true; 2];
+        }
+        let (p, _, iterations) = run(Sinkage, lm, vec![0.5f64.ln(); 2]);
+        let (a0, a1) = Sinkage::values(&p);
+        assert!(
+            (a1 - 1e-3).abs() < 1e-12 && (a0 - (1.0 - 1e-3)).abs() < 1e-6,
+            "a0 {a0}, a1 {a1} (linear decreases: {linear})"
+        );
+        iterations
+    };
+    let (logarithmic, linear) = (solve(false), solve(true));
+    assert!(
+        linear < logarithmic,
+        "{linear} iterations with linear decreases, {logarithmic} in the logarithms"
+    );
+}
