@@ -680,8 +680,9 @@ pub fn fit_with_progress(
     let n_starts = points.len();
     // Starts run in parallel; each has its own problem (the solver owns it) and so its own
     // residual cache. A start that fails is reported only when every start fails.
-    // Per start: the optimum in optimizer coordinates, its cost, iterations and simulations.
-    type Outcome = Result<(Vec<f64>, f64, u64, usize), Error>;
+    // Per start: the optimum in optimizer coordinates, its cost, iterations, simulations
+    // and the Jacobian the solver holds there.
+    type Outcome = Result<(Vec<f64>, f64, u64, usize, Option<Mat<f64>>), Error>;
     let outcomes: Vec<Outcome> = points
         .par_iter()
         .enumerate()
@@ -699,19 +700,22 @@ pub fn fit_with_progress(
                 cost,
                 iterations: iters,
                 problem,
-                ..
+                jacobian,
             } = solve(problem, lm, z0, settings.max_iters, observer)?;
-            Ok((z, cost, iters, problem.simulations.load(Ordering::Relaxed)))
+            let sims = problem.simulations.load(Ordering::Relaxed);
+            Ok((z, cost, iters, sims, jacobian))
         })
         .collect();
     let mut starts = Vec::new();
+    let mut jacobians = Vec::new();
     let mut best: Option<(usize, f64)> = None;
     let mut first_error = None;
     let mut simulations = problem.simulations.load(Ordering::Relaxed);
     for (k, o) in outcomes.into_iter().enumerate() {
         match o {
-            Ok((z, cost, iters, sims)) => {
+            Ok((z, cost, iters, sims, jacobian)) => {
                 simulations += sims;
+                jacobians.push(jacobian);
                 // Ties go to the earlier start, so the choice is deterministic.
                 if best.is_none_or(|(_, c)| cost < c) {
                     best = Some((k, cost));
@@ -726,6 +730,7 @@ pub fn fit_with_progress(
             Err(e) => {
                 first_error.get_or_insert(e);
                 starts.push(None);
+                jacobians.push(None);
             }
         }
     }
@@ -739,7 +744,13 @@ pub fn fit_with_progress(
     let mut rec = Vec::new();
     let before = problem.simulations.load(Ordering::Relaxed);
     let r = problem.evaluate(&estimate, Some(&mut rec))?;
-    let j = problem.jacobian(&z)?;
+    // The Jacobian is the one the best start's solver ended with at its optimum (the same
+    // forward differences of the same problem), else differenced again: n + 1 evaluations of
+    // every window fewer.
+    let j = match jacobians.swap_remove(best_k) {
+        Some(j) => j,
+        None => problem.jacobian(&z)?,
+    };
     let simulations = simulations + problem.simulations.load(Ordering::Relaxed) - before;
     let (n, m) = (z.len(), r.len());
     let cost_final = crate::lm::cost_of(&r);
