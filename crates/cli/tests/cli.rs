@@ -1,18 +1,13 @@
 //! The command-line interface end to end: the binary on the shipped files.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
+use common::{root, tempdir};
 
 fn sandvib(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sandvib"))
-        .current_dir(root())
-        .args(args)
-        .output()
-        .expect("run sandvib")
+    common::sandvib_on(args, None)
 }
 
 /// Asserts that a command succeeded, showing its stderr when not.
@@ -165,17 +160,6 @@ fn run_refuses_a_non_empty_out_dir() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--force"));
     assert!(dir.join("old.txt").exists());
-}
-
-/// A fresh directory for one test's files under cargo's scratch directory for integration
-/// tests (`target/tmp`), emptied when a test asks for it again: one per tag and not per
-/// process, so runs no longer pile up under /tmp (1 268 such directories had), and what a
-/// failed test wrote is still there to look at.
-fn tempdir(tag: &str) -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("sandvib-cli-{tag}"));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 #[test]

@@ -5,28 +5,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+mod common;
+use common::{root, tempdir};
 
 fn sandvib(args: &[&str], threads: Option<&str>) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_sandvib"));
-    c.current_dir(root()).args(args);
-    if let Some(t) = threads {
-        c.env("RAYON_NUM_THREADS", t);
-    }
-    c.output().expect("run sandvib")
-}
-
-/// A fresh directory for one test's files under cargo's scratch directory for integration
-/// tests (`target/tmp`), emptied when a test asks for it again: one per tag and not per
-/// process, so runs no longer pile up under /tmp (1 268 such directories had), and what a
-/// failed test wrote is still there to look at.
-fn tempdir(tag: &str) -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("sandvib-pipe-{tag}"));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::sandvib_on(args, threads)
 }
 
 /// `sandvib COMMAND INPUT --out OUT`, which must succeed (its output shown when not).

@@ -574,6 +574,13 @@ where
             let mut xp = x.to_vec();
             xp[i] += h;
             let r = f(&xp)?;
+            if r.len() != r0.len() {
+                return Err(Error::msg(format!(
+                    "parameter {i} perturbed by {h:e} gave {} residuals where the base has {}",
+                    r.len(),
+                    r0.len()
+                )));
+            }
             Ok(r.iter().zip(r0).map(|(a, b)| (a - b) / h).collect())
         })
         .collect::<Result<_, Error>>()?;

@@ -383,3 +383,24 @@ fn linear_decreases_reach_a_bound_along_a_linear_valley() {
         "{linear} iterations with linear decreases, {logarithmic} in the logarithms"
     );
 }
+
+/// A model that returns fewer residuals at a perturbed point than at the base is an error
+/// that names the parameter, not an index out of range.
+#[test]
+fn a_perturbed_point_with_fewer_residuals_is_an_error() {
+    let f = |x: &[f64]| -> Result<Vec<f64>, Error> {
+        Ok(if x[1] == 2.0 {
+            vec![x[0], x[1], 1.0]
+        } else {
+            vec![x[0], x[1]]
+        })
+    };
+    let x = [1.0, 2.0];
+    let r0 = f(&x).unwrap();
+    let err = fd_jacobian(&f, &x, &r0, &[10.0, 10.0], 1e-7).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("parameter 1") && msg.contains("2 residuals where the base has 3"),
+        "{msg}"
+    );
+}
