@@ -997,6 +997,57 @@ fn corner_start(problem: &PemProblem, x0: &mut [f64]) -> Result<(), Error> {
     Ok(())
 }
 
+/// A warning per parameter that ended on one of its bounds (`z` in the solver's
+/// coordinates), naming the parameters correlated with it beyond 0.95.
+///
+/// Why: there the likelihood would move it further, so the estimate is the bound's, not
+/// the data's, and the intervals, from the curvature at that point, are conditional on it.
+/// Measured on generated days with all three runs at one load (`examples/coverage`,
+/// `COVERAGE_OTHER_LOAD=vehicles/ev-csuv.toml`, 10 days): a1 at its lower bound every day,
+/// a0 +50 % with the truth outside its interval every day, e0 +4.8 % likewise; with a0 and a1
+/// held at the truth the negative log-likelihood is 51–56 higher, so no interval from this
+/// likelihood would hold the truth there: the fit must say that it does not know.
+fn at_bounds(
+    problem: &PemProblem,
+    z: &[f64],
+    names: &[&str],
+    correlation: &[Vec<f64>],
+) -> Vec<String> {
+    let (lower, upper) = (
+        problem.to_opt(&problem.lower),
+        problem.to_opt(&problem.upper),
+    );
+    (0..z.len())
+        .filter_map(|i| {
+            let (side, bound) = if z[i] <= lower[i] {
+                ("lower", problem.lower[i])
+            } else if z[i] >= upper[i] {
+                ("upper", problem.upper[i])
+            } else {
+                return None;
+            };
+            let linked: Vec<&str> = (0..z.len())
+                .filter(|&j| {
+                    j != i && correlation.get(i).and_then(|r| r.get(j)).is_some_and(|c| c.abs() > 0.95)
+                })
+                .map(|j| names[j])
+                .collect();
+            let others = if linked.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; the intervals of {} assume it there and may not hold the truth",
+                    linked.join(", ")
+                )
+            };
+            Some(format!(
+                "{}: ended at its {side} bound {bound:.4e}: the likelihood would move it further, so the estimate is the bound's, not the data's{others}",
+                names[i]
+            ))
+        })
+        .collect()
+}
+
 /// RMS of `h` over RMS of `h₁` for the surface model: the OU spectrum `2α/(α² + k²)`
 /// through the Butterworth sections `Π β⁴/((β² − k²)² + (2ζβk)²)` and the high-pass
 /// `k²/(α² + k²)`,
@@ -1225,6 +1276,7 @@ pub fn fit(
             )
         })
     }));
+    warnings.extend(at_bounds(&problem, &z, &names, &unc.correlation));
     // Innovation statistics per run and channel.
     let mut innovations = Vec::new();
     for (run, innov) in problem.runs.iter().zip(&outs) {

@@ -102,6 +102,14 @@ fn one_run_finds_the_traction_and_says_what_it_cannot_separate() {
             res.warnings
         );
     }
+    // a1 ends at its lower bound, and the fit says so, naming a0 as resting on it.
+    assert!(
+        res.warnings
+            .iter()
+            .any(|w| w.starts_with("a1: ended at its lower bound") && w.contains("a0")),
+        "{:?}",
+        res.warnings
+    );
     let pem = res.pem.as_ref().unwrap();
     assert_eq!(
         pem.innovations.len(),
