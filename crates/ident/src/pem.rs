@@ -1027,9 +1027,7 @@ fn at_bounds(
                 return None;
             };
             let linked: Vec<&str> = (0..z.len())
-                .filter(|&j| {
-                    j != i && correlation.get(i).and_then(|r| r.get(j)).is_some_and(|c| c.abs() > 0.95)
-                })
+                .filter(|&j| j != i && correlation[i][j].abs() > 0.95)
                 .map(|j| names[j])
                 .collect();
             let others = if linked.is_empty() {
