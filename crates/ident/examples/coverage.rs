@@ -20,7 +20,11 @@
 //! `sandvib fit`), `COVERAGE_WLMAX_FREE=1` (estimate it), `COVERAGE_OTHER_LOAD=vehicles/…`
 //! (the third run's vehicle), `COVERAGE_SAND=FILE` (another truth), `COVERAGE_PROFILE=1`
 //! (also refit with a0, a1 held at the truth and print the likelihood difference),
-//! `COVERAGE_VERBOSE=1` (every warning).
+//! `COVERAGE_SURFACE_MODEL=1` (each run's surface drawn from the filter's own surface model
+//! instead of the band of sinusoids, so that what is left of a bias is the filter's),
+//! `COVERAGE_NOISE_TRUE=1` (the logger's noise levels given instead of estimated),
+//! `COVERAGE_VERBOSE=1` (every warning, the surface and the noise and innovations per
+//! channel).
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -59,7 +63,11 @@ fn run(
     seed: u64,
 ) -> FitRun {
     let plant = Plant::new(p);
-    let surface = Surface::new(&SurfaceSpec::band(0.004, 0.4, 6.0, seed)).unwrap();
+    let surface = if std::env::var_os("COVERAGE_SURFACE_MODEL").is_some() {
+        model_surface(seed)
+    } else {
+        Surface::new(&SurfaceSpec::band(0.004, 0.4, 6.0, seed)).unwrap()
+    };
     let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();
     let torque = move |t: f64| if t < 1.0 { 20.0 } else { torque_high };
     let x0 = plant.rolling_state(2.0, 20.0, surface.eval(0.0).0);
@@ -83,6 +91,43 @@ fn run(
         data: ing.run,
         params: *p,
     }
+}
+
+/// A surface drawn from the filter's own surface model (`pem` module docs): the OU process
+/// in distance (corner 6 m) through the fourth-order Butterworth low-pass at 0.6 m, less
+/// its first-order high-passed slow part, integrated in steps of 1 mm over 400 m and
+/// scaled to 4 mm RMS. With it the filter's surface model is exactly right, so what is
+/// left of a bias is the filter's, not the spectrum's.
+fn model_surface(seed: u64) -> Surface {
+    let mut rng = sandvib_model::rng::SplitMix64::new(seed ^ 0xabcd);
+    let (alpha, beta) = (std::f64::consts::TAU / 6.0, std::f64::consts::TAU / 0.6);
+    let zeta = [0.923_879_532_511_286_7, 0.382_683_432_365_089_8];
+    let dx = 1e-3;
+    let n = 400_000;
+    // Start near stationarity: run 200 m first and drop it.
+    let (mut h1, mut y1, mut u1, mut y2, mut u2, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut xs = Vec::with_capacity(n);
+    let mut hs = Vec::with_capacity(n);
+    for k in 0..n + 200_000 {
+        h1 += -alpha * h1 * dx + (2.0 * alpha * dx).sqrt() * rng.normal();
+        let du1 = beta * beta * (h1 - y1) - 2.0 * zeta[0] * beta * u1;
+        y1 += u1 * dx;
+        u1 += du1 * dx;
+        let du2 = beta * beta * (y1 - y2) - 2.0 * zeta[1] * beta * u2;
+        y2 += u2 * dx;
+        u2 += du2 * dx;
+        m += alpha * (y2 - m) * dx;
+        if k >= 200_000 {
+            xs.push((k - 200_000) as f64 * dx);
+            hs.push(y2 - m);
+        }
+    }
+    let mean = hs.iter().sum::<f64>() / n as f64;
+    let rms = (hs.iter().map(|h| (h - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+    for h in &mut hs {
+        *h *= 0.004 / rms;
+    }
+    Surface::from_profile(&xs, &hs, 0.01).unwrap()
 }
 
 fn main() {
@@ -110,6 +155,18 @@ fn main() {
         pem.surface.wavelength_max = v.parse().expect("COVERAGE_WLMAX");
     }
     pem.surface.wavelength_max_free = std::env::var_os("COVERAGE_WLMAX_FREE").is_some();
+    if std::env::var_os("COVERAGE_NOISE_TRUE").is_some() {
+        // The sample logger's noise (ingest::synth), in SI units.
+        let g = 9.80665;
+        pem.noise = vec![
+            ("motor_speed".into(), 0.5 * std::f64::consts::TAU / 60.0),
+            ("wheel_speed".into(), 0.02 / 2f64.sqrt()),
+            ("vehicle_speed".into(), 0.05 / 3.6),
+            ("accel_body".into(), 0.005 * g),
+            ("accel_tire".into(), 0.01 * g),
+            ("motor_torque".into(), 0.5),
+        ];
+    }
     let dir = std::env::temp_dir().join(format!("sandvib-coverage-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let mut inside = vec![0usize; free.len()];
@@ -178,6 +235,22 @@ fn main() {
         if std::env::var_os("COVERAGE_VERBOSE").is_some() {
             for w in &res.warnings {
                 println!("      {w}");
+            }
+            let pr = res.pem.as_ref().unwrap();
+            println!(
+                "      surface rms {:.5} m, corner {:.3} m",
+                pr.surface_rms, pr.model.wavelength_min
+            );
+            for s in &pr.innovations {
+                println!(
+                    "      {} {}: noise {:.4}{} std {:.3} lag1 {:+.3}",
+                    s.run,
+                    s.channel,
+                    s.noise,
+                    if s.noise_estimated { " (est.)" } else { "" },
+                    s.std,
+                    s.lag1
+                );
             }
         }
     }

@@ -166,19 +166,58 @@ struct PreparedRun {
     first: usize,
 }
 
-/// Measurement noise of a signal from its samples: the median absolute deviation of the
-/// third differences, which for white noise have variance 20σ² and for a signal sampled
-/// well above its bandwidth almost nothing. A robust scale, so a step or spike does not
-/// count as noise.
-pub fn estimate_noise(v: &[f64]) -> Option<f64> {
-    if v.len() < 20 {
+/// Order of the differences in [`estimate_noise`].
+const NOISE_ORDER: usize = 6;
+
+/// Measurement noise of a signal from its samples at instants `t`: the median absolute
+/// value of its sixth divided differences, each scaled to unit norm, so that for white noise
+/// of σ each has standard deviation σ, and a polynomial of degree five or less through the
+/// seven samples (the signal, where it is sampled well above its bandwidth) gives none.
+/// A robust scale, so a step or spike does not count as noise.
+///
+/// Why divided differences on the instants, and why the sixth: the third differences of the
+/// values, as if equally spaced, read the sample logger's knuckle noise of 0.098 m/s² as
+/// 0.130–0.143 and its motor-speed noise of 0.052 rad/s as 0.069 (a generated day,
+/// `examples/coverage`), and the open set's knuckle noise of 0.2 m/s² as 0.25–0.27. Two
+/// things leaked into them: the sampling jitter (±0.2 ms on a knuckle signal of about
+/// 10 m/s² RMS at tens of Hz), which a difference taken on the actual instants does not
+/// see, and signal near the channel's Nyquist frequency (the knuckle's 10–60 Hz at 500 Hz,
+/// the drive shaft's mode at 100 Hz), which a k-th difference passes with the gain
+/// `(2 sin(πf/f_s))^k / √C(2k, k)`: at 40 Hz of 500 Hz 0.028 for k = 3 and 5e-4 for k = 6.
+/// Noise that is too large takes signal for noise: the filter then leaves part of the
+/// knuckle's signal unexplained (its innovations' lag-1 autocorrelation 0.15–0.20 instead
+/// of 0.00–0.04 with the true noise) and the estimates follow.
+pub fn estimate_noise(t: &[f64], v: &[f64]) -> Option<f64> {
+    let k = NOISE_ORDER;
+    if v.len() < 20 || t.len() != v.len() {
         return None;
     }
-    let mut d: Vec<f64> = v
-        .windows(4)
-        .map(|w| (w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0]).abs())
+    let mut d: Vec<f64> = (0..=v.len() - (k + 1))
+        .filter_map(|s| {
+            let (tw, vw) = (&t[s..=s + k], &v[s..=s + k]);
+            // Instants relative to the window's start in units of its mean spacing keep the
+            // weights `1/Π(t_i − t_j)` of order one.
+            let h = (tw[k] - tw[0]) / k as f64;
+            if !(h > 0.0 && h.is_finite()) {
+                return None;
+            }
+            let mut w = [0.0; NOISE_ORDER + 1];
+            for i in 0..=k {
+                let mut prod = 1.0;
+                for j in 0..=k {
+                    if j != i {
+                        prod *= (tw[i] - tw[j]) / h;
+                    }
+                }
+                w[i] = 1.0 / prod;
+            }
+            let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let dd: f64 = w.iter().zip(vw).map(|(a, b)| a * b).sum();
+            let r = (dd / norm).abs();
+            r.is_finite().then_some(r)
+        })
         .collect();
-    Some(sandvib_model::signal::median(&mut d)? / 0.6745 / 20f64.sqrt())
+    Some(sandvib_model::signal::median(&mut d)? / 0.6745)
 }
 
 /// A surface parameter estimated beside the model's.
@@ -430,7 +469,7 @@ fn prepare(run: &FitRun, pem: &PemSettings) -> Result<PreparedRun, Error> {
             Some((_, s)) => *s,
             None => {
                 estimated[ci] = true;
-                estimate_noise(&s.v).ok_or_else(|| {
+                estimate_noise(&s.t, &s.v).ok_or_else(|| {
                     Error::msg(format!(
                         "run `{}`, channel `{ch}`: too few samples ({}) to estimate its noise",
                         d.name,
@@ -467,7 +506,14 @@ fn prepare(run: &FitRun, pem: &PemSettings) -> Result<PreparedRun, Error> {
     });
     let sig_t = match pem.noise.iter().find(|(c, _)| c == "motor_torque") {
         Some((_, s)) => *s,
-        None => estimate_noise(torque.map_or(tq, |smp| &smp.v)).unwrap_or(0.0),
+        None => match torque {
+            Some(smp) => estimate_noise(&smp.t, &smp.v),
+            None => {
+                let t: Vec<f64> = (0..tq.len()).map(|i| i as f64 / d.rate).collect();
+                estimate_noise(&t, tq)
+            }
+        }
+        .unwrap_or(0.0),
     };
     let jm = run.params.vehicle.motor_inertia;
     Ok(PreparedRun {
@@ -1377,6 +1423,34 @@ pub fn fit(
 
 #[cfg(test)]
 mod tests {
+    /// A knuckle-like channel: 500 Hz with ±0.2 ms jitter on the instants, 10 m/s² at 40 Hz
+    /// and 3 m/s² at 60 Hz, a step of 5 m/s², white noise of 0.1 m/s². The third
+    /// differences of the values read it as 0.30 (0.31 without the jitter: the two tones
+    /// leak in).
+    #[test]
+    fn noise_estimate_ignores_in_band_signal_jitter_and_steps() {
+        let mut rng = sandvib_model::rng::SplitMix64::new(7);
+        let n = 6000;
+        let t: Vec<f64> = (0..n)
+            .map(|k| k as f64 / 500.0 + 2e-4 * (2.0 * rng.uniform() - 1.0))
+            .collect();
+        let tau = std::f64::consts::TAU;
+        let v: Vec<f64> = t
+            .iter()
+            .map(|&t| {
+                10.0 * (tau * 40.0 * t).sin()
+                    + 3.0 * (tau * 60.0 * t + 1.0).sin()
+                    + if t > 6.0 { 5.0 } else { 0.0 }
+                    + 0.1 * rng.normal()
+            })
+            .collect();
+        let sigma = super::estimate_noise(&t, &v).unwrap();
+        assert!((sigma / 0.1 - 1.0).abs() < 0.05, "estimated {sigma}");
+        // Too few samples, or instants that do not match the values: no estimate.
+        assert_eq!(super::estimate_noise(&t[..19], &v[..19]), None);
+        assert_eq!(super::estimate_noise(&t[..100], &v[..99]), None);
+    }
+
     use super::*;
 
     /// Without the low-passes (corner far below any wavelength) the OU process through the

@@ -121,8 +121,8 @@ fn one_run_finds_the_traction_and_says_what_it_cannot_separate() {
 
 /// The pipeline's fit runs (01–04: the EV, loaded and heavy, so three static loads), from
 /// the published start, every noise estimated: all seven parameters within 10 % of the
-/// published truth, the truth inside every 95 % interval, and no warning that the data do
-/// not determine a parameter.
+/// published truth, the truth inside every 95 % interval, no parameter undetermined, and
+/// only the f0–c0 correlation flagged.
 #[test]
 fn three_loads_determine_all_seven() {
     let runs = runs(&[
@@ -144,12 +144,28 @@ fn three_loads_determine_all_seven() {
             TRUTH[i]
         );
     }
+    // No parameter is undetermined: no interval wider than ±50 %, none on a bound.
     let undetermined: Vec<&String> = res
         .warnings
         .iter()
-        .filter(|w| w.contains("hardly"))
+        .filter(|w| w.contains("wider than") || w.contains("bound"))
         .collect();
     assert!(undetermined.is_empty(), "{undetermined:?}");
+    // The one correlation beyond 0.95 is f0–c0's (−0.993; −0.980 by the Fisher information
+    // alone): the speeds give the drag `f0 (a0 F_z + a1 + c0 s)`, and with the knuckle's
+    // noise estimated right (0.196–0.200 m/s², the set's 0.2) the pair stays coupled
+    // although each is determined to 1 %. With the noise read 25 % too high (0.22–0.27, the
+    // third differences before 2026-12-18) it was −0.93 and the issue's "no identifiability
+    // warning" held; it does not now, and issue 12 says so.
+    let correlated: Vec<&String> = res
+        .warnings
+        .iter()
+        .filter(|w| w.contains("correlated"))
+        .collect();
+    assert!(
+        correlated.len() == 1 && correlated[0].starts_with("f0 and c0 are correlated"),
+        "{correlated:?}"
+    );
 }
 
 fn report(res: &sandvib_ident::fit::FitResult) {
