@@ -226,6 +226,21 @@ fn main() {
                 "      NLL at the estimate {a:.3}, with a0, a1 at the truth {b:.3} (+{:.3})",
                 b - a
             );
+            let refit: Vec<String> = keep
+                .iter()
+                .zip(&res2.estimate)
+                .zip(&res2.ci95)
+                .map(|((i, e), (lo, hi))| {
+                    let ok = *lo <= truth[*i] && truth[*i] <= *hi;
+                    format!(
+                        "{} {:+.2}%{}",
+                        names[*i],
+                        100.0 * (e / truth[*i] - 1.0),
+                        if ok { "" } else { "*" }
+                    )
+                })
+                .collect();
+            println!("      refitted there: {}", refit.join(", "));
         }
         println!(
             "{line}  {:.1} s, {} iterations",

@@ -75,6 +75,11 @@
 //! intervals instead of being ignored. An independent prototype found Hessian-only
 //! intervals missing the truth for 5 of 7 parameters; the coverage study in BENCHMARKS.md
 //! measures these.
+//!
+//! At one static load (every fit run with the same sprung and unsprung mass) the split of
+//! the static sinkage `a0 F_z + a1` is left to the dynamics, which this filter gets wrong
+//! by tens of per cent (BENCHMARKS.md "One load"); the fit then reports the sum and
+//! intervals that span the split (`StaticSplit`).
 
 use crate::fit::{
     FitResult, FitRun, FitSettings, ProgressFn, ProgressObserver, StartResult, Uncertainty,
@@ -105,7 +110,7 @@ const BUTTERWORTH: [f64; 2] = [0.923_879_532_511_286_7, 0.382_683_432_365_089_8]
 
 type D = Dual<NX>;
 
-pub use crate::estimates::{InnovationStats, PemReport, SurfaceModel};
+pub use crate::estimates::{InnovationStats, PemReport, StaticSinkage, SurfaceModel};
 
 /// The measured channels the filter can use, with the model output each measures.
 pub const CHANNELS: [&str; 5] = [
@@ -1179,6 +1184,219 @@ pub fn fit(
     pem: &PemSettings,
     progress: Option<ProgressFn>,
 ) -> Result<FitResult, Error> {
+    let mut res = fit_once(runs, fit, pem, progress)?;
+    if let Some(split) = StaticSplit::of(runs, fit, &res) {
+        split.apply(runs, fit, pem, &mut res)?;
+    }
+    Ok(res)
+}
+
+/// At one static load the data determine the static sinkage `S = a0 F_z + a1` but not how
+/// it splits between a0 and a1 (SPEC §6). The likelihood's dynamics do say something about
+/// the split (the knuckle sees `a0` through `1/(1 + e a0 c1)`), but that is biased by the
+/// filter's own approximations and the course's spectrum: on generated one-load days a0
+/// came out +48 … +52 % with the truth outside its interval on 10 of 10 (+35 … +49 % even
+/// on surfaces drawn from the filter's own model), on open-set runs 01 and 02 +49 %, while
+/// two loads put it within 2 % (BENCHMARKS.md "One load"). So the split is reported as
+/// what it is, not determined: a0 and a1 over the line `a0 F_z + a1 = S` (S within its 95 %
+/// interval) inside their bounds, and every other parameter's interval widened to hold the
+/// fits with the split held at either end of that line. With the split at the truth those
+/// fits put e0 within 0.6 % where the free fit had it +4.4 … +4.9 % and outside.
+struct StaticSplit {
+    ia0: usize,
+    ia1: usize,
+    /// The one static load `(m_1 + m_2) g`, N.
+    load: f64,
+    sum: f64,
+    sum_ci: (f64, f64),
+    a0_bounds: (f64, f64),
+    a1_bounds: (f64, f64),
+}
+
+impl StaticSplit {
+    /// The split when every fit run has the same static load (to 1e-9) and a0 and a1 are
+    /// both free; `None` otherwise.
+    fn of(runs: &[FitRun], fit: &FitSettings, res: &FitResult) -> Option<StaticSplit> {
+        let ia0 = fit
+            .free
+            .iter()
+            .position(|p| *p == sandvib_model::ParamId::A0)?;
+        let ia1 = fit
+            .free
+            .iter()
+            .position(|p| *p == sandvib_model::ParamId::A1)?;
+        let loads: Vec<f64> = runs
+            .iter()
+            .map(|r| Plant::new(&r.params).static_load())
+            .collect();
+        let load = *loads.first()?;
+        if loads.iter().any(|l| (l - load).abs() > 1e-9 * load) {
+            return None;
+        }
+        let (a0, a1) = (res.estimate[ia0], res.estimate[ia1]);
+        let (s0, s1) = (res.std_error[ia0], res.std_error[ia1]);
+        let rho = res.correlation[ia0][ia1];
+        let var = (load * s0).powi(2) + s1 * s1 + 2.0 * load * rho * s0 * s1;
+        let sum = a0 * load + a1;
+        let half = 1.96 * var.max(0.0).sqrt();
+        if !(sum.is_finite() && half.is_finite()) {
+            return None;
+        }
+        Some(StaticSplit {
+            ia0,
+            ia1,
+            load,
+            sum,
+            sum_ci: (sum - half, sum + half),
+            a0_bounds: (fit.lower[ia0], fit.upper[ia0]),
+            a1_bounds: (fit.lower[ia1], fit.upper[ia1]),
+        })
+    }
+
+    /// The split `(a0, a1)` with the largest (`max`) or smallest a0 on the line
+    /// `a0 F_z + a1 = sum` inside both bounds.
+    fn end(&self, sum: f64, max: bool) -> (f64, f64) {
+        let a0 = if max {
+            ((sum - self.a1_bounds.0) / self.load).min(self.a0_bounds.1)
+        } else {
+            ((sum - self.a1_bounds.1) / self.load).max(self.a0_bounds.0)
+        };
+        let a0 = a0.clamp(self.a0_bounds.0, self.a0_bounds.1);
+        (
+            a0,
+            (sum - a0 * self.load).clamp(self.a1_bounds.0, self.a1_bounds.1),
+        )
+    }
+
+    fn apply(
+        &self,
+        runs: &[FitRun],
+        fit: &FitSettings,
+        pem: &PemSettings,
+        res: &mut FitResult,
+    ) -> Result<(), Error> {
+        let (ia0, ia1) = (self.ia0, self.ia1);
+        // a0 and a1 over the line, S anywhere in its interval.
+        let (s_lo, s_hi) = self.sum_ci;
+        res.ci95[ia0] = (self.end(s_lo, false).0, self.end(s_hi, true).0);
+        res.ci95[ia1] = (self.end(s_lo, true).1, self.end(s_hi, false).1);
+        // The other parameters refitted with the split held at either end (S at its
+        // estimate), from the estimate; an end within 1 % of the estimate's a0 is the
+        // estimate itself.
+        let keep: Vec<usize> = (0..fit.free.len())
+            .filter(|i| *i != ia0 && *i != ia1)
+            .collect();
+        let pick = |v: &[f64]| keep.iter().map(|i| v[*i]).collect::<Vec<f64>>();
+        let sub = FitSettings {
+            free: keep.iter().map(|i| fit.free[*i]).collect(),
+            initial: pick(&res.estimate),
+            lower: pick(&fit.lower),
+            upper: pick(&fit.upper),
+            ..fit.clone()
+        };
+        let mut sub_pem = pem.clone();
+        if let Some(p) = &res.pem {
+            sub_pem.surface = SurfaceModel {
+                rms_free: pem.surface.rms_free,
+                wavelength_min_free: pem.surface.wavelength_min_free,
+                wavelength_max_free: pem.surface.wavelength_max_free,
+                ..p.model
+            };
+        }
+        let mut ends = Vec::new();
+        for max in [false, true] {
+            let (a0, a1) = self.end(self.sum, max);
+            if ((a0 - res.estimate[ia0]) / res.estimate[ia0]).abs() < 0.01 {
+                continue;
+            }
+            let held: Vec<FitRun> = runs
+                .iter()
+                .map(|r| {
+                    let mut r = r.clone();
+                    r.params.set(sandvib_model::ParamId::A0, a0);
+                    r.params.set(sandvib_model::ParamId::A1, a1);
+                    r
+                })
+                .collect();
+            let end = fit_once(&held, &sub, &sub_pem, None).map_err(|e| {
+                Error::msg(format!(
+                    "one static load: the refit with a0 = {a0:.4e}, a1 = {a1:.4e} failed: {e}"
+                ))
+            })?;
+            for (k, i) in keep.iter().enumerate() {
+                let (l, h) = end.ci95[k];
+                let c = &mut res.ci95[*i];
+                *c = (c.0.min(l), c.1.max(h));
+            }
+            let end_ci = end.pem.as_ref().and_then(|e| e.surface_rms_ci95);
+            if let (Some(c), Some((l, h))) = (
+                res.pem.as_mut().and_then(|m| m.surface_rms_ci95.as_mut()),
+                end_ci,
+            ) {
+                *c = (c.0.min(l), c.1.max(h));
+            }
+            res.simulations += end.simulations;
+            ends.push((a0, a1));
+        }
+        if let Some(p) = res.pem.as_mut() {
+            p.static_sinkage = Some(StaticSinkage {
+                load: self.load,
+                sum: self.sum,
+                sum_ci95: self.sum_ci,
+                refits: ends.clone(),
+            });
+        }
+        // The bound warnings of a0 and a1 said their intervals assume the bound; they no
+        // longer do. The width warnings are those of the intervals before: made again.
+        let (n0, n1) = (res.names[ia0], res.names[ia1]);
+        let names = res.names.clone();
+        res.warnings.retain(|w| {
+            !(w.starts_with(&format!("{n0}: ended at"))
+                || w.starts_with(&format!("{n1}: ended at"))
+                || names
+                    .iter()
+                    .any(|n| w.starts_with(&format!("{n}: the 95 % interval"))))
+        });
+        for (i, name) in names.iter().enumerate() {
+            res.warnings
+                .extend(width_warning(name, res.estimate[i], res.ci95[i]));
+        }
+        let others: Vec<&str> = keep.iter().map(|i| res.names[*i]).collect();
+        res.warnings.push(format!(
+            "every fit run has one static load ({:.0} N): the data determine the static sinkage {n0} F_z + {n1} = {:.4e} m [{:.4e}, {:.4e}] but not how it splits; {n0} and {n1} are given over that line within their bounds, and the intervals of {} also hold the refits with the split at {}. Runs at another load (another sprung mass) separate them",
+            self.load,
+            self.sum,
+            self.sum_ci.0,
+            self.sum_ci.1,
+            others.join(", "),
+            if ends.is_empty() {
+                "the estimate".to_string()
+            } else {
+                ends.iter()
+                    .map(|(a0, a1)| format!("{n0} = {a0:.4e}, {n1} = {a1:.4e}"))
+                    .collect::<Vec<_>>()
+                    .join(" and ")
+            }
+        ));
+        Ok(())
+    }
+}
+
+/// The warning for an interval wider than ±50 % of its estimate, if it is.
+fn width_warning(name: &str, x: f64, (l, h): (f64, f64)) -> Option<String> {
+    (h > x * 1.5 || l < x * 0.5 || !(l.is_finite() && h.is_finite())).then(|| {
+        format!(
+            "{name}: the 95 % interval [{l:.4e}, {h:.4e}] is wider than ±50 % of the estimate {x:.4e}: the data hardly determine it"
+        )
+    })
+}
+
+fn fit_once(
+    runs: &[FitRun],
+    fit: &FitSettings,
+    pem: &PemSettings,
+    progress: Option<ProgressFn>,
+) -> Result<FitResult, Error> {
     let problem = PemProblem::new(runs, fit, pem)?;
     let names = problem.names();
     let n = names.len();
@@ -1311,15 +1529,7 @@ pub fn fit(
             (Uncertainty::unknown(n), Uncertainty::unknown(n))
         }
     };
-    warnings.extend(unc.warnings(&names, |a, (l, h)| {
-        let x = estimate[a];
-        (h > x * 1.5 || l < x * 0.5 || !(l.is_finite() && h.is_finite())).then(|| {
-            format!(
-                "{}: the 95 % interval [{l:.4e}, {h:.4e}] is wider than ±50 % of the estimate {x:.4e}: the data hardly determine it",
-                names[a]
-            )
-        })
-    }));
+    warnings.extend(unc.warnings(&names, |a, ci| width_warning(names[a], estimate[a], ci)));
     warnings.extend(at_bounds(&problem, &z, &names, &unc.correlation));
     // Innovation statistics per run and channel.
     let mut innovations = Vec::new();
@@ -1417,6 +1627,7 @@ pub fn fit(
             nll_final,
             innovations,
             std_error_fisher: fisher.std_error[..n_model].to_vec(),
+            static_sinkage: None,
         }),
     })
 }

@@ -85,13 +85,7 @@ fn one_run_finds_the_traction_and_says_what_it_cannot_separate() {
         let rel = res.estimate[i] / TRUTH[i] - 1.0;
         assert!(rel.abs() < tol, "{}: {:+.1} %", res.names[i], 100.0 * rel);
     }
-    for (i, name) in res.names.iter().enumerate() {
-        let (lo, hi) = res.ci95[i];
-        assert!(
-            lo <= TRUTH[i] && TRUTH[i] <= hi,
-            "{name}: truth outside [{lo}, {hi}]"
-        );
-    }
+    assert_truth_inside(&res);
     // Intervals computed in log space never cross zero.
     assert!(res.ci95.iter().all(|(lo, _)| *lo > 0.0));
     // a0 and a1 are not determined by one static load: the fit says so for both.
@@ -102,14 +96,8 @@ fn one_run_finds_the_traction_and_says_what_it_cannot_separate() {
             res.warnings
         );
     }
-    // a1 ends at its lower bound, and the fit says so, naming a0 as resting on it.
-    assert!(
-        res.warnings
-            .iter()
-            .any(|w| w.starts_with("a1: ended at its lower bound") && w.contains("a0")),
-        "{:?}",
-        res.warnings
-    );
+    // And why: one static load, whose sinkage the fit gives instead.
+    assert_one_load(&res, &runs[0].params);
     let pem = res.pem.as_ref().unwrap();
     assert_eq!(
         pem.innovations.len(),
@@ -117,6 +105,40 @@ fn one_run_finds_the_traction_and_says_what_it_cannot_separate() {
         "every channel is in the likelihood"
     );
     assert!(pem.nll_final < pem.nll_initial);
+}
+
+/// Two EV runs (01, 02; one static load), from the published start: the likelihood's
+/// dynamics put a0 at +49 %, the truth outside the interval they give; the fit reports the
+/// split as not determined, and every interval holds the truth, e0's too (+1.5 %).
+#[test]
+fn two_runs_at_one_load_give_intervals_that_hold() {
+    let runs = runs(&[
+        ("run01_ev_protobuf.mcap", "ev.toml"),
+        ("run02_ev_json.mcap", "ev.toml"),
+    ]);
+    let (fit_s, pem) = settings(&runs[0].params, 60);
+    let res = fit(&runs, &fit_s, &pem, None).unwrap();
+    report(&res);
+    assert_truth_inside(&res);
+    assert_one_load(&res, &runs[0].params);
+}
+
+/// The fit says that every run has one static load, and the static sinkage a0 F_z + a1 it
+/// reports instead holds the truth's.
+fn assert_one_load(res: &sandvib_ident::fit::FitResult, vehicle: &Params) {
+    let load = sandvib_model::Plant::new(vehicle).static_load();
+    let sum = TRUTH[2] * load + TRUTH[3];
+    let st = res.pem.as_ref().unwrap().static_sinkage.as_ref().unwrap();
+    assert_eq!(st.load, load);
+    let ci = st.sum_ci95;
+    assert!(
+        res.warnings
+            .iter()
+            .any(|w| w.starts_with("every fit run has one static load")),
+        "{:?}",
+        res.warnings
+    );
+    assert!(ci.0 <= sum && sum <= ci.1, "truth {sum} against {ci:?}");
 }
 
 /// The pipeline's fit runs (01–04: the EV, loaded and heavy, so three static loads), from
@@ -137,13 +159,8 @@ fn three_loads_determine_all_seven() {
     for (i, name) in res.names.iter().enumerate() {
         let rel = res.estimate[i] / TRUTH[i] - 1.0;
         assert!(rel.abs() < 0.10, "{name}: {:+.1} %", 100.0 * rel);
-        let (lo, hi) = res.ci95[i];
-        assert!(
-            lo <= TRUTH[i] && TRUTH[i] <= hi,
-            "{name}: truth {} outside [{lo}, {hi}]",
-            TRUTH[i]
-        );
     }
+    assert_truth_inside(&res);
     // No parameter is undetermined: no interval wider than ±50 %, none on a bound.
     let undetermined: Vec<&String> = res
         .warnings
@@ -166,6 +183,18 @@ fn three_loads_determine_all_seven() {
         correlated.len() == 1 && correlated[0].starts_with("f0 and c0 are correlated"),
         "{correlated:?}"
     );
+}
+
+/// Every free parameter's 95 % interval holds the published truth.
+fn assert_truth_inside(res: &sandvib_ident::fit::FitResult) {
+    for (i, name) in res.names.iter().enumerate() {
+        let (lo, hi) = res.ci95[i];
+        assert!(
+            lo <= TRUTH[i] && TRUTH[i] <= hi,
+            "{name}: truth {} outside [{lo}, {hi}]",
+            TRUTH[i]
+        );
+    }
 }
 
 fn report(res: &sandvib_ident::fit::FitResult) {

@@ -110,6 +110,23 @@ pub struct PredictionErrorReport {
     pub surface: SurfaceEstimate,
     /// Input (torque) noise, Nm.
     pub torque_noise: f64,
+    /// Only when every fit run has one static load: the static sinkage `a0 F_z + a1` that
+    /// the data determine instead of a0 and a1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_sinkage: Option<StaticSinkageReport>,
+}
+
+/// `a0 F_z + a1` at the one static load of every fit run (`sandvib_ident::pem::fit`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct StaticSinkageReport {
+    /// `(m_1 + m_2) g`, N.
+    pub load: f64,
+    /// m.
+    pub sum: f64,
+    pub sum_ci95: [f64; 2],
+    /// The splits `[a0, a1]` at which the other parameters were refitted; their intervals
+    /// hold those fits too.
+    pub refits: Vec<[f64; 2]>,
 }
 
 impl PredictionErrorReport {
@@ -145,6 +162,12 @@ impl PredictionErrorReport {
                 wavelength_min: r.model.wavelength_min,
             },
             torque_noise: r.torque_noise,
+            static_sinkage: r.static_sinkage.as_ref().map(|s| StaticSinkageReport {
+                load: s.load,
+                sum: s.sum,
+                sum_ci95: [s.sum_ci95.0, s.sum_ci95.1],
+                refits: s.refits.iter().map(|(a, b)| [*a, *b]).collect(),
+            }),
         }
     }
 }
