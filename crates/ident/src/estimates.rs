@@ -58,16 +58,18 @@ pub struct PemReport {
     pub innovations: Vec<InnovationStats>,
     /// The Hessian-only (Fisher) standard errors, for comparison with the robust ones.
     pub std_error_fisher: Vec<f64>,
-    /// At one static load: what the data determine instead of a0 and a1
+    /// At one static load (or loads too close to split the sinkage): what the data
+    /// determine instead of a0 and a1
     /// ([`crate::pem::fit`]).
     pub static_sinkage: Option<StaticSinkage>,
 }
 
-/// The static sinkage `a0 F_z + a1` at the one static load of every fit run, which the data
-/// determine where they cannot split it between a0 and a1.
+/// The static sinkage `a0 F_z + a1` at the fit runs' static load (one load, or loads too
+/// close to split it), which the data determine where they cannot split it between a0 and
+/// a1.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StaticSinkage {
-    /// The load `(m_1 + m_2) g`, N.
+    /// The load `(m_1 + m_2) g`, the mean over the fit runs, N.
     pub load: f64,
     /// `a0 F_z + a1` at the estimate and its 95 % interval, m.
     pub sum: f64,

@@ -1205,17 +1205,35 @@ pub fn fit(
 struct StaticSplit {
     ia0: usize,
     ia1: usize,
-    /// The one static load `(m_1 + m_2) g`, N.
+    /// The mean static load `(m_1 + m_2) g` of the fit runs, and the least and the
+    /// largest, N.
     load: f64,
+    loads: (f64, f64),
     sum: f64,
     sum_ci: (f64, f64),
     a0_bounds: (f64, f64),
     a1_bounds: (f64, f64),
 }
 
+/// Whether the static loads of the fit runs leave the split of `a0 F_z + a1` to the
+/// dynamics: one load (equal to 1e-9), or loads that differ too little for the data to
+/// split the sinkage, which the correlation of a0 and a1 beyond 0.95 (the identifiability
+/// warning's threshold) says. Why the second: a second load of +2 % and +5 %
+/// (`examples/coverage` with its third run at +20 and +50 kg) put a0 at +38 and +13 %, the
+/// truth outside its interval on 5 of 5 days each.
+fn split_undetermined(loads: &[f64], a0_a1_correlation: f64) -> bool {
+    let (lo, hi) = loads
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), l| {
+            (a.min(*l), b.max(*l))
+        });
+    !loads.is_empty() && (hi - lo <= 1e-9 * hi.abs() || a0_a1_correlation.abs() > 0.95)
+}
+
 impl StaticSplit {
-    /// The split when every fit run has the same static load (to 1e-9) and a0 and a1 are
-    /// both free; `None` otherwise.
+    /// The split when a0 and a1 are both free and every fit run has the same static load
+    /// (to 1e-9), or the loads differ but a0 and a1 correlate beyond 0.95; `None`
+    /// otherwise.
     fn of(runs: &[FitRun], fit: &FitSettings, res: &FitResult) -> Option<StaticSplit> {
         let ia0 = fit
             .free
@@ -1229,8 +1247,13 @@ impl StaticSplit {
             .iter()
             .map(|r| Plant::new(&r.params).static_load())
             .collect();
-        let load = *loads.first()?;
-        if loads.iter().any(|l| (l - load).abs() > 1e-9 * load) {
+        let (lo, hi) = loads
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), l| {
+                (a.min(*l), b.max(*l))
+            });
+        let load = loads.iter().sum::<f64>() / loads.len() as f64;
+        if !split_undetermined(&loads, res.correlation[ia0][ia1]) {
             return None;
         }
         let (a0, a1) = (res.estimate[ia0], res.estimate[ia1]);
@@ -1246,6 +1269,7 @@ impl StaticSplit {
             ia0,
             ia1,
             load,
+            loads: (lo, hi),
             sum,
             sum_ci: (sum - half, sum + half),
             a0_bounds: (fit.lower[ia0], fit.upper[ia0]),
@@ -1362,12 +1386,20 @@ impl StaticSplit {
                 .extend(width_warning(name, res.estimate[i], res.ci95[i]));
         }
         let others: Vec<&str> = keep.iter().map(|i| res.names[*i]).collect();
+        let which = if self.loads.1 - self.loads.0 > 1e-9 * self.load {
+            format!(
+                "the fit runs' static loads ({:.0} … {:.0} N) differ too little to split the static sinkage ({n0} and {n1} correlated beyond 0.95)",
+                self.loads.0, self.loads.1
+            )
+        } else {
+            format!("every fit run has one static load ({:.0} N)", self.load)
+        };
         res.warnings.push(format!(
-            "every fit run has one static load ({:.0} N): the data determine the static sinkage {n0} F_z + {n1} = {:.4e} m [{:.4e}, {:.4e}] but not how it splits; {n0} and {n1} are given over that line within their bounds, and the intervals of {} also hold the refits with the split at {}. Runs at another load (another sprung mass) separate them",
-            self.load,
+            "{which}: the data determine the static sinkage {n0} F_z + {n1} = {:.4e} m [{:.4e}, {:.4e}] at {:.0} N but not how it splits; {n0} and {n1} are given over that line within their bounds, and the intervals of {} also hold the refits with the split at {}. Runs at a load some 20 % apart (another sprung mass) separate them",
             self.sum,
             self.sum_ci.0,
             self.sum_ci.1,
+            self.load,
             others.join(", "),
             if ends.is_empty() {
                 "the estimate".to_string()
@@ -1634,6 +1666,49 @@ fn fit_once(
 
 #[cfg(test)]
 mod tests {
+    use super::{StaticSplit, split_undetermined};
+
+    #[test]
+    fn the_split_is_left_to_the_dynamics_at_one_load_or_close_loads() {
+        // (loads, a0–a1 correlation, undetermined): one load whatever the correlation; two
+        // loads only when a0 and a1 correlate beyond 0.95; no runs, no split.
+        let cases: [(&[f64], f64, bool); 6] = [
+            (&[9316.3, 9316.3, 9316.3], 0.2, true),
+            (&[9316.3], f64::NAN, true),
+            (&[9316.3, 9512.5], -0.97, true),
+            (&[9316.3, 9512.5], -0.90, false),
+            (&[9316.3, 11278.3], f64::NAN, false),
+            (&[], 1.0, false),
+        ];
+        for (loads, rho, want) in cases {
+            assert_eq!(split_undetermined(loads, rho), want, "{loads:?}, {rho}");
+        }
+    }
+
+    #[test]
+    fn the_ends_of_the_split_lie_on_the_line_within_the_bounds() {
+        let split = StaticSplit {
+            ia0: 2,
+            ia1: 3,
+            load: 9316.3,
+            loads: (9316.3, 9316.3),
+            sum: 0.0318,
+            sum_ci: (0.0311, 0.0325),
+            a0_bounds: (1e-7, 4e-5),
+            a1_bounds: (5e-4, 0.2),
+        };
+        for sum in [0.0311, 0.0318, 0.0325] {
+            for max in [false, true] {
+                let (a0, a1) = split.end(sum, max);
+                assert!((a0 * split.load + a1 - sum).abs() < 1e-12, "{a0} {a1}");
+                assert!((1e-7..=4e-5).contains(&a0) && (5e-4..=0.2).contains(&a1));
+            }
+        }
+        // The low end takes a0 to its bound (a1 cannot reach 0.2), the high end a1 to its.
+        assert_eq!(split.end(0.0318, false).0, 1e-7);
+        assert!((split.end(0.0318, true).1 - 5e-4).abs() < 1e-15);
+    }
+
     /// A knuckle-like channel: 500 Hz with ±0.2 ms jitter on the instants, 10 m/s² at 40 Hz
     /// and 3 m/s² at 60 Hz, a step of 5 m/s², white noise of 0.1 m/s². The third
     /// differences of the values read it as 0.30 (0.31 without the jitter: the two tones

@@ -110,16 +110,17 @@ pub struct PredictionErrorReport {
     pub surface: SurfaceEstimate,
     /// Input (torque) noise, Nm.
     pub torque_noise: f64,
-    /// Only when every fit run has one static load: the static sinkage `a0 F_z + a1` that
-    /// the data determine instead of a0 and a1.
+    /// Only when every fit run has one static load, or the loads differ too little to split
+    /// the sinkage (a0 and a1 correlated beyond 0.95): the static sinkage `a0 F_z + a1`
+    /// that the data determine instead of a0 and a1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub static_sinkage: Option<StaticSinkageReport>,
 }
 
-/// `a0 F_z + a1` at the one static load of every fit run (`sandvib_ident::pem::fit`).
+/// `a0 F_z + a1` at the fit runs' static load (`sandvib_ident::pem::fit`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct StaticSinkageReport {
-    /// `(m_1 + m_2) g`, N.
+    /// `(m_1 + m_2) g`, the mean over the fit runs, N.
     pub load: f64,
     /// m.
     pub sum: f64,
