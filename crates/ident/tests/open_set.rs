@@ -173,7 +173,9 @@ fn three_loads_determine_all_seven() {
     // noise estimated right (0.196–0.200 m/s², the set's 0.2) the pair stays coupled
     // although each is determined to 1 %. With the noise read 25 % too high (0.22–0.27, the
     // third differences before 2026-12-18) it was −0.93 and the issue's "no identifiability
-    // warning" held; it does not now, and issue 12 says so.
+    // warning" held; it does not now, and issue 12 says so. It is not the covariance step:
+    // with 0.5 ms steps it is −0.993 with each of four discretizations of the process noise
+    // (BENCHMARKS.md "The process noise's discretization").
     let correlated: Vec<&String> = res
         .warnings
         .iter()
