@@ -527,10 +527,13 @@ pub enum Method {
 }
 
 /// One line of progress: which start, which iteration, the cost and the relative step.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Progress {
     pub start: usize,
     pub starts: usize,
+    /// Parameters held at these values in a refit after the fit (for example the split of
+    /// the static sinkage at one load, `pem::fit`); empty in the fit itself.
+    pub held: Vec<(&'static str, f64)>,
     pub iteration: u64,
     pub cost: f64,
     pub step: f64,
@@ -543,6 +546,7 @@ pub type ProgressFn = Arc<dyn Fn(&Progress) + Send + Sync>;
 pub(crate) struct ProgressObserver {
     pub(crate) start: usize,
     pub(crate) starts: usize,
+    pub(crate) held: Vec<(&'static str, f64)>,
     pub(crate) report: ProgressFn,
 }
 
@@ -551,6 +555,7 @@ impl Observe<LmState> for ProgressObserver {
         (self.report)(&Progress {
             start: self.start,
             starts: self.starts,
+            held: self.held.clone(),
             iteration: state.get_iter(),
             cost: state.get_cost(),
             step: kv
@@ -696,6 +701,7 @@ pub fn fit_with_progress(
             let observer = progress.as_ref().map(|report| ProgressObserver {
                 start: k,
                 starts: n_starts,
+                held: Vec::new(),
                 report: report.clone(),
             });
             let lm = LevenbergMarquardt::new(lo.clone(), hi.clone());

@@ -1184,9 +1184,9 @@ pub fn fit(
     pem: &PemSettings,
     progress: Option<ProgressFn>,
 ) -> Result<FitResult, Error> {
-    let mut res = fit_once(runs, fit, pem, progress)?;
+    let mut res = fit_once(runs, fit, pem, progress.clone(), Vec::new())?;
     if let Some(split) = StaticSplit::of(runs, fit, &res) {
-        split.apply(runs, fit, pem, &mut res)?;
+        split.apply(runs, fit, pem, progress, &mut res)?;
     }
     Ok(res)
 }
@@ -1297,6 +1297,7 @@ impl StaticSplit {
         runs: &[FitRun],
         fit: &FitSettings,
         pem: &PemSettings,
+        progress: Option<ProgressFn>,
         res: &mut FitResult,
     ) -> Result<(), Error> {
         let (ia0, ia1) = (self.ia0, self.ia1);
@@ -1342,7 +1343,8 @@ impl StaticSplit {
                     r
                 })
                 .collect();
-            let end = fit_once(&held, &sub, &sub_pem, None).map_err(|e| {
+            let shown = vec![(res.names[ia0], a0), (res.names[ia1], a1)];
+            let end = fit_once(&held, &sub, &sub_pem, progress.clone(), shown).map_err(|e| {
                 Error::msg(format!(
                     "one static load: the refit with a0 = {a0:.4e}, a1 = {a1:.4e} failed: {e}"
                 ))
@@ -1423,11 +1425,13 @@ fn width_warning(name: &str, x: f64, (l, h): (f64, f64)) -> Option<String> {
     })
 }
 
+/// One prediction-error fit; `held` names the parameters a refit holds, for its progress.
 fn fit_once(
     runs: &[FitRun],
     fit: &FitSettings,
     pem: &PemSettings,
     progress: Option<ProgressFn>,
+    held: Vec<(&'static str, f64)>,
 ) -> Result<FitResult, Error> {
     let problem = PemProblem::new(runs, fit, pem)?;
     let names = problem.names();
@@ -1479,6 +1483,7 @@ fn fit_once(
     let observer = progress.map(|report| ProgressObserver {
         start: 0,
         starts: 1,
+        held,
         report,
     });
     let solved = crate::fit::solve(problem, lm, z0, fit.max_iters, observer)?;
