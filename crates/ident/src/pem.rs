@@ -1222,12 +1222,17 @@ struct StaticSplit {
 /// (`examples/coverage` with its third run at +20 and +50 kg) put a0 at +38 and +13 %, the
 /// truth outside its interval on 5 of 5 days each.
 fn split_undetermined(loads: &[f64], a0_a1_correlation: f64) -> bool {
-    let (lo, hi) = loads
+    let (lo, hi) = load_range(loads);
+    !loads.is_empty() && (hi - lo <= 1e-9 * hi.abs() || a0_a1_correlation.abs() > 0.95)
+}
+
+/// The least and the largest of the loads.
+fn load_range(loads: &[f64]) -> (f64, f64) {
+    loads
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), l| {
             (a.min(*l), b.max(*l))
-        });
-    !loads.is_empty() && (hi - lo <= 1e-9 * hi.abs() || a0_a1_correlation.abs() > 0.95)
+        })
 }
 
 impl StaticSplit {
@@ -1247,11 +1252,7 @@ impl StaticSplit {
             .iter()
             .map(|r| Plant::new(&r.params).static_load())
             .collect();
-        let (lo, hi) = loads
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), l| {
-                (a.min(*l), b.max(*l))
-            });
+        let (lo, hi) = load_range(&loads);
         let load = loads.iter().sum::<f64>() / loads.len() as f64;
         if !split_undetermined(&loads, res.correlation[ia0][ia1]) {
             return None;
@@ -1328,7 +1329,7 @@ impl StaticSplit {
                 ..p.model
             };
         }
-        let mut ends = Vec::new();
+        let (mut ends, mut failed) = (Vec::new(), Vec::new());
         for max in [false, true] {
             let (a0, a1) = self.end(self.sum, max);
             if ((a0 - res.estimate[ia0]) / res.estimate[ia0]).abs() < 0.01 {
@@ -1344,11 +1345,18 @@ impl StaticSplit {
                 })
                 .collect();
             let shown = vec![(res.names[ia0], a0), (res.names[ia1], a1)];
-            let end = fit_once(&held, &sub, &sub_pem, progress.clone(), shown).map_err(|e| {
-                Error::msg(format!(
-                    "one static load: the refit with a0 = {a0:.4e}, a1 = {a1:.4e} failed: {e}"
-                ))
-            })?;
+            // A refit that fails (the filter can diverge at an end of the line) leaves the
+            // fit's own result and says which end its intervals do not hold.
+            let end = match fit_once(&held, &sub, &sub_pem, progress.clone(), shown) {
+                Ok(end) => end,
+                Err(e) => {
+                    failed.push(format!(
+                        "the refit with {} = {a0:.4e}, {} = {a1:.4e} failed ({e}), so the intervals do not hold that end of the line",
+                        res.names[ia0], res.names[ia1]
+                    ));
+                    continue;
+                }
+            };
             for (k, i) in keep.iter().enumerate() {
                 let (l, h) = end.ci95[k];
                 let c = &mut res.ci95[*i];
@@ -1403,8 +1411,10 @@ impl StaticSplit {
             self.sum_ci.1,
             self.load,
             others.join(", "),
-            if ends.is_empty() {
+            if ends.is_empty() && failed.is_empty() {
                 "the estimate".to_string()
+            } else if ends.is_empty() {
+                "neither end (below)".to_string()
             } else {
                 ends.iter()
                     .map(|(a0, a1)| format!("{n0} = {a0:.4e}, {n1} = {a1:.4e}"))
@@ -1412,6 +1422,7 @@ impl StaticSplit {
                     .join(" and ")
             }
         ));
+        res.warnings.extend(failed);
         Ok(())
     }
 }
