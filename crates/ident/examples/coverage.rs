@@ -101,7 +101,7 @@ fn run(
 fn model_surface(seed: u64) -> Surface {
     let mut rng = sandvib_model::rng::SplitMix64::new(seed ^ 0xabcd);
     let (alpha, beta) = (std::f64::consts::TAU / 6.0, std::f64::consts::TAU / 0.6);
-    let zeta = [0.923_879_532_511_286_7, 0.382_683_432_365_089_8];
+    let zeta = sandvib_ident::pem::BUTTERWORTH;
     let dx = 1e-3;
     let n = 400_000;
     // Start near stationarity: run 200 m first and drop it.

@@ -59,8 +59,7 @@ pub struct PemReport {
     /// The Hessian-only (Fisher) standard errors, for comparison with the robust ones.
     pub std_error_fisher: Vec<f64>,
     /// At one static load (or loads too close to split the sinkage): what the data
-    /// determine instead of a0 and a1
-    /// ([`crate::pem::fit`]).
+    /// determine instead of a0 and a1 ([`crate::pem::fit`]).
     pub static_sinkage: Option<StaticSinkage>,
 }
 

@@ -450,8 +450,10 @@ impl Uncertainty {
                 let c = self.correlation[a][b];
                 // The intervals along such a valley are only as good as the model there: at
                 // one static load (open-set runs 01 and 02 together) the prediction-error
-                // likelihood puts a0 at +52 %, the truth outside its interval, and a0, a1 at
-                // the truth 24.5 higher in negative log-likelihood (BENCHMARKS.md).
+                // likelihood put a0 at +52 % (+49 % once the noise was read right), the truth
+                // outside its interval, and a0, a1 at the truth 24.5 higher in negative
+                // log-likelihood (BENCHMARKS.md); `pem::fit` now reports that split as not
+                // determined.
                 if c.abs() > 0.95 {
                     warnings.push(format!(
                         "{} and {} are correlated ({c:.3}): the data hardly separate them, and their intervals hold only as far as the model is right along that direction",

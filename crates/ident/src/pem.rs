@@ -104,9 +104,9 @@ const U1: usize = 10;
 const Y: usize = 11;
 const U: usize = 12;
 const M: usize = 13;
-/// Damping ratios of the two second-order sections of the fourth-order Butterworth
-/// low-pass.
-const BUTTERWORTH: [f64; 2] = [0.923_879_532_511_286_7, 0.382_683_432_365_089_8];
+/// Damping ratios of the two second-order sections of the surface model's fourth-order
+/// Butterworth low-pass.
+pub const BUTTERWORTH: [f64; 2] = [0.923_879_532_511_286_7, 0.382_683_432_365_089_8];
 
 type D = Dual<NX>;
 
@@ -1254,12 +1254,12 @@ impl StaticSplit {
             .collect();
         let (lo, hi) = load_range(&loads);
         let load = loads.iter().sum::<f64>() / loads.len() as f64;
-        if !split_undetermined(&loads, res.correlation[ia0][ia1]) {
+        let rho = res.correlation[ia0][ia1];
+        if !split_undetermined(&loads, rho) {
             return None;
         }
         let (a0, a1) = (res.estimate[ia0], res.estimate[ia1]);
         let (s0, s1) = (res.std_error[ia0], res.std_error[ia1]);
-        let rho = res.correlation[ia0][ia1];
         let var = (load * s0).powi(2) + s1 * s1 + 2.0 * load * rho * s0 * s1;
         let sum = a0 * load + a1;
         let half = 1.96 * var.max(0.0).sqrt();
@@ -1281,12 +1281,13 @@ impl StaticSplit {
     /// The split `(a0, a1)` with the largest (`max`) or smallest a0 on the line
     /// `a0 F_z + a1 = sum` inside both bounds.
     fn end(&self, sum: f64, max: bool) -> (f64, f64) {
-        let a0 = if max {
-            ((sum - self.a1_bounds.0) / self.load).min(self.a0_bounds.1)
+        // The largest a0 leaves a1 at its lower bound, the smallest at its upper.
+        let a1 = if max {
+            self.a1_bounds.0
         } else {
-            ((sum - self.a1_bounds.1) / self.load).max(self.a0_bounds.0)
+            self.a1_bounds.1
         };
-        let a0 = a0.clamp(self.a0_bounds.0, self.a0_bounds.1);
+        let a0 = ((sum - a1) / self.load).clamp(self.a0_bounds.0, self.a0_bounds.1);
         (
             a0,
             (sum - a0 * self.load).clamp(self.a1_bounds.0, self.a1_bounds.1),
