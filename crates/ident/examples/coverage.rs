@@ -31,15 +31,12 @@ mod common;
 
 use sandvib_ident::fit::{FitRun, FitSettings};
 use sandvib_ident::pem::fit;
-use sandvib_ingest::synth::{Recording, to_mcap};
-use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
-use sandvib_model::{ParamId, Params, Plant, Sand, Simulator, Surface, SurfaceSpec, Vehicle};
-use std::collections::BTreeMap;
+use sandvib_ingest::ChannelMap;
+use sandvib_model::{ParamId, Params, Sand, Surface, Vehicle};
 use std::path::Path;
 use std::time::Instant;
 
 const FACTORS: [f64; 7] = [0.5, 1.6, 0.7, 1.4, 0.6, 1.8, 0.75];
-const DURATION: f64 = 12.0;
 
 fn params(vehicle: &str) -> Params {
     let read =
@@ -53,44 +50,14 @@ fn params(vehicle: &str) -> Params {
     Params::new(v, s)
 }
 
-/// One run: simulate on its own surface, log as MCAP, ingest.
-fn run(
-    dir: &Path,
-    map: &ChannelMap,
-    name: &str,
-    p: &Params,
-    torque_high: f64,
-    seed: u64,
-) -> FitRun {
-    let plant = Plant::new(p);
+/// One run on its own surface ([`common::generated_run`]).
+fn run(dir: &Path, map: &ChannelMap, run: &common::DayRun) -> FitRun {
     let surface = if std::env::var_os("COVERAGE_SURFACE_MODEL").is_some() {
-        model_surface(seed)
+        model_surface(run.seed)
     } else {
-        Surface::new(&SurfaceSpec::band(0.004, 0.4, 6.0, seed)).unwrap()
+        common::course_surface(run.seed)
     };
-    let sim = Simulator::new(&plant, &surface, 5e-4).unwrap();
-    let torque = move |t: f64| if t < 1.0 { 20.0 } else { torque_high };
-    let x0 = plant.rolling_state(2.0, 20.0, surface.eval(0.0).0);
-    let n = (DURATION * 1000.0) as usize + 1;
-    let truth = sim.simulate(&torque, x0, 0.0, 1e-3, n).unwrap();
-    let request: Vec<f64> = truth.t.iter().map(|t| torque(*t)).collect();
-    let rec = Recording {
-        truth: &truth,
-        torque_request: &request,
-        vib_control: false,
-        tire_radius: p.vehicle.tire_radius,
-        seed: seed ^ 0x5eed,
-        metadata: BTreeMap::from([("run".to_string(), name.to_string())]),
-        attachments: Vec::new(),
-        start_ns: sandvib_ingest::synth::BASE_NS,
-    };
-    let path = dir.join(format!("{name}.mcap"));
-    std::fs::write(&path, to_mcap(&rec, true).unwrap()).unwrap();
-    let ing = ingest(name, &path, "testrig", map, &IngestOptions::default()).unwrap();
-    FitRun {
-        data: ing.run,
-        params: *p,
-    }
+    common::generated_run(dir, map, run, &surface)
 }
 
 /// A surface drawn from the filter's own surface model (`pem` module docs): the OU process
@@ -137,10 +104,7 @@ fn main() {
     let max_iters: u64 = args
         .get(3)
         .map_or(60, |s| s.parse().expect("MAX_ITERATIONS"));
-    let text = std::fs::read_to_string(common::root().join("pipelines/sample.toml")).unwrap();
-    let table: toml::Table = text.parse().unwrap();
-    let map =
-        ChannelMap::try_from(table["channels"]["testrig"].as_table().unwrap().clone()).unwrap();
+    let map = common::sample_map();
     let ev = params("vehicles/ev-csuv.toml");
     let other = std::env::var("COVERAGE_OTHER_LOAD")
         .unwrap_or_else(|_| "vehicles/ev-csuv-loaded.toml".to_string());
@@ -176,12 +140,7 @@ fn main() {
     let names: Vec<&str> = free.iter().map(|id| id.info().name).collect();
     println!("day  {}  time", names.join("  "));
     for day in first..first + days {
-        let s = 1000 * day;
-        let runs = vec![
-            run(&dir, &map, "ev-190", &ev, 190.0, s + 1),
-            run(&dir, &map, "ev-225", &ev, 225.0, s + 2),
-            run(&dir, &map, "loaded-210", &loaded, 210.0, s + 3),
-        ];
+        let runs = common::generated_day((&ev, &loaded), day, &|d| run(&dir, &map, d));
         let t = Instant::now();
         let res = match fit(&runs, &fs, &pem, None) {
             Ok(r) => r,

@@ -61,6 +61,24 @@ pub struct PemReport {
     /// At one static load (or loads too close to split the sinkage): what the data
     /// determine instead of a0 and a1 ([`crate::pem::fit`]).
     pub static_sinkage: Option<StaticSinkage>,
+    /// At two or more distinct static loads: the sinkage at each and the split of it that
+    /// they alone determine, which the intervals of a0 and a1 hold ([`crate::pem::fit`]).
+    pub load_sinkages: Option<LoadSinkages>,
+}
+
+/// The static sinkage `a0 F_z + a1` at each distinct static load of the fit runs, and the
+/// intervals of a0 (slope) and a1 (intercept) of the line through them, the sinkages taken
+/// as independent.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoadSinkages {
+    /// N, ascending.
+    pub loads: Vec<f64>,
+    /// `a0 F_z + a1` at each load at the estimate, and its standard error, m.
+    pub sum: Vec<f64>,
+    pub sum_std: Vec<f64>,
+    /// 95 % intervals of the line's slope and intercept, within the bounds.
+    pub a0_ci95: (f64, f64),
+    pub a1_ci95: (f64, f64),
 }
 
 /// The static sinkage `a0 F_z + a1` at the fit runs' static load (one load, or loads too

@@ -110,7 +110,7 @@ pub const BUTTERWORTH: [f64; 2] = [0.923_879_532_511_286_7, 0.382_683_432_365_08
 
 type D = Dual<NX>;
 
-pub use crate::estimates::{InnovationStats, PemReport, StaticSinkage, SurfaceModel};
+pub use crate::estimates::{InnovationStats, LoadSinkages, PemReport, StaticSinkage, SurfaceModel};
 
 /// The measured channels the filter can use, with the model output each measures.
 pub const CHANNELS: [&str; 5] = [
@@ -1187,6 +1187,8 @@ pub fn fit(
     let mut res = fit_once(runs, fit, pem, progress.clone(), Vec::new())?;
     if let Some(split) = StaticSplit::of(runs, fit, &res) {
         split.apply(runs, fit, pem, progress, &mut res)?;
+    } else if let Some(line) = LoadLine::of(runs, fit, &res) {
+        line.apply(&mut res);
     }
     Ok(res)
 }
@@ -1226,6 +1228,22 @@ fn split_undetermined(loads: &[f64], a0_a1_correlation: f64) -> bool {
     !loads.is_empty() && (hi - lo <= 1e-9 * hi.abs() || a0_a1_correlation.abs() > 0.95)
 }
 
+/// The indices of a0 and a1 among the free parameters, when both are free.
+fn split_indices(fit: &FitSettings) -> Option<(usize, usize)> {
+    let at = |id| fit.free.iter().position(|p| *p == id);
+    Some((
+        at(sandvib_model::ParamId::A0)?,
+        at(sandvib_model::ParamId::A1)?,
+    ))
+}
+
+/// The static load `(m_1 + m_2) g` of each fit run, N.
+fn static_loads(runs: &[FitRun]) -> Vec<f64> {
+    runs.iter()
+        .map(|r| Plant::new(&r.params).static_load())
+        .collect()
+}
+
 /// The least and the largest of the loads.
 fn load_range(loads: &[f64]) -> (f64, f64) {
     loads
@@ -1240,18 +1258,8 @@ impl StaticSplit {
     /// (to 1e-9), or the loads differ but a0 and a1 correlate beyond 0.95; `None`
     /// otherwise.
     fn of(runs: &[FitRun], fit: &FitSettings, res: &FitResult) -> Option<StaticSplit> {
-        let ia0 = fit
-            .free
-            .iter()
-            .position(|p| *p == sandvib_model::ParamId::A0)?;
-        let ia1 = fit
-            .free
-            .iter()
-            .position(|p| *p == sandvib_model::ParamId::A1)?;
-        let loads: Vec<f64> = runs
-            .iter()
-            .map(|r| Plant::new(&r.params).static_load())
-            .collect();
+        let (ia0, ia1) = split_indices(fit)?;
+        let loads = static_loads(runs);
         let (lo, hi) = load_range(&loads);
         let load = loads.iter().sum::<f64>() / loads.len() as f64;
         let rho = res.correlation[ia0][ia1];
@@ -1426,6 +1434,108 @@ impl StaticSplit {
         res.warnings.extend(failed);
         Ok(())
     }
+}
+
+/// The split of the static sinkage between a0 and a1 that the fit runs' loads alone
+/// determine, and no more: a0 and a1 are given intervals at least as wide as a line through
+/// the static sinkages `S_i = a0 F_i + a1` at the distinct loads `F_i`, each with its
+/// standard error from the fit, taken as independent measurements (`a0` its slope, `a1` its
+/// intercept).
+///
+/// Why: the likelihood knows a0 also from the dynamics (the knuckle sees it through
+/// `1/(1 + e a0 c1)`), and that knowledge is biased by the filter's approximations and the
+/// course's spectrum; [`StaticSplit`] has the measurements at one load (a0 +42 %). Where the
+/// loads differ, the sinkage's difference between them splits it without that bias, but
+/// where they differ little the dynamics still pull: on generated days with the third run
+/// at +100 kg (a load 10.5 % higher; `examples/coverage`), a0 came out +4 % and a1 −10 %
+/// with the likelihood's intervals holding the truth on 1 and 0 of 5, while the loads'
+/// line has a0 within ±10 … ±22 % (1σ) and holds it on 5 of 5. Taking the sinkages as
+/// independent errs wide: in the fit they correlate positively (a1 is common to them), so
+/// their difference is known better than that. At loads 20 % and more apart (the sample and
+/// the open set) the line is some five times wider than the likelihood's interval and
+/// still inside ±12 % for a0; the estimates are untouched.
+struct LoadLine {
+    ia0: usize,
+    ia1: usize,
+    report: LoadSinkages,
+}
+
+impl LoadLine {
+    /// The line when a0 and a1 are both free and the fit runs have two or more distinct
+    /// static loads (to 1e-9); `None` otherwise.
+    fn of(runs: &[FitRun], fit: &FitSettings, res: &FitResult) -> Option<LoadLine> {
+        let (ia0, ia1) = split_indices(fit)?;
+        let mut loads = static_loads(runs);
+        loads.sort_by(f64::total_cmp);
+        loads.dedup_by(|a, b| (*a - *b).abs() <= 1e-9 * b.abs());
+        let (a0, a1) = (res.estimate[ia0], res.estimate[ia1]);
+        let (s0, s1) = (res.std_error[ia0], res.std_error[ia1]);
+        let rho = res.correlation[ia0][ia1];
+        let sum: Vec<f64> = loads.iter().map(|f| a0 * f + a1).collect();
+        let sum_std: Vec<f64> = loads
+            .iter()
+            .map(|f| {
+                ((f * s0).powi(2) + s1 * s1 + 2.0 * f * rho * s0 * s1)
+                    .max(0.0)
+                    .sqrt()
+            })
+            .collect();
+        let (sd0, sd1) = line_std(&loads, &sum_std)?;
+        let ci = |x: f64, sd: f64, i: usize| {
+            (
+                (x - 1.96 * sd).max(fit.lower[i]),
+                (x + 1.96 * sd).min(fit.upper[i]),
+            )
+        };
+        Some(LoadLine {
+            ia0,
+            ia1,
+            report: LoadSinkages {
+                loads,
+                sum,
+                sum_std,
+                a0_ci95: ci(a0, sd0, ia0),
+                a1_ci95: ci(a1, sd1, ia1),
+            },
+        })
+    }
+
+    /// Widens the intervals of a0 and a1 to hold the line's, makes their width warnings
+    /// again, and reports the line.
+    fn apply(self, res: &mut FitResult) {
+        for (i, (l, h)) in [
+            (self.ia0, self.report.a0_ci95),
+            (self.ia1, self.report.a1_ci95),
+        ] {
+            let c = &mut res.ci95[i];
+            *c = (c.0.min(l), c.1.max(h));
+            let name = res.names[i];
+            res.warnings
+                .retain(|w| !w.starts_with(&format!("{name}: the 95 % interval")));
+            res.warnings
+                .extend(width_warning(name, res.estimate[i], res.ci95[i]));
+        }
+        if let Some(p) = res.pem.as_mut() {
+            p.load_sinkages = Some(self.report);
+        }
+    }
+}
+
+/// Standard errors of the slope and the intercept of the weighted least-squares line
+/// through points at `x` with independent errors `sd`; `None` with fewer than two distinct
+/// `x` or an error that is not positive and finite.
+fn line_std(x: &[f64], sd: &[f64]) -> Option<(f64, f64)> {
+    if sd.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return None;
+    }
+    let w: Vec<f64> = sd.iter().map(|s| 1.0 / (s * s)).collect();
+    let sw: f64 = w.iter().sum();
+    let mean = x.iter().zip(&w).map(|(x, w)| x * w).sum::<f64>() / sw;
+    let sxx: f64 = x.iter().zip(&w).map(|(x, w)| w * (x - mean).powi(2)).sum();
+    if !(sxx > 0.0 && sxx.is_finite()) {
+        return None;
+    }
+    Some(((1.0 / sxx).sqrt(), (1.0 / sw + mean * mean / sxx).sqrt()))
 }
 
 /// The warning for an interval wider than ±50 % of its estimate, if it is.
@@ -1677,6 +1787,7 @@ fn fit_once(
             innovations,
             std_error_fisher: fisher.std_error[..n_model].to_vec(),
             static_sinkage: None,
+            load_sinkages: None,
         }),
     })
 }
@@ -1700,6 +1811,25 @@ mod tests {
         for (loads, rho, want) in cases {
             assert_eq!(split_undetermined(loads, rho), want, "{loads:?}, {rho}");
         }
+    }
+
+    #[test]
+    fn the_loads_line_has_the_two_point_errors_and_needs_two_loads() {
+        // Two points: slope (S2 − S1)/ΔF, so var = (σ1² + σ2²)/ΔF²; intercept
+        // (F2 S1 − F1 S2)/ΔF, so var = (F2² σ1² + F1² σ2²)/ΔF².
+        let (f, sd) = ([9000.0, 11000.0], [3e-4, 4e-4]);
+        let (s0, s1) = line_std(&f, &sd).unwrap();
+        let df: f64 = 2000.0;
+        assert!((s0 - (3e-4f64.powi(2) + 4e-4f64.powi(2)).sqrt() / df).abs() < 1e-18);
+        let v1 = (11000.0f64 * 3e-4).powi(2) + (9000.0f64 * 4e-4).powi(2);
+        assert!((s1 - v1.sqrt() / df).abs() < 1e-15);
+        // A third point at the mean only narrows the intercept.
+        let (t0, t1) = line_std(&[9000.0, 10000.0, 11000.0], &[3e-4, 1e-4, 3e-4]).unwrap();
+        assert!((t0 - (2.0 * 9e-8f64).sqrt() / df).abs() < 1e-18 && t1 < s1);
+        assert_eq!(line_std(&[9000.0], &[3e-4]), None);
+        assert_eq!(line_std(&[9000.0, 9000.0], &[3e-4, 3e-4]), None);
+        assert_eq!(line_std(&f, &[3e-4, 0.0]), None);
+        assert_eq!(line_std(&f, &[3e-4, f64::NAN]), None);
     }
 
     #[test]

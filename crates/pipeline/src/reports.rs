@@ -115,6 +115,25 @@ pub struct PredictionErrorReport {
     /// that the data determine instead of a0 and a1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub static_sinkage: Option<StaticSinkageReport>,
+    /// Only at two or more distinct static loads (and a0, a1 free): the static sinkage at
+    /// each, and the intervals of a0 and a1 that those alone give, which the intervals in
+    /// `parameters` hold.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub load_sinkages: Option<LoadSinkagesReport>,
+}
+
+/// The static sinkage `a0 F_z + a1` per distinct static load (`sandvib_ident::pem::fit`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LoadSinkagesReport {
+    /// `(m_1 + m_2) g` of each distinct load, N, ascending.
+    pub loads: Vec<f64>,
+    /// `a0 F_z + a1` at each load, m, and its standard error.
+    pub sum: Vec<f64>,
+    pub sum_std: Vec<f64>,
+    /// 95 % intervals of a0 (the slope of the line through the sinkages, m/N) and a1 (its
+    /// intercept, m).
+    pub a0_ci95: [f64; 2],
+    pub a1_ci95: [f64; 2],
 }
 
 /// `a0 F_z + a1` at the fit runs' static load (`sandvib_ident::pem::fit`).
@@ -168,6 +187,13 @@ impl PredictionErrorReport {
                 sum: s.sum,
                 sum_ci95: [s.sum_ci95.0, s.sum_ci95.1],
                 refits: s.refits.iter().map(|(a, b)| [*a, *b]).collect(),
+            }),
+            load_sinkages: r.load_sinkages.as_ref().map(|s| LoadSinkagesReport {
+                loads: s.loads.clone(),
+                sum: s.sum.clone(),
+                sum_std: s.sum_std.clone(),
+                a0_ci95: [s.a0_ci95.0, s.a0_ci95.1],
+                a1_ci95: [s.a1_ci95.0, s.a1_ci95.1],
             }),
         }
     }

@@ -5,9 +5,11 @@
 
 use sandvib_ident::fit::{FitRun, FitSettings, Loss};
 use sandvib_ident::pem::{CHANNELS, PemSettings, SurfaceModel};
+use sandvib_ingest::synth::{Recording, to_mcap};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
-use sandvib_model::{ParamId, Params, Sand, Vehicle};
-use std::path::PathBuf;
+use sandvib_model::{ParamId, Params, Plant, Sand, Simulator, Surface, SurfaceSpec, Vehicle};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -20,11 +22,95 @@ pub fn params(vehicle: &str) -> Params {
     Params::new(v, s)
 }
 
-pub fn sample_runs() -> Vec<FitRun> {
+/// The sample pipeline's channel map of the test rig's logs.
+pub fn sample_map() -> ChannelMap {
     let text = std::fs::read_to_string(root().join("pipelines/sample.toml")).unwrap();
     let table: toml::Table = text.parse().unwrap();
-    let map =
-        ChannelMap::try_from(table["channels"]["testrig"].as_table().unwrap().clone()).unwrap();
+    ChannelMap::try_from(table["channels"]["testrig"].as_table().unwrap().clone()).unwrap()
+}
+
+/// The surface of a generated run: ISO 8608-like (waviness 2), 0.4–6 m, 4 mm RMS.
+pub fn course_surface(seed: u64) -> Surface {
+    Surface::new(&SurfaceSpec::band(0.004, 0.4, 6.0, seed)).unwrap()
+}
+
+/// Length of a generated run, s.
+pub const GENERATED_DURATION: f64 = 12.0;
+
+/// One run of a generated test day ([`generated_run`]).
+pub struct DayRun<'a> {
+    pub name: &'a str,
+    pub params: &'a Params,
+    /// Torque after the first second, Nm.
+    pub torque_high: f64,
+    /// Seeds the logger's noise.
+    pub seed: u64,
+}
+
+/// One generated run of a test day: 12 s of the EV with `run.params` on `surface`, the
+/// torque 20 Nm for a second and then `run.torque_high`, logged as MCAP by the sample logger
+/// into `dir`, and read back through `ingest` with `map`.
+pub fn generated_run(dir: &Path, map: &ChannelMap, run: &DayRun, surface: &Surface) -> FitRun {
+    let DayRun {
+        name,
+        params: p,
+        torque_high,
+        seed,
+    } = *run;
+    let plant = Plant::new(p);
+    let sim = Simulator::new(&plant, surface, 5e-4).unwrap();
+    let torque = move |t: f64| if t < 1.0 { 20.0 } else { torque_high };
+    let x0 = plant.rolling_state(2.0, 20.0, surface.eval(0.0).0);
+    let n = (GENERATED_DURATION * 1000.0) as usize + 1;
+    let truth = sim.simulate(&torque, x0, 0.0, 1e-3, n).unwrap();
+    let request: Vec<f64> = truth.t.iter().map(|t| torque(*t)).collect();
+    let rec = Recording {
+        truth: &truth,
+        torque_request: &request,
+        vib_control: false,
+        tire_radius: p.vehicle.tire_radius,
+        seed: seed ^ 0x5eed,
+        metadata: BTreeMap::from([("run".to_string(), name.to_string())]),
+        attachments: Vec::new(),
+        start_ns: sandvib_ingest::synth::BASE_NS,
+    };
+    let path = dir.join(format!("{name}.mcap"));
+    std::fs::write(&path, to_mcap(&rec, true).unwrap()).unwrap();
+    let ing = ingest(name, &path, "testrig", map, &IngestOptions::default()).unwrap();
+    FitRun {
+        data: ing.run,
+        params: *p,
+    }
+}
+
+/// The three runs of generated test day `day` (as `examples/coverage` has them): the EV
+/// `vehicles.0` at 190 and 225 Nm, the other vehicle `vehicles.1` at 210 Nm, seeded from
+/// `1000 day`, each made by `make`.
+pub fn generated_day(
+    vehicles: (&Params, &Params),
+    day: u64,
+    make: &dyn Fn(&DayRun) -> FitRun,
+) -> Vec<FitRun> {
+    let s = 1000 * day;
+    [
+        ("ev-190", vehicles.0, 190.0, s + 1),
+        ("ev-225", vehicles.0, 225.0, s + 2),
+        ("loaded-210", vehicles.1, 210.0, s + 3),
+    ]
+    .into_iter()
+    .map(|(name, params, torque_high, seed)| {
+        make(&DayRun {
+            name,
+            params,
+            torque_high,
+            seed,
+        })
+    })
+    .collect()
+}
+
+pub fn sample_runs() -> Vec<FitRun> {
+    let map = sample_map();
     [
         ("ev-off-150.mcap", "vehicles/ev-csuv.toml"),
         ("ev-off-220.mcap", "vehicles/ev-csuv.toml"),
