@@ -25,6 +25,7 @@ enum Command {
     /// List the topics (MCAP), channel groups and channels (MDF 4) or columns (CSV) of a log
     /// with counts, rates and spans.
     Inspect {
+        /// The log file (.mcap, .mf4/.mdf or .csv).
         log: PathBuf,
         /// Print JSON for scripts.
         #[arg(long)]
@@ -38,17 +39,23 @@ enum Command {
     },
     /// Read every run of a pipeline and write one aligned CSV per run plus ingest.json.
     Ingest {
+        /// The pipeline file (TOML).
         pipeline: PathBuf,
+        /// Output directory (created; an existing one is refused unless --force).
         #[arg(long)]
         out: PathBuf,
+        /// Replace the contents of an existing output directory.
         #[arg(long)]
         force: bool,
     },
     /// Simulate the runs of a plan and write them as a data logger would (MCAP, CSV).
     Synth {
+        /// The plan file (TOML): per run a vehicle, a sand, a scenario and the log formats.
         plan: PathBuf,
+        /// Output directory (created; an existing one is refused unless --force).
         #[arg(long)]
         out: PathBuf,
+        /// Replace the contents of an existing output directory.
         #[arg(long)]
         force: bool,
         /// Also write each run's simulated truth at 1 kHz as `<name>.truth.csv`.
@@ -59,12 +66,20 @@ enum Command {
     Synthesize(commands::SynthArgs),
     /// List the values that differ between two calibration files, DCM, CDFX or JSON, of one
     /// format or two (exit status 1 when any differ).
-    DiffCal { a: PathBuf, b: PathBuf },
+    DiffCal {
+        /// The first calibration file.
+        a: PathBuf,
+        /// The second calibration file.
+        b: PathBuf,
+    },
     /// Fit the sand and traction parameters to the pipeline's fit runs; writes fit.json and sand-fitted.toml.
     Fit {
+        /// The pipeline file (TOML).
         pipeline: PathBuf,
+        /// Output directory (created; an existing one is refused unless --force).
         #[arg(long)]
         out: PathBuf,
+        /// Replace the contents of an existing output directory.
         #[arg(long)]
         force: bool,
     },

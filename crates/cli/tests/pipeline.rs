@@ -382,6 +382,29 @@ fn assert_page_ok(p: &Probe, min_images: usize) {
     assert!(p.screenshot.2 > 30_000, "the screenshot looks blank: {p:?}");
 }
 
+/// At the sample's three loads a0's and a1's intervals are those of the line through the
+/// loads' static sinkages, which `fit.json` gives and the report's parameter section names.
+#[test]
+fn the_report_and_fit_json_say_what_holds_a0_and_a1() {
+    let fit = json(&sample().join("fit.json"));
+    let line = &fit["prediction_error"]["load_sinkages"];
+    assert_eq!(line["loads"].as_array().map(Vec::len), Some(3), "{line}");
+    for p in ["a0", "a1"] {
+        assert_eq!(
+            fit["parameters"][p]["ci95"],
+            line[format!("{p}_ci95")],
+            "{p}: the line is the wider on the sample"
+        );
+    }
+    let page = std::fs::read_to_string(sample().join("report.html")).unwrap();
+    assert!(
+        page.contains(
+            "also hold the line through the static sinkages a0 F_z + a1 at the fit runs' 3 loads"
+        ),
+        "the report does not say what holds a0 and a1"
+    );
+}
+
 /// The report opens in headless Chromium at 1280 px: every image loads, nothing scrolls
 /// sideways, every figure has its name as alt text, and a screenshot is taken. Every link of
 /// the header and the verdict table points at a figure of the page.

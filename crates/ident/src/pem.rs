@@ -1548,6 +1548,8 @@ fn width_warning(name: &str, x: f64, (l, h): (f64, f64)) -> Option<String> {
 }
 
 /// One prediction-error fit; `held` names the parameters a refit holds, for its progress.
+/// A refit (`held` not empty) starts from the fit's estimate, the surface's corner included,
+/// so it does not search the corner's grid for a start.
 fn fit_once(
     runs: &[FitRun],
     fit: &FitSettings,
@@ -1574,7 +1576,9 @@ fn fit_once(
             )));
         }
     }
-    corner_start(&problem, &mut x0)?;
+    if held.is_empty() {
+        corner_start(&problem, &mut x0)?;
+    }
     let z0 = problem.to_opt(&x0);
     let r0 = problem.apply(&z0)?;
     let nll_initial = crate::lm::cost_of(&r0);

@@ -535,6 +535,30 @@ fn ev_vs_conventional_figure(scenarios: &[ScenarioRun]) -> Option<Figure> {
     }
 }
 
+/// Why a0's and a1's intervals are wider than their standard errors say, when the fit held
+/// them to the line through the loads' static sinkages (`sandvib_ident::pem::fit`); empty
+/// otherwise.
+fn load_line_text(res: &sandvib_ident::fit::FitResult) -> String {
+    let Some(l) = res.pem.as_ref().and_then(|p| p.load_sinkages.as_ref()) else {
+        return String::new();
+    };
+    let at: Vec<String> = l
+        .loads
+        .iter()
+        .zip(&l.sum)
+        .zip(&l.sum_std)
+        .map(|((f, s), sd)| format!("{f:.0} N: {s:.4e} ± {sd:.1e} m"))
+        .collect();
+    format!(
+        " The intervals of a0 and a1 also hold the line through the static sinkages a0 F_z + a1 at the fit runs' {} loads ({}), its slope a0 in [{:.4e}, {:.4e}] and intercept a1 in [{:.4e}, {:.4e}]: the likelihood's own reading of the split from the dynamics is biased, so it is not trusted alone.",
+        l.loads.len(),
+        at.join(", "),
+        l.a0_ci95.0,
+        l.a0_ci95.1,
+        l.a1_ci95.0,
+        l.a1_ci95.1
+    )
+}
 /// The report's tables: parameters, fit quality, on/off reductions, calibration.
 fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
     let (fit, validation, cal) = (r.fit, r.validation, &r.calibration.calibration);
@@ -588,7 +612,7 @@ fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
         Section {
             title: "Parameters".into(),
             text: format!(
-                "Fitted to {} run(s) in {} iterations ({} simulations); cost {:.4e} → {:.4e}. {}",
+                "Fitted to {} run(s) in {} iterations ({} simulations); cost {:.4e} → {:.4e}. {}{}",
                 fit.runs.len(),
                 res.iterations,
                 res.simulations,
@@ -597,8 +621,9 @@ fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
                 if res.warnings.is_empty() {
                     "No identifiability warnings.".to_string()
                 } else {
-                    format!("Warnings: {}", res.warnings.join("; "))
-                }
+                    format!("Warnings: {}.", res.warnings.join("; "))
+                },
+                load_line_text(res)
             ),
             header: ["parameter", "estimate", "std error", "95 % interval", "start", "unit"]
                 .map(String::from)
