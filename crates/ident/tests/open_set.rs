@@ -175,14 +175,18 @@ fn three_loads_determine_all_seven() {
     // third differences before 2026-12-18) it was −0.93 and the issue's "no identifiability
     // warning" held; it does not now, and issue 12 says so. It is not the covariance step:
     // with 0.5 ms steps it is −0.993 with each of four discretizations of the process noise
-    // (BENCHMARKS.md "The process noise's discretization").
+    // (BENCHMARKS.md "The process noise's discretization"). What the data know is their
+    // product, the slip-sinkage drag `r b f0 c0 s`, to ±0.22 % (each alone ±1.9 %), and the
+    // warning must say so rather than that the data hardly separate them.
     let correlated: Vec<&String> = res
         .warnings
         .iter()
         .filter(|w| w.contains("correlated"))
         .collect();
     assert!(
-        correlated.len() == 1 && correlated[0].starts_with("f0 and c0 are correlated"),
+        correlated.len() == 1
+            && correlated[0].starts_with("f0 and c0 are correlated")
+            && correlated[0].contains("the data determine their product (±0.2"),
         "{correlated:?}"
     );
 }

@@ -220,7 +220,7 @@ fn parameters_figure(fit: &FitStage) -> Figure {
     Figure {
         name: "parameters".into(),
         title: "Fitted parameters and their correlations".into(),
-        caption: "Left: each estimate with its 95 % interval, relative to the estimate (1 = the estimate), and the starting value. Right: correlations of the estimates; |r| > 0.95 means the data hardly separate the two.".into(),
+        caption: "Left: each estimate with its 95 % interval, relative to the estimate (1 = the estimate), and the starting value. Right: correlations of the estimates; |r| > 0.95 means the data know a combination of the two better than either (the warnings say which when each is known to ±50 %).".into(),
         columns: 2,
         panel_size: (560, 420),
         panels: vec![
