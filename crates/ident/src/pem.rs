@@ -79,7 +79,11 @@
 //! At one static load (every fit run with the same sprung and unsprung mass) the split of
 //! the static sinkage `a0 F_z + a1` is left to the dynamics, which this filter gets wrong
 //! by tens of per cent (BENCHMARKS.md "One load"); the fit then reports the sum and
-//! intervals that span the split (`StaticSplit`).
+//! intervals that span the split (`StaticSplit`), as it does where the loads differ so
+//! little that a0 and a1 correlate beyond 0.95. At loads that differ more, a0's and a1's
+//! intervals still hold the line through the loads' static sinkages (`LoadLine`), so that
+//! the dynamics' biased reading of the split cannot make them narrower than the loads
+//! alone support (BENCHMARKS.md "Two loads close together: the loads' line").
 
 use crate::fit::{
     FitResult, FitRun, FitSettings, ProgressFn, ProgressObserver, StartResult, Uncertainty,
