@@ -628,7 +628,7 @@ impl Jacobian for PemProblem<'_> {
     }
 }
 
-/// Fisher scoring ([`PemProblem::working_residuals`]).
+/// Fisher scoring (the working residuals of `PemProblem::working_residuals`).
 impl crate::lm::WorkingResiduals for PemProblem<'_> {
     fn working(&self, r: &[f64]) -> Option<Vec<f64>> {
         Some(self.working_residuals(r))
