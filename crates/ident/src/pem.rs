@@ -1454,8 +1454,11 @@ impl StaticSplit {
 /// at +100 kg (a load 10.5 % higher; `examples/coverage`), a0 came out +4 % and a1 −10 %
 /// with the likelihood's intervals holding the truth on 1 and 0 of 5, while the loads'
 /// line has a0 within ±10 … ±22 % (1σ) and holds it on 5 of 5. Taking the sinkages as
-/// independent errs wide: in the fit they correlate positively (a1 is common to them), so
-/// their difference is known better than that. At loads 20 % and more apart (the sample and
+/// independent discards what the fit knows of their difference beyond each level; in every
+/// case measured their covariance in the fit is positive (a1 is common to them; on the
+/// +100 kg days with a0–a1 correlations down to −0.92 only just), so the line errs wide.
+/// (With a correlation near −1 and loads far apart it could be negative.) At loads 20 % and
+/// more apart (the sample and
 /// the open set) the line is some five times wider than the likelihood's interval and
 /// still inside ±12 % for a0; the estimates are untouched.
 struct LoadLine {
