@@ -18,7 +18,9 @@
 //! truth and the median |error|. Reported in BENCHMARKS.md. The variants there are set by environment
 //! variables: `COVERAGE_WLMAX=M` (the surface model's longest wavelength, default 6 m, as
 //! `sandvib fit`), `COVERAGE_WLMAX_FREE=1` (estimate it), `COVERAGE_OTHER_LOAD=vehicles/…`
-//! (the third run's vehicle), `COVERAGE_SAND=FILE` (another truth), `COVERAGE_PROFILE=1`
+//! (the third run's vehicle), `COVERAGE_SPRUNG_MASS_ADDED=KG` (instead, the EV with that
+//! much more sprung mass and vehicle mass: loads close together), `COVERAGE_SAND=FILE`
+//! (another truth), `COVERAGE_PROFILE=1`
 //! (also refit with a0, a1 held at the truth and print the likelihood difference),
 //! `COVERAGE_SURFACE_MODEL=1` (each run's surface drawn from the filter's own surface model
 //! instead of the band of sinusoids, so that what is left of a bias is the filter's),
@@ -108,7 +110,14 @@ fn main() {
     let ev = params("vehicles/ev-csuv.toml");
     let other = std::env::var("COVERAGE_OTHER_LOAD")
         .unwrap_or_else(|_| "vehicles/ev-csuv-loaded.toml".to_string());
-    let loaded = params(&other);
+    let mut loaded = params(&other);
+    if let Ok(v) = std::env::var("COVERAGE_SPRUNG_MASS_ADDED") {
+        // The EV itself with this much more sprung mass, as `tests/load-cases/` has it.
+        let added: f64 = v.parse().expect("COVERAGE_SPRUNG_MASS_ADDED");
+        loaded = ev;
+        loaded.vehicle.sprung_mass += added;
+        loaded.vehicle.mass += added;
+    }
     let free = ParamId::SAND.to_vec();
     let truth: Vec<f64> = free.iter().map(|id| ev.get(*id)).collect();
     let mut fs = common::settings_from(&ev, &FACTORS, max_iters);
