@@ -446,9 +446,10 @@ impl Uncertainty {
 
     /// For two parameters both fitted in log space and each known to ±50 % (95 %): their
     /// product (negative correlation) or ratio (positive), named, and the 95 % half-widths
-    /// in per cent of it and of each, from the covariance of their logarithms. Why: a correlation beyond 0.95 is also what
-    /// two parameters that are each known well give when the data know one combination of
-    /// them far better still. On the open set f0 and c0 correlate at −0.993, each known to
+    /// in per cent of it and of each, from the covariance of their logarithms.
+    ///
+    /// Why: a correlation beyond 0.95 is also what two parameters that are each known well
+    /// give when the data know one combination of them far better still. On the open set f0 and c0 correlate at −0.993, each known to
     /// ±1.9 %, and their product (the slip-sinkage drag `r b f0 c0 s` of SPEC §3) to
     /// ±0.22 %; the warning then says that, not that the data hardly separate them.
     fn determined_combination(&self, a: usize, b: usize) -> Option<(&'static str, f64, f64, f64)> {

@@ -1241,6 +1241,16 @@ fn split_indices(fit: &FitSettings) -> Option<(usize, usize)> {
     ))
 }
 
+/// The standard error of the static sinkage `a0 F_z + a1` at `load`, from the fit's
+/// standard errors of a0 and a1 (at `ia`) and their correlation.
+fn sum_std(res: &FitResult, (ia0, ia1): (usize, usize), load: f64) -> f64 {
+    let (s0, s1) = (res.std_error[ia0], res.std_error[ia1]);
+    let rho = res.correlation[ia0][ia1];
+    ((load * s0).powi(2) + s1 * s1 + 2.0 * load * rho * s0 * s1)
+        .max(0.0)
+        .sqrt()
+}
+
 /// The static load `(m_1 + m_2) g` of each fit run, N.
 fn static_loads(runs: &[FitRun]) -> Vec<f64> {
     runs.iter()
@@ -1271,10 +1281,8 @@ impl StaticSplit {
             return None;
         }
         let (a0, a1) = (res.estimate[ia0], res.estimate[ia1]);
-        let (s0, s1) = (res.std_error[ia0], res.std_error[ia1]);
-        let var = (load * s0).powi(2) + s1 * s1 + 2.0 * load * rho * s0 * s1;
         let sum = a0 * load + a1;
-        let half = 1.96 * var.max(0.0).sqrt();
+        let half = 1.96 * sum_std(res, (ia0, ia1), load);
         if !(sum.is_finite() && half.is_finite()) {
             return None;
         }
@@ -1448,7 +1456,8 @@ impl StaticSplit {
 ///
 /// Why: the likelihood knows a0 also from the dynamics (the knuckle sees it through
 /// `1/(1 + e a0 c1)`), and that knowledge is biased by the filter's approximations and the
-/// course's spectrum; [`StaticSplit`] has the measurements at one load (a0 +42 %). Where the
+/// course's spectrum; [`StaticSplit`] has the measurements at one load (open-set runs 01 and
+/// 02: a0 +49 %, +42 % with the covariance step converged). Where the
 /// loads differ, the sinkage's difference between them splits it without that bias, but
 /// where they differ little the dynamics still pull: on generated days with the third run
 /// at +100 kg (a load 10.5 % higher; `examples/coverage`), a0 came out +4 % and a1 −10 %
@@ -1458,9 +1467,8 @@ impl StaticSplit {
 /// case measured their covariance in the fit is positive (a1 is common to them; on the
 /// +100 kg days with a0–a1 correlations down to −0.92 only just), so the line errs wide.
 /// (With a correlation near −1 and loads far apart it could be negative.) At loads 20 % and
-/// more apart (the sample and
-/// the open set) the line is some five times wider than the likelihood's interval and
-/// still inside ±12 % for a0; the estimates are untouched.
+/// more apart (the sample and the open set) the line is some five times wider than the
+/// likelihood's interval and still inside ±12 % for a0; the estimates are untouched.
 struct LoadLine {
     ia0: usize,
     ia1: usize,
@@ -1476,17 +1484,8 @@ impl LoadLine {
         loads.sort_by(f64::total_cmp);
         loads.dedup_by(|a, b| (*a - *b).abs() <= 1e-9 * b.abs());
         let (a0, a1) = (res.estimate[ia0], res.estimate[ia1]);
-        let (s0, s1) = (res.std_error[ia0], res.std_error[ia1]);
-        let rho = res.correlation[ia0][ia1];
         let sum: Vec<f64> = loads.iter().map(|f| a0 * f + a1).collect();
-        let sum_std: Vec<f64> = loads
-            .iter()
-            .map(|f| {
-                ((f * s0).powi(2) + s1 * s1 + 2.0 * f * rho * s0 * s1)
-                    .max(0.0)
-                    .sqrt()
-            })
-            .collect();
+        let sum_std: Vec<f64> = loads.iter().map(|f| sum_std(res, (ia0, ia1), *f)).collect();
         let (sd0, sd1) = line_std(&loads, &sum_std)?;
         let ci = |x: f64, sd: f64, i: usize| {
             (
@@ -1805,8 +1804,6 @@ fn fit_once(
 
 #[cfg(test)]
 mod tests {
-    use super::{StaticSplit, split_undetermined};
-
     #[test]
     fn the_split_is_left_to_the_dynamics_at_one_load_or_close_loads() {
         // (loads, a0–a1 correlation, undetermined): one load whatever the correlation; two

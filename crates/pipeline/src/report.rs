@@ -559,6 +559,7 @@ fn load_line_text(res: &sandvib_ident::fit::FitResult) -> String {
         l.a1_ci95.1
     )
 }
+
 /// The report's tables: parameters, fit quality, on/off reductions, calibration.
 fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
     let (fit, validation, cal) = (r.fit, r.validation, &r.calibration.calibration);
