@@ -282,35 +282,24 @@ where
         let jtj = j.transpose() * &j;
         let rv = Mat::<f64>::from_fn(w.len(), 1, |i, _| w[i]);
         let g = j.transpose() * &rv;
-        // A parameter at a bound that the descent direction pushes further out is held: the
-        // step is solved over the others, the same parameters the decrement test counts.
-        let free = free_set(&x, &g, &self.lower, &self.upper);
-        let m = free.len();
-        if m == 0 {
+        // A parameter at a bound that the step pushes further out is held: the step is
+        // solved over the others, the same parameters the decrement test counts.
+        let Some(solved) = solve_free(&x, &jtj, &g, &self.lower, &self.upper, self.lambda) else {
+            // Not positive definite at this λ: damp harder and try again next iteration.
+            self.lambda *= self.nu;
+            self.nu *= 2.0;
+            return Ok((state.param(x).residuals(r).jacobian(j).cost(cost), None));
+        };
+        let Solved { free, llt, delta } = solved;
+        if free.is_empty() {
             // Every parameter is held: nothing can move, whichever test is on.
             self.last_decrement = 0.0;
             self.last_step = 0.0;
             return Ok((state.param(x).residuals(r).jacobian(j).cost(cost), None));
         }
-        let mut a = Mat::<f64>::from_fn(m, m, |p, q| jtj[(free[p], free[q])]);
-        for (p, &i) in free.iter().enumerate() {
-            // Marquardt's scaling, floored so that a parameter the data do not see still moves.
-            a[(p, p)] += self.lambda * jtj[(i, i)].max(1e-12);
-        }
-        let neg_g = Mat::<f64>::from_fn(m, 1, |p, _| -g[(free[p], 0)]);
-        let llt = match a.llt(faer::Side::Lower) {
-            Ok(llt) => llt,
-            Err(_) => {
-                // Not positive definite at this λ: damp harder and try again next iteration.
-                self.lambda *= self.nu;
-                self.nu *= 2.0;
-                return Ok((state.param(x).residuals(r).jacobian(j).cost(cost), None));
-            }
-        };
-        let delta = llt.solve(&neg_g);
         let mut v = vec![0.0; n];
         for (p, &i) in free.iter().enumerate() {
-            v[i] = delta[(p, 0)];
+            v[i] = delta[p];
         }
         // The quadratic model's decrease is judged on the velocity alone: the acceleration
         // follows the curvature that the model does not have.
@@ -453,15 +442,65 @@ where
     }
 }
 
-/// The parameters free to move at `x` with gradient `g`: all but those at a bound whose
-/// descent direction `−g` points out of the box.
-fn free_set(x: &[f64], g: &Mat<f64>, lower: &[f64], upper: &[f64]) -> Vec<usize> {
-    (0..x.len())
+/// A step solved over the parameters free to move, with the factorization it was solved by.
+struct Solved {
+    free: Vec<usize>,
+    llt: faer::linalg::solvers::Llt<f64>,
+    delta: Vec<f64>,
+}
+
+/// The step `δ = −(JᵀJ + λD)⁻¹ g` over the parameters free to move at `x`: first all but
+/// those at a bound whose descent direction `−g` points out of the box; then, as long as
+/// the solved step pushes a parameter at a bound out of the box, that one is held too and
+/// the step solved again over the rest. `None` when the damped matrix is not positive
+/// definite; `free` empty when every parameter is held.
+///
+/// Why the second rule: where two parameters lie along a valley (a0 and a1 at one static
+/// load, correlated at −0.99), the gradient of one at its bound can point into the box while
+/// the step, which moves both along the valley, points out. The step clipped at the bound
+/// then leaves the valley: on open-set run 01 alone four trial points in a row (iterations
+/// 7–10) were uphill by 2 … 2700 in the quadratic model itself and were rejected, each a
+/// filter pass, the damping growing 60-fold; and the decrement test kept counting the gain
+/// of the step that could not be taken (0.51, where 0.01 stops).
+fn solve_free(
+    x: &[f64],
+    jtj: &Mat<f64>,
+    g: &Mat<f64>,
+    lower: &[f64],
+    upper: &[f64],
+    lambda: f64,
+) -> Option<Solved> {
+    let mut free: Vec<usize> = (0..x.len())
         .filter(|&i| {
             let gi = g[(i, 0)];
             !((x[i] <= lower[i] && gi > 0.0) || (x[i] >= upper[i] && gi < 0.0))
         })
-        .collect()
+        .collect();
+    loop {
+        let m = free.len();
+        let mut a = Mat::<f64>::from_fn(m, m, |p, q| jtj[(free[p], free[q])]);
+        if lambda > 0.0 {
+            for (p, &i) in free.iter().enumerate() {
+                // Marquardt's scaling, floored so that a parameter the data do not see
+                // still moves.
+                a[(p, p)] += lambda * jtj[(i, i)].max(1e-12);
+            }
+        }
+        let neg_g = Mat::<f64>::from_fn(m, 1, |p, _| -g[(free[p], 0)]);
+        let llt = a.llt(faer::Side::Lower).ok()?;
+        let sol = llt.solve(&neg_g);
+        let delta: Vec<f64> = (0..m).map(|p| sol[(p, 0)]).collect();
+        let kept: Vec<usize> = free
+            .iter()
+            .zip(&delta)
+            .filter(|&(&i, &d)| !((x[i] <= lower[i] && d < 0.0) || (x[i] >= upper[i] && d > 0.0)))
+            .map(|(&i, _)| i)
+            .collect();
+        if kept.len() == m {
+            return Some(Solved { free, llt, delta });
+        }
+        free = kept;
+    }
 }
 
 /// The problem's working residuals at `r` ([`WorkingResiduals`]), or `r`.
@@ -476,8 +515,9 @@ fn working<O: WorkingResiduals>(problem: &Problem<O>, r: &[f64]) -> Vec<f64> {
 /// The decrease of `½‖r‖²` that the full Gauss–Newton step from `x` predicts,
 /// `½ gᵀ (JᵀJ)⁻¹ g` with `g = Jᵀr` (`r` the working residuals, [`WorkingResiduals`]), over
 /// the parameters free to move: one at a bound whose descent direction `−g` points out of
-/// the box is held. Infinite when `JᵀJ` over the free
-/// parameters is singular (the model cannot say how far the optimum is).
+/// the box, or that the step itself pushes out, is held ([`solve_free`]). Infinite when
+/// `JᵀJ` over the free parameters is singular (the model cannot say how far the optimum
+/// is).
 pub fn gauss_newton_decrement(
     x: &[f64],
     r: &[f64],
@@ -487,20 +527,16 @@ pub fn gauss_newton_decrement(
 ) -> f64 {
     let rv = Mat::<f64>::from_fn(r.len(), 1, |i, _| r[i]);
     let g = j.transpose() * &rv;
-    let free = free_set(x, &g, lower, upper);
-    if free.is_empty() {
-        return 0.0;
-    }
     let jtj = j.transpose() * j;
-    let m = free.len();
-    let a = Mat::<f64>::from_fn(m, m, |p, q| jtj[(free[p], free[q])]);
-    let gf = Mat::<f64>::from_fn(m, 1, |p, _| g[(free[p], 0)]);
-    match a.llt(faer::Side::Lower) {
-        Ok(llt) => {
-            let d = llt.solve(&gf);
-            0.5 * (0..m).map(|p| gf[(p, 0)] * d[(p, 0)]).sum::<f64>()
+    match solve_free(x, &jtj, &g, lower, upper, 0.0) {
+        Some(Solved { free, delta, .. }) => {
+            -0.5 * free
+                .iter()
+                .zip(&delta)
+                .map(|(&i, d)| g[(i, 0)] * d)
+                .sum::<f64>()
         }
-        Err(_) => f64::INFINITY,
+        None => f64::INFINITY,
     }
 }
 

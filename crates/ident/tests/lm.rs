@@ -404,3 +404,101 @@ fn a_perturbed_point_with_fewer_residuals_is_an_error() {
         "{msg}"
     );
 }
+
+/// A linear valley `r = x₀ c₁ + x₁ c₂ − b` with nearly parallel columns (`c₂ = c₁ + 0.05 t`)
+/// whose unconstrained minimum `(2, −1)` lies below `x₁`'s lower bound 0. From `(0, 0)` the
+/// gradient pushes `x₁` into the box, but the step, which follows the valley, pushes it out:
+/// the situation of a0 and a1 at one static load with a1 on its bound. Every trial point's
+/// cost is recorded.
+struct BoundValley {
+    t: Vec<f64>,
+    tried: std::sync::Mutex<Vec<f64>>,
+}
+
+impl BoundValley {
+    fn new() -> Self {
+        BoundValley {
+            t: (0..30).map(|i| i as f64 * 0.1).collect(),
+            tried: std::sync::Mutex::new(Vec::new()),
+        }
+    }
+    fn residuals(&self, x: &[f64]) -> Vec<f64> {
+        self.t
+            .iter()
+            .map(|t| {
+                let c2 = 1.0 + 0.05 * t;
+                x[0] + x[1] * c2 - (2.0 - c2)
+            })
+            .collect()
+    }
+}
+
+impl Operator for BoundValley {
+    type Param = Vec<f64>;
+    type Output = Vec<f64>;
+    fn apply(&self, x: &Vec<f64>) -> Result<Vec<f64>, Error> {
+        let r = self.residuals(x);
+        let cost = sandvib_ident::lm::cost_of(&r);
+        self.tried.lock().unwrap().push(cost);
+        Ok(r)
+    }
+}
+
+impl Jacobian for BoundValley {
+    type Param = Vec<f64>;
+    type Jacobian = Mat<f64>;
+    fn jacobian(&self, _: &Vec<f64>) -> Result<Mat<f64>, Error> {
+        Ok(Mat::from_fn(self.t.len(), 2, |k, i| {
+            if i == 0 { 1.0 } else { 1.0 + 0.05 * self.t[k] }
+        }))
+    }
+}
+
+impl sandvib_ident::lm::WorkingResiduals for BoundValley {}
+
+/// A parameter on its bound that the step (not only the gradient) pushes out of the box is
+/// held, and the step solved over the others: every trial point is downhill, and the
+/// decrement counts only the gain that can be had with it held. Before (2026-12-18) the
+/// clipped step left the valley, uphill, and was rejected until the damping had grown
+/// enough; on open-set run 01 alone that was four trial points in a row.
+#[test]
+fn a_parameter_the_step_pushes_out_of_the_box_is_held() {
+    use sandvib_ident::lm::gauss_newton_decrement;
+    let problem = BoundValley::new();
+    let (lower, upper) = (vec![-10.0, 0.0], vec![10.0, 10.0]);
+    let x = vec![0.0, 0.0];
+    let r = problem.residuals(&x);
+    let j = problem.jacobian(&x).unwrap();
+    let g1: f64 = (0..r.len()).map(|k| j[(k, 1)] * r[k]).sum();
+    assert!(g1 < 0.0, "the gradient must push x₁ into the box: {g1}");
+    // With x₁ held at 0 the best x₀ is the mean of b = 2 − c₂.
+    let b: Vec<f64> = problem.t.iter().map(|t| 1.0 - 0.05 * t).collect();
+    let x0_held = b.iter().sum::<f64>() / b.len() as f64;
+    let cost_held = sandvib_ident::lm::cost_of(&problem.residuals(&[x0_held, 0.0]));
+    let start = sandvib_ident::lm::cost_of(&r);
+    let d = gauss_newton_decrement(&x, &r, &j, &lower, &upper);
+    assert!(
+        (d - (start - cost_held)).abs() < 1e-9 * start,
+        "decrement {d}, gain with x₁ held {}",
+        start - cost_held
+    );
+
+    let mut lm = LevenbergMarquardt::new(lower, upper);
+    lm.decrement_tol = 1e-12;
+    let res = Executor::new(problem, lm)
+        .configure(|s| s.param(x).max_iters(50))
+        .run()
+        .unwrap();
+    let best = res.state.get_best_param().unwrap();
+    assert!(
+        (best[0] - x0_held).abs() < 1e-9 && best[1] == 0.0,
+        "ended at {best:?}, the constrained minimum is ({x0_held}, 0)"
+    );
+    let tried = res.problem.problem.unwrap().tried.into_inner().unwrap();
+    for w in tried.windows(2) {
+        assert!(
+            w[1] <= w[0] + 1e-12,
+            "a trial point went uphill: costs {tried:?}"
+        );
+    }
+}
