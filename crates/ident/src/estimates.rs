@@ -88,7 +88,8 @@ pub struct LoadSinkages {
 pub struct StaticSinkage {
     /// The load `(m_1 + m_2) g`, the mean over the fit runs, N.
     pub load: f64,
-    /// `a0 F_z + a1` at the estimate and its 95 % interval, m.
+    /// `a0 F_z + a1` at the estimate and its 95 % interval (within what the bounds of a0 and
+    /// a1 allow), m.
     pub sum: f64,
     pub sum_ci95: (f64, f64),
     /// The splits `(a0, a1)` at which the other parameters were refitted.

@@ -1251,6 +1251,23 @@ fn sum_std(res: &FitResult, (ia0, ia1): (usize, usize), load: f64) -> f64 {
         .sqrt()
 }
 
+/// The interval `sum ± half` of the static sinkage `a0 F_z + a1` at `load`, within what the
+/// bounds of a0 and a1 allow. Where the data hardly determine the sinkage (a fit on the
+/// motor speed alone of one sample run: 2.89e-2 ± 3.06e-2 m) the symmetric interval
+/// reached below zero, a sinkage no split within the bounds can give.
+fn sinkage_interval(
+    sum: f64,
+    half: f64,
+    load: f64,
+    (a0_lo, a0_hi): (f64, f64),
+    (a1_lo, a1_hi): (f64, f64),
+) -> (f64, f64) {
+    (
+        (sum - half).max(a0_lo * load + a1_lo),
+        (sum + half).min(a0_hi * load + a1_hi),
+    )
+}
+
 /// The static load `(m_1 + m_2) g` of each fit run, N.
 fn static_loads(runs: &[FitRun]) -> Vec<f64> {
     runs.iter()
@@ -1286,15 +1303,17 @@ impl StaticSplit {
         if !(sum.is_finite() && half.is_finite()) {
             return None;
         }
+        let a0_bounds = (fit.lower[ia0], fit.upper[ia0]);
+        let a1_bounds = (fit.lower[ia1], fit.upper[ia1]);
         Some(StaticSplit {
             ia0,
             ia1,
             load,
             loads: (lo, hi),
             sum,
-            sum_ci: (sum - half, sum + half),
-            a0_bounds: (fit.lower[ia0], fit.upper[ia0]),
-            a1_bounds: (fit.lower[ia1], fit.upper[ia1]),
+            sum_ci: sinkage_interval(sum, half, load, a0_bounds, a1_bounds),
+            a0_bounds,
+            a1_bounds,
         })
     }
 
@@ -1862,6 +1881,23 @@ mod tests {
         // The low end takes a0 to its bound (a1 cannot reach 0.2), the high end a1 to its.
         assert_eq!(split.end(0.0318, false).0, 1e-7);
         assert!((split.end(0.0318, true).1 - 5e-4).abs() < 1e-15);
+    }
+
+    /// The sinkage's interval stays within what the bounds of a0 and a1 allow: a wide one
+    /// (the motor speed alone) is cut at the least sinkage the bounds give, a wider one at
+    /// the largest too, a narrow one not at all.
+    #[test]
+    fn the_static_sinkage_interval_stays_within_the_bounds() {
+        let (a0_b, a1_b) = ((1e-7, 4e-5), (5e-4, 0.2));
+        let load = 9316.3;
+        let (lo, hi) = sinkage_interval(2.89e-2, 3.06e-2, load, a0_b, a1_b);
+        assert!((lo - (1e-7 * load + 5e-4)).abs() < 1e-15 && (hi - 5.95e-2).abs() < 1e-12);
+        let (lo, hi) = sinkage_interval(2.89e-2, 1.0, load, a0_b, a1_b);
+        assert!((hi - (4e-5 * load + 0.2)).abs() < 1e-12 && lo > 0.0);
+        assert_eq!(
+            sinkage_interval(0.0318, 7e-4, load, a0_b, a1_b),
+            (0.0318 - 7e-4, 0.0318 + 7e-4)
+        );
     }
 
     /// A knuckle-like channel: 500 Hz with ±0.2 ms jitter on the instants, 10 m/s² at 40 Hz
