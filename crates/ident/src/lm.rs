@@ -4,7 +4,8 @@
 //! `½‖r(x)‖²` for an operator that gives the residuals `r` and their Jacobian `J`: each
 //! iteration solves `(JᵀJ + λ D) δ = −Jᵀr` (D the diagonal of JᵀJ, Marquardt's scaling) by
 //! a faer Cholesky factorization over the parameters not held at a bound (one at a bound that
-//! the descent direction pushes out of the box is held), projects `x + δ` onto the box of
+//! the descent direction or the solved step pushes out of the box is held, `solve_free`),
+//! projects `x + δ` onto the box of
 //! bounds (or, where that would turn the step uphill, shortens it to the first bound), and
 //! accepts the step when the cost falls, adapting λ by the gain ratio (Nielsen's update).
 //! Optionally each step adds the geodesic acceleration ([`LevenbergMarquardt::geodesic`]),
@@ -515,7 +516,7 @@ fn working<O: WorkingResiduals>(problem: &Problem<O>, r: &[f64]) -> Vec<f64> {
 /// The decrease of `½‖r‖²` that the full Gauss–Newton step from `x` predicts,
 /// `½ gᵀ (JᵀJ)⁻¹ g` with `g = Jᵀr` (`r` the working residuals, [`WorkingResiduals`]), over
 /// the parameters free to move: one at a bound whose descent direction `−g` points out of
-/// the box, or that the step itself pushes out, is held ([`solve_free`]). Infinite when
+/// the box, or that the step itself pushes out, is held (`solve_free`). Infinite when
 /// `JᵀJ` over the free parameters is singular (the model cannot say how far the optimum
 /// is).
 pub fn gauss_newton_decrement(
