@@ -114,9 +114,7 @@ fn main() {
     if let Ok(v) = std::env::var("COVERAGE_SPRUNG_MASS_ADDED") {
         // The EV itself with this much more sprung mass, as `tests/load-cases/` has it.
         let added: f64 = v.parse().expect("COVERAGE_SPRUNG_MASS_ADDED");
-        loaded = ev;
-        loaded.vehicle.sprung_mass += added;
-        loaded.vehicle.mass += added;
+        loaded = common::with_added_sprung_mass(&ev, added);
     }
     let free = ParamId::SAND.to_vec();
     let truth: Vec<f64> = free.iter().map(|id| ev.get(*id)).collect();

@@ -461,8 +461,9 @@ impl Uncertainty {
             self.coordinate_std[b],
             self.correlation[a][b],
         );
-        let sign = if c < 0.0 { 1.0 } else { -1.0 };
-        let var = sa * sa + sb * sb + 2.0 * sign * c * sa * sb;
+        // The sum of the logarithms for a negative correlation, their difference for a
+        // positive one: either way the covariance term is −2|c| σa σb.
+        let var = sa * sa + sb * sb - 2.0 * c.abs() * sa * sb;
         let half = |sd: f64| 100.0 * (1.96 * sd).exp_m1();
         // Only where each is known to ±50 %: otherwise the data do hardly separate them (a0
         // and a1 at one load, whose determined combination is a sum, not a product).

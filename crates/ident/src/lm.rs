@@ -471,11 +471,11 @@ fn solve_free(
     upper: &[f64],
     lambda: f64,
 ) -> Option<Solved> {
+    // Whether moving coordinate `i` by `d` leaves the box from a bound it is on.
+    let pushes_out =
+        |i: usize, d: f64| (x[i] <= lower[i] && d < 0.0) || (x[i] >= upper[i] && d > 0.0);
     let mut free: Vec<usize> = (0..x.len())
-        .filter(|&i| {
-            let gi = g[(i, 0)];
-            !((x[i] <= lower[i] && gi > 0.0) || (x[i] >= upper[i] && gi < 0.0))
-        })
+        .filter(|&i| !pushes_out(i, -g[(i, 0)]))
         .collect();
     loop {
         let m = free.len();
@@ -494,7 +494,7 @@ fn solve_free(
         let kept: Vec<usize> = free
             .iter()
             .zip(&delta)
-            .filter(|&(&i, &d)| !((x[i] <= lower[i] && d < 0.0) || (x[i] >= upper[i] && d > 0.0)))
+            .filter(|&(&i, &d)| !pushes_out(i, d))
             .map(|(&i, _)| i)
             .collect();
         if kept.len() == m {

@@ -1504,8 +1504,8 @@ impl LoadLine {
         loads.dedup_by(|a, b| (*a - *b).abs() <= 1e-9 * b.abs());
         let (a0, a1) = (res.estimate[ia0], res.estimate[ia1]);
         let sum: Vec<f64> = loads.iter().map(|f| a0 * f + a1).collect();
-        let sum_std: Vec<f64> = loads.iter().map(|f| sum_std(res, (ia0, ia1), *f)).collect();
-        let (sd0, sd1) = line_std(&loads, &sum_std)?;
+        let sd: Vec<f64> = loads.iter().map(|f| sum_std(res, (ia0, ia1), *f)).collect();
+        let (sd0, sd1) = line_std(&loads, &sd)?;
         let ci = |x: f64, sd: f64, i: usize| {
             (
                 (x - 1.96 * sd).max(fit.lower[i]),
@@ -1518,7 +1518,7 @@ impl LoadLine {
             report: LoadSinkages {
                 loads,
                 sum,
-                sum_std,
+                sum_std: sd,
                 a0_ci95: ci(a0, sd0, ia0),
                 a1_ci95: ci(a1, sd1, ia1),
             },

@@ -34,9 +34,7 @@ fn close_loads_give_intervals_that_hold() {
     for path in &cases {
         let case: Case = toml::from_str(&std::fs::read_to_string(path).unwrap())
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let mut other = ev;
-        other.vehicle.sprung_mass += case.sprung_mass_added;
-        other.vehicle.mass += case.sprung_mass_added;
+        let other = common::with_added_sprung_mass(&ev, case.sprung_mass_added);
         let runs = common::generated_day((&ev, &other), case.day, &|d| {
             common::generated_run(&tmp, &map, d, &common::course_surface(d.seed))
         });

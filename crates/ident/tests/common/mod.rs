@@ -29,6 +29,15 @@ pub fn sample_map() -> ChannelMap {
     ChannelMap::try_from(table["channels"]["testrig"].as_table().unwrap().clone()).unwrap()
 }
 
+/// `p` with `kg` more sprung mass (and vehicle mass): a load a little above `p`'s, as the
+/// close-load cases (`tests/load-cases/`) and `examples/coverage` take it.
+pub fn with_added_sprung_mass(p: &Params, kg: f64) -> Params {
+    let mut q = *p;
+    q.vehicle.sprung_mass += kg;
+    q.vehicle.mass += kg;
+    q
+}
+
 /// The surface of a generated run: ISO 8608-like (waviness 2), 0.4–6 m, 4 mm RMS.
 pub fn course_surface(seed: u64) -> Surface {
     Surface::new(&SurfaceSpec::band(0.004, 0.4, 6.0, seed)).unwrap()
