@@ -81,9 +81,9 @@ pub fn fit(pipeline: &Path, out: &Path, force: bool) -> Result<()> {
     let obs = terminal();
     eprintln!("[1/2] ingesting {} run(s)", file.pipeline.runs.len());
     let vehicles = sandvib_pipeline::run::vehicles(&file)?;
-    let runs = sandvib_pipeline::run::ingest(&file, &obs)?;
+    let mut runs = sandvib_pipeline::run::ingest(&file, &obs)?;
     eprintln!("[2/2] fitting");
-    let fit = sandvib_pipeline::fit::fit(&file, &runs, &vehicles, &obs)?;
+    let fit = sandvib_pipeline::fit::fit(&file, &mut runs, &vehicles, &obs)?;
     print_fit(&fit);
     let mut sink = DirSink::new(out);
     for a in fit.artifacts() {

@@ -722,7 +722,7 @@ fn run_on_mf4_runs_gives_the_fit_of_the_same_runs_as_mcap() {
         &a,
         &b,
         1e-6,
-        &["pipeline", "logs", "wall_time_s"],
+        &["pipeline", "logs", "wall_time_s", "offsets"],
         "fit.json",
     );
     assert_eq!(

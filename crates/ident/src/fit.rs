@@ -200,7 +200,8 @@ impl<'a> FitProblem<'a> {
         p
     }
 
-    /// Window start indices of a run (grid samples).
+    /// Window start indices of a run (grid samples). A window does not start where a speed
+    /// it starts from is masked (its start state would come from interpolated values).
     fn windows(&self, run: &RunData) -> Vec<usize> {
         let n = run.t.len();
         let w = (self.settings.window * run.rate) as usize;
@@ -208,7 +209,13 @@ impl<'a> FitProblem<'a> {
         let mut starts = Vec::new();
         let mut s = 0;
         while s + w < n {
-            starts.push(s);
+            let t = run.t[s];
+            let masked = ["motor_speed", "wheel_speed", "vehicle_speed"]
+                .iter()
+                .any(|ch| run.masked_between(ch, t - 0.03, t + 0.03));
+            if !masked {
+                starts.push(s);
+            }
             s += stride.max(1);
         }
         starts
@@ -273,6 +280,18 @@ impl<'a> FitProblem<'a> {
             )));
         };
         let measured: Vec<Option<&[f64]>> = s.channels.iter().map(|(ch, _)| d.signal(ch)).collect();
+        // Masked grid points (interpolated across bad samples or a long gap) are not
+        // measurements: they are left out, the same ones at every evaluation.
+        let valid: Vec<Option<Vec<bool>>> = s
+            .channels
+            .iter()
+            .map(|(ch, _)| {
+                d.masks
+                    .iter()
+                    .any(|m| &m.channel == ch)
+                    .then(|| d.valid(ch))
+            })
+            .collect();
         let n_out = ((s.window * s.residual_rate) as usize).max(2);
         let skip = (s.burn_in * s.residual_rate) as usize;
         let per_window: Vec<Result<RunResiduals, Error>> = self
@@ -302,6 +321,9 @@ impl<'a> FitProblem<'a> {
                     let i = start + k * every;
                     if k >= skip && i < d.t.len() {
                         for (c, (ch, w)) in s.channels.iter().enumerate() {
+                            if valid[c].as_ref().is_some_and(|v| !v[i]) {
+                                continue;
+                            }
                             let meas = measured[c].map_or(f64::NAN, |m| m[i]);
                             let simv = model_output(ch, x, aux);
                             res.push(

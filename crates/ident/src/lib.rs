@@ -6,6 +6,7 @@
 //! output-error fit with its uncertainty; [`validate`] the free runs, spectra and on/off
 //! reductions of SPEC §7. No IO: runs come in as [`sandvib_model::RunData`].
 
+pub mod clock;
 pub mod estimates;
 pub mod fit;
 pub mod kalman;

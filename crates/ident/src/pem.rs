@@ -151,7 +151,7 @@ struct Meas {
 }
 
 /// A run prepared for the filter: the time-ordered measurements and the input.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 struct PreparedRun {
     name: String,
     params: Params,
@@ -446,6 +446,62 @@ impl<'a> PemProblem<'a> {
             w[b] = (1.0 - r[a] * r[a]) / std::f64::consts::SQRT_2;
         }
         w
+    }
+
+    /// The negative log-likelihood of run `run` alone at `values` (`½ Σ e²/S + ln S`), with
+    /// the measurements of `shifted` (channel names) moved earlier by `offset` s, as if
+    /// their source lagged by that much. Only the shifted channels' measurements whose own
+    /// instants lie in `window` (s) are kept, at every offset, and no measurement after
+    /// the window's end, so that likelihoods at different offsets sum the same terms and
+    /// compare, and the pass stops at the window's end ([`crate::clock`]).
+    pub fn run_nll_shifted(
+        &self,
+        values: &[f64],
+        run: usize,
+        shifted: &[&str],
+        offset: f64,
+        window: (f64, f64),
+    ) -> Result<f64, Error> {
+        let base = self
+            .runs
+            .get(run)
+            .ok_or_else(|| Error::msg(format!("no fit run {run}")))?;
+        let which: Vec<u8> = CHANNELS
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| shifted.contains(c))
+            .map(|(i, _)| i as u8)
+            .collect();
+        let mut r = base.clone();
+        r.meas = base
+            .meas
+            .iter()
+            .filter_map(|m| {
+                if !which.contains(&m.ch) {
+                    return (m.t <= window.1).then_some(*m);
+                }
+                (m.t >= window.0 && m.t <= window.1).then_some(Meas {
+                    t: m.t - offset,
+                    ..*m
+                })
+            })
+            .collect();
+        r.meas.sort_by(|a, b| a.t.total_cmp(&b.t));
+        r.first = r.meas.partition_point(|m| m.t < self.pem.burn_in);
+        let mut p = r.params;
+        for (id, v) in self.fit.free.iter().zip(values) {
+            p.set(*id, *v);
+        }
+        let innov = filter_run(&r, &p, &self.surface_of(values), None)?;
+        Ok(innov
+            .iter()
+            .map(|i| 0.5 * (i.e * i.e / i.s + i.s.ln()))
+            .sum())
+    }
+
+    /// The index of each fit run by name.
+    pub fn run_names(&self) -> Vec<&str> {
+        self.runs.iter().map(|r| r.name.as_str()).collect()
     }
 
     /// Names of the full parameter vector.

@@ -208,10 +208,24 @@ pub fn free_run_fit(
             } else {
                 d.signal(ch)
             };
-            (
-                *ch,
-                meas.and_then(|m| fit_percent(&m[k..], &fr.channels[i][k..])),
-            )
+            // Masked grid points are not measurements: left out (slip from both speeds).
+            let valid = if *ch == "slip_speed" {
+                let (a, b) = (d.valid("wheel_speed"), d.valid("vehicle_speed"));
+                a.iter().zip(&b).map(|(x, y)| *x && *y).collect()
+            } else {
+                d.valid(ch)
+            };
+            let fit = meas.and_then(|m| {
+                let (mut mm, mut ss) = (Vec::new(), Vec::new());
+                for j in k..m.len().min(fr.channels[i].len()) {
+                    if valid[j] {
+                        mm.push(m[j]);
+                        ss.push(fr.channels[i][j]);
+                    }
+                }
+                fit_percent(&mm, &ss)
+            });
+            (*ch, fit)
         })
         .collect())
 }

@@ -20,7 +20,7 @@ use sandvib_model::{Params, RunData, Samples, Sand, Vehicle};
 
 /// Open-set run 01, ingested as the pipeline maps it.
 fn run01() -> FitRun {
-    let dir = root().join("../shared/open-set");
+    let dir = root().join("data-samples/open-set");
     assert!(dir.join("README.md").exists(), "the open set is missing");
     let text = std::fs::read_to_string(root().join("pipelines/open-set.toml")).unwrap();
     let table: toml::Table = text.parse().unwrap();

@@ -1,7 +1,7 @@
-//! The prediction-error fit on data sandvib did not make: `../shared/open-set`, written by an
-//! independent implementation of SPEC §3 with an unmeasured in-band surface, truth in its
-//! README. The set is part of the repository's environment (read-only, there in CI too); a
-//! missing set is a failure, not a skip.
+//! The prediction-error fit on data sandvib did not make: `data-samples/open-set`, the
+//! project's copy of the published open set, written by an independent implementation of
+//! SPEC §3 with an unmeasured in-band surface, truth in its README. The set is committed
+//! with the repository; a missing set is a failure, not a skip.
 
 mod common;
 
@@ -11,11 +11,11 @@ use sandvib_ident::pem::{PemSettings, SurfaceModel, fit, surface_track};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{Params, Sand, Vehicle};
 
-/// The published truth (../shared/open-set/README.md), in `ParamId::SAND` order.
+/// The published truth (data-samples/open-set/README.md), in `ParamId::SAND` order.
 const TRUTH: [f64; 7] = [450000.0, 0.030, 1.8e-6, 0.015, 4.5, 2100.0, 0.060];
 
 fn open_set() -> std::path::PathBuf {
-    let dir = root().join("../shared/open-set");
+    let dir = root().join("data-samples/open-set");
     assert!(
         dir.join("README.md").exists(),
         "the open set is missing at {}",
@@ -264,7 +264,7 @@ fn estimates_do_not_depend_on_the_thread_count() {
 }
 
 /// The surface the filter tracks under a run is the course's: on run 01, with the published
-/// sand, the tracked height follows the truth's `h_road` (../shared/open-set/truth, the
+/// sand, the tracked height follows the truth's `h_road` (data-samples/open-set/truth, the
 /// noise-free surface under the wheel) with a correlation above 0.97 and an RMS error under
 /// a quarter of the course's RMS (measured: 0.991, 0.59 mm against 4.28 mm). Validation
 /// replays runs on this track.

@@ -117,8 +117,15 @@ pub struct ChannelSpec {
     /// Unit of the logged values.
     pub unit: String,
     /// Seconds this channel lags reality; its samples are moved earlier by this much.
+    /// `delay = "estimate"` (deserialized into [`ChannelSpec::estimate_delay`], `delay`
+    /// then 0) asks the fit to estimate the lag of this channel's source against the
+    /// powertrain clock and to fit on the aligned data.
+    #[serde(default, deserialize_with = "delay_setting")]
+    pub delay: DelaySetting,
+    /// The range the logger can represent, in the logged unit: samples outside it (or at
+    /// it, when clipped) are masked.
     #[serde(default)]
-    pub delay: f64,
+    pub range: Option<[f64; 2]>,
     /// Applied after the unit: `si = (raw * unit_factor) * scale + offset`, negated when `invert`.
     #[serde(default = "one")]
     pub scale: f64,
@@ -133,6 +140,51 @@ pub struct ChannelSpec {
 
 fn one() -> f64 {
     1.0
+}
+
+/// A channel's `delay`: seconds, or `"estimate"`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum DelaySetting {
+    Seconds(f64),
+    /// Estimated by the fit (starting from zero).
+    #[default]
+    Zero,
+    Estimate,
+}
+
+impl DelaySetting {
+    /// The delay ingest compensates, s.
+    pub fn seconds(self) -> f64 {
+        match self {
+            DelaySetting::Seconds(s) => s,
+            DelaySetting::Zero | DelaySetting::Estimate => 0.0,
+        }
+    }
+}
+
+fn delay_setting<'de, D: serde::Deserializer<'de>>(d: D) -> Result<DelaySetting, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Raw {
+        Number(f64),
+        Int(i64),
+        Word(String),
+    }
+    match Raw::deserialize(d)? {
+        Raw::Number(x) => Ok(DelaySetting::Seconds(x)),
+        Raw::Int(x) => Ok(DelaySetting::Seconds(x as f64)),
+        Raw::Word(w) if w == "estimate" => Ok(DelaySetting::Estimate),
+        Raw::Word(w) => Err(serde::de::Error::custom(format!(
+            "delay = {w:?}: give seconds (a number) or \"estimate\""
+        ))),
+    }
+}
+
+impl ChannelSpec {
+    /// Whether the fit is to estimate this channel's source's lag.
+    pub fn estimate_delay(&self) -> bool {
+        self.delay == DelaySetting::Estimate
+    }
 }
 
 impl ChannelSpec {
@@ -256,7 +308,7 @@ impl ChannelMap {
             units::factor(&spec.unit, c.dimension())
                 .map_err(|m| err(format!("`{}`: {m}", c.name())))?;
             for (what, v) in [
-                ("delay", spec.delay),
+                ("delay", spec.delay.seconds()),
                 ("scale", spec.scale),
                 ("offset", spec.offset),
             ] {
@@ -264,11 +316,19 @@ impl ChannelMap {
                     return Err(err(format!("`{}`: {what} = {v} is not finite", c.name())));
                 }
             }
-            if !(0.0..=10.0).contains(&spec.delay) {
+            if !(0.0..=10.0).contains(&spec.delay.seconds()) {
                 return Err(err(format!(
                     "`{}`: delay = {} s is outside [0, 10] s",
                     c.name(),
-                    spec.delay
+                    spec.delay.seconds()
+                )));
+            }
+            if let Some([lo, hi]) = spec.range
+                && !(lo.is_finite() && hi.is_finite() && lo < hi)
+            {
+                return Err(err(format!(
+                    "`{}`: range = [{lo}, {hi}] must be two finite numbers, the first smaller",
+                    c.name()
                 )));
             }
             if spec.gravity == Gravity::Included && c.dimension() != Dimension::Acceleration {
@@ -312,9 +372,14 @@ pub struct IngestOptions {
     /// Rate of the aligned grid, Hz.
     #[serde(default = "default_rate")]
     pub rate: f64,
-    /// Longest gap between two samples of a channel inside a run, s.
+    /// Longest gap between two samples of a channel that is interpolated across, s; a longer
+    /// one is masked (the checks and the windowed fit leave it out).
     #[serde(default = "default_max_gap")]
     pub max_gap: f64,
+    /// Fraction of a channel's span that must remain after masking; less refuses the run,
+    /// naming the channel and its masks.
+    #[serde(default = "default_min_valid")]
+    pub min_valid: f64,
     /// Shortest run, s (after alignment to the span all channels cover).
     #[serde(default = "default_min_duration")]
     pub min_duration: f64,
@@ -330,6 +395,9 @@ fn default_rate() -> f64 {
 fn default_max_gap() -> f64 {
     0.5
 }
+fn default_min_valid() -> f64 {
+    0.5
+}
 fn default_min_duration() -> f64 {
     2.0
 }
@@ -342,6 +410,7 @@ impl Default for IngestOptions {
         IngestOptions {
             rate: default_rate(),
             max_gap: default_max_gap(),
+            min_valid: default_min_valid(),
             min_duration: default_min_duration(),
             max_reorder: default_max_reorder(),
         }

@@ -15,17 +15,20 @@ pub mod csv_read;
 pub mod error;
 pub mod mcap_read;
 pub mod mdf_read;
+pub mod quality;
 pub mod raw;
 pub mod synth;
 pub mod units;
 pub mod utc;
 
-pub use config::{Canonical, ChannelMap, ChannelSpec, IngestOptions};
+pub use config::{Canonical, ChannelMap, ChannelSpec, DelaySetting, IngestOptions};
 pub use error::{IngestError, Result};
-pub use mcap_read::{Attachment, LogMeta};
+pub use mcap_read::{Attachment, LogMeta, Recovered};
+pub use quality::ChannelQuality;
 
 use polars::prelude::DataFrame;
 use sandvib_model::RunData;
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The log formats sandvib reads.
@@ -74,6 +77,9 @@ pub struct Ingested {
     pub start_ns: Option<i64>,
     /// What was repaired (sorted, duplicates dropped), one sentence each.
     pub warnings: Vec<String>,
+    /// Per mapped channel: samples read and used, sorted, duplicates, gaps and masks (times
+    /// on the run's grid clock, as `run.masks`).
+    pub quality: Vec<ChannelQuality>,
 }
 
 /// Reads, checks and aligns one log. `map_name` names the channel map in messages.
@@ -84,37 +90,115 @@ pub fn ingest(
     map: &ChannelMap,
     opts: &IngestOptions,
 ) -> Result<Ingested> {
-    let file = path.display().to_string();
-    let format = Format::of(path)?;
-    map.validate(map_name, format)?;
-    if !path.exists() {
-        return Err(IngestError::Io {
-            file,
-            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+    ingest_files(run_name, &[path], map_name, map, opts)
+}
+
+/// Reads one run's logs, one file or several that a logger split it into (rollover), in
+/// time order: their samples are joined per channel, overlaps of identical samples dropped
+/// as duplicates, a sample that another file has with a different value refused, and the
+/// joint checked for gaps like any other stretch of the channel. Several files need a
+/// format with wall-clock time (MCAP, MDF 4), all of one format.
+pub fn ingest_files(
+    run_name: &str,
+    paths: &[&Path],
+    map_name: &str,
+    map: &ChannelMap,
+    opts: &IngestOptions,
+) -> Result<Ingested> {
+    let Some(first) = paths.first() else {
+        return Err(IngestError::Run {
+            file: run_name.to_string(),
+            message: "no log file given".into(),
         });
-    }
-    let (raw, meta) = match format {
-        Format::Mcap => mcap_read::read(path, map)?,
-        Format::Csv => (csv_read::read(path, map)?, LogMeta::default()),
-        Format::Mdf => (
-            mcap_read::guarded_by(
-                || mdf_read::read(path, map),
-                |message| IngestError::Mdf {
-                    file: file.clone(),
-                    message: format!("the MDF 4 parser failed on this file ({message})"),
-                },
-            )?,
-            LogMeta::default(),
-        ),
     };
+    let file = if paths.len() == 1 {
+        first.display().to_string()
+    } else {
+        paths
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(" + ")
+    };
+    let format = Format::of(first)?;
+    map.validate(map_name, format)?;
+    let mut raw: BTreeMap<Canonical, raw::RawSeries> = BTreeMap::new();
+    let mut meta = LogMeta::default();
+    let mut warnings = Vec::new();
+    for path in paths {
+        let this = Format::of(path)?;
+        if this != format || (paths.len() > 1 && format == Format::Csv) {
+            return Err(IngestError::Run {
+                file: path.display().to_string(),
+                message: format!(
+                    "a run of several files needs them all MCAP or all MDF 4 (files with wall-clock time); this one is {this:?} and the first {format:?}"
+                ),
+            });
+        }
+        let (r, m) = read_one(path, format, map)?;
+        if let Some(rec) = m.recovered {
+            let last = r
+                .values()
+                .filter_map(|s| s.time_ns.iter().max().copied())
+                .max();
+            let first_t = r
+                .values()
+                .filter_map(|s| s.time_ns.iter().min().copied())
+                .min();
+            let kept = match (first_t, last) {
+                (Some(a), Some(b)) => format!("{:.2} s of messages", (b - a) as f64 * 1e-9),
+                _ => "no message".into(),
+            };
+            warnings.push(format!(
+                "{}: the file is cut short (power loss, or the logger still writing): {kept} recovered from the complete records, {} of its {} bytes ({:.0} %); the rest is lost",
+                path.display(),
+                rec.kept_bytes,
+                rec.file_bytes,
+                100.0 * rec.kept_bytes as f64 / rec.file_bytes as f64
+            ));
+        }
+        for (c, series) in r {
+            let e = raw.entry(c).or_default();
+            if let (Some(prev_end), Some(start)) =
+                (e.time_ns.iter().max(), series.time_ns.iter().min())
+                && *start < *prev_end - (opts.max_reorder * 1e9) as i64
+            {
+                return Err(IngestError::Channel {
+                    file: path.display().to_string(),
+                    channel: c.name().to_string(),
+                    message: format!(
+                        "starts {:.3} s before the previous file of the run ends: the files overlap, or are not given in time order",
+                        (*prev_end - *start) as f64 * 1e-9
+                    ),
+                });
+            }
+            e.time_ns.extend(series.time_ns);
+            e.values.extend(series.values);
+        }
+        meta.metadata.extend(m.metadata);
+        meta.attachments.extend(m.attachments);
+        meta.recovered = meta.recovered.or(m.recovered);
+    }
+    if paths.len() > 1 {
+        warnings.push(format!(
+            "run `{run_name}`: joined from {} files in time order",
+            paths.len()
+        ));
+    }
     // Run time zero: the earliest sample of any mapped channel.
     let t0_ns = raw
         .values()
         .filter_map(|r| r.time_ns.iter().min().copied())
         .min()
         .unwrap_or(0);
-    let mut warnings = Vec::new();
+    if !(opts.min_valid > 0.0 && opts.min_valid <= 1.0) {
+        return Err(IngestError::Run {
+            file,
+            message: format!("min_valid = {} must be in (0, 1]", opts.min_valid),
+        });
+    }
     let mut cleaned = Vec::with_capacity(raw.len());
+    let mut quality = Vec::with_capacity(raw.len());
     for (signal, series) in raw {
         let spec = &map.signals[&signal];
         let log = raw::LogContext {
@@ -122,9 +206,23 @@ pub fn ingest(
             t0_ns,
             opts,
         };
-        cleaned.push(raw::clean(log, signal, spec, series, &mut warnings)?);
+        let c = raw::clean(log, signal, spec, series, &mut warnings)?;
+        cleaned.push(c.series);
+        quality.push(c.quality);
     }
     let (frame, start) = align::align(&file, &cleaned, opts)?;
+    // Masks and gaps onto the grid's clock.
+    for q in &mut quality {
+        for m in &mut q.masks {
+            m.start -= start;
+            m.end -= start;
+        }
+        for g in &mut q.gaps {
+            g.0 -= start;
+            g.1 -= start;
+        }
+    }
+    let masks = quality.iter().flat_map(|q| q.masks.clone()).collect();
     let t = align::column(&frame, "t").expect("align writes t");
     let signals = align::signals(&frame)
         .into_iter()
@@ -148,6 +246,18 @@ pub fn ingest(
             )
         })
         .collect();
+    let sources = map
+        .signals
+        .iter()
+        .map(|(c, spec)| {
+            let source = match format {
+                Format::Mcap => spec.topic.clone().unwrap_or_default(),
+                Format::Mdf => spec.group.clone().unwrap_or_else(|| "file".into()),
+                Format::Csv => "file".into(),
+            };
+            (c.name().to_string(), source)
+        })
+        .collect();
     let run = RunData {
         name: run_name.to_string(),
         t0_ns: t0_ns + (start * 1e9).round() as i64,
@@ -155,6 +265,8 @@ pub fn ingest(
         t,
         signals,
         samples,
+        masks,
+        sources,
     };
     check_plausible(&file, &run)?;
     let start_ns = matches!(format, Format::Mcap | Format::Mdf).then_some(t0_ns);
@@ -164,6 +276,36 @@ pub fn ingest(
         meta,
         start_ns,
         warnings,
+        quality,
+    })
+}
+
+/// One file's mapped series and what it says about itself.
+fn read_one(
+    path: &Path,
+    format: Format,
+    map: &ChannelMap,
+) -> Result<(BTreeMap<Canonical, raw::RawSeries>, LogMeta)> {
+    let file = path.display().to_string();
+    if !path.exists() {
+        return Err(IngestError::Io {
+            file,
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        });
+    }
+    Ok(match format {
+        Format::Mcap => mcap_read::read(path, map)?,
+        Format::Csv => (csv_read::read(path, map)?, LogMeta::default()),
+        Format::Mdf => (
+            mcap_read::guarded_by(
+                || mdf_read::read(path, map),
+                |message| IngestError::Mdf {
+                    file: file.clone(),
+                    message: format!("the MDF 4 parser failed on this file ({message})"),
+                },
+            )?,
+            LogMeta::default(),
+        ),
     })
 }
 

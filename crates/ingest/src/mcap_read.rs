@@ -30,6 +30,65 @@ pub struct LogMeta {
     /// MCAP metadata records by name.
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     pub attachments: Vec<Attachment>,
+    /// Set when the file was cut short (power loss, a logger still writing): what was
+    /// recovered of it.
+    pub recovered: Option<Recovered>,
+}
+
+/// What was kept of a truncated MCAP file: every complete record before the cut.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Recovered {
+    /// The file's size, bytes.
+    pub file_bytes: usize,
+    /// Bytes up to the end of the last complete record.
+    pub kept_bytes: usize,
+}
+
+/// A truncated file (it starts with the MCAP magic but does not end with it): the complete
+/// records before the cut, closed with an empty footer and the magic, as `mcap recover` does
+/// for the records it can read. `None` when the file is not cut (it ends with the magic) or
+/// nothing before the cut is complete. A record is complete when its declared length fits
+/// what remains; a chunk that the cut goes through is dropped whole (its compressed stream
+/// is not decoded partway).
+fn recover_prefix(buf: &[u8]) -> Option<(Vec<u8>, Recovered)> {
+    if !buf.starts_with(mcap::MAGIC) || buf.ends_with(mcap::MAGIC) {
+        return None;
+    }
+    let mut pos = mcap::MAGIC.len();
+    let mut kept = pos;
+    while pos + 9 <= buf.len() {
+        let len = u64::from_le_bytes(buf[pos + 1..pos + 9].try_into().expect("8 bytes"));
+        let Some(end) = usize::try_from(len)
+            .ok()
+            .and_then(|l| (pos + 9).checked_add(l))
+            .filter(|e| *e <= buf.len())
+        else {
+            break;
+        };
+        // A footer or data-end record means the data section ended: keep what precedes.
+        if matches!(buf[pos], 0x02 | 0x0F) {
+            break;
+        }
+        pos = end;
+        kept = end;
+    }
+    if kept <= mcap::MAGIC.len() {
+        return None;
+    }
+    let mut out = Vec::with_capacity(kept + FOOTER_LEN + mcap::MAGIC.len());
+    out.extend_from_slice(&buf[..kept]);
+    // Footer: opcode 0x02, length 20, no summary, no summary offsets, no CRC.
+    out.push(0x02);
+    out.extend_from_slice(&20u64.to_le_bytes());
+    out.extend_from_slice(&[0u8; 20]);
+    out.extend_from_slice(mcap::MAGIC);
+    Some((
+        out,
+        Recovered {
+            file_bytes: buf.len(),
+            kept_bytes: kept,
+        },
+    ))
 }
 
 /// The file, memory-mapped.
@@ -668,6 +727,11 @@ fn check_structure(
 pub fn read(path: &Path, map: &ChannelMap) -> Result<(BTreeMap<Canonical, RawSeries>, LogMeta)> {
     let file = path.display().to_string();
     let mapped = Mapped::open(path)?;
+    if let Some((bytes, recovered)) = recover_prefix(mapped.bytes()) {
+        let (series, mut meta) = guarded(&file, || read_bytes(&file, &bytes, map, &|_, _| {}))?;
+        meta.recovered = Some(recovered);
+        return Ok((series, meta));
+    }
     guarded(&file, || {
         read_bytes(&file, mapped.bytes(), map, &|o, l| mapped.release(o, l))
     })

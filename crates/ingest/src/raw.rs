@@ -2,7 +2,9 @@
 
 use crate::config::{Canonical, ChannelSpec, Gravity, IngestOptions};
 use crate::error::{IngestError, Result};
+use crate::quality::{self, ChannelQuality};
 use crate::units;
+use sandvib_model::{Mask, MaskReason};
 
 /// One canonical signal's samples before alignment: times in ns since the epoch (or the log's
 /// own zero), values in the log's unit.
@@ -31,18 +33,28 @@ pub struct LogContext<'a> {
     pub opts: &'a IngestOptions,
 }
 
+/// A cleaned series and what was found in it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cleaned {
+    pub series: CleanSeries,
+    /// Masks and gaps on the clock of `series.t` (the caller moves them to the grid's).
+    pub quality: ChannelQuality,
+}
+
 /// Checks and converts one raw series. `warnings` collects what was repaired.
 ///
-/// Refused: no samples, a non-finite value, time stepping back by more than
-/// `max_reorder`, one time with two different values, a gap longer than `max_gap`.
-/// Repaired with a warning: small reordering (sorted), exact duplicates (dropped).
+/// Refused: no samples, time stepping back by more than `max_reorder`, one time with two
+/// different values, too little left after masking (`min_valid`). Repaired with a warning:
+/// small reordering (sorted), exact duplicates (dropped). Masked ([`crate::quality`]):
+/// non-finite, out-of-range, clipped and stuck samples (dropped from the series) and gaps
+/// longer than `max_gap`.
 pub fn clean(
     log: LogContext<'_>,
     signal: Canonical,
     spec: &ChannelSpec,
     raw: RawSeries,
     warnings: &mut Vec<String>,
-) -> Result<CleanSeries> {
+) -> Result<Cleaned> {
     let LogContext { file, t0_ns, opts } = log;
     let err = |message: String| IngestError::Channel {
         file: file.to_string(),
@@ -52,13 +64,6 @@ pub fn clean(
     if raw.time_ns.is_empty() {
         return Err(err("no samples".into()));
     }
-    if let Some(i) = raw.values.iter().position(|v| !v.is_finite()) {
-        return Err(err(format!(
-            "non-finite value {} at t = {:.6} s",
-            raw.values[i],
-            (raw.time_ns[i] - t0_ns) as f64 * 1e-9
-        )));
-    }
     if raw.time_ns.len() > 1 && raw.time_ns.iter().all(|t| *t == raw.time_ns[0]) {
         return Err(err(format!(
             "all {} samples have the same timestamp (t = {:.6} s): the time source is not a clock",
@@ -66,6 +71,7 @@ pub fn clean(
             (raw.time_ns[0] - t0_ns) as f64 * 1e-9
         )));
     }
+    let read = raw.time_ns.len();
     let max_back = (opts.max_reorder * 1e9) as i64;
     let mut reordered = 0usize;
     let mut latest = raw.time_ns[0];
@@ -96,8 +102,9 @@ pub fn clean(
     let mut dedup: Vec<(i64, f64)> = Vec::with_capacity(pairs.len());
     for (t, v) in pairs {
         match dedup.last() {
+            // NaN == NaN for this purpose: a repeated bad message is a duplicate too.
             Some(&(lt, lv)) if lt == t => {
-                if lv != v {
+                if lv != v && !(lv.is_nan() && v.is_nan()) {
                     return Err(err(format!(
                         "duplicate timestamp t = {:.6} s with different values {lv} and {v}",
                         (t - t0_ns) as f64 * 1e-9
@@ -114,15 +121,16 @@ pub fn clean(
             signal.name()
         ));
     }
-    let max_gap = (opts.max_gap * 1e9) as i64;
-    if let Some(w) = dedup.windows(2).find(|w| w[1].0 - w[0].0 > max_gap) {
-        return Err(err(format!(
-            "gap of {:.3} s from t = {:.6} s (longer than max_gap = {} s)",
-            (w[1].0 - w[0].0) as f64 * 1e-9,
-            (w[0].0 - t0_ns) as f64 * 1e-9,
-            opts.max_gap
-        )));
-    }
+    let delay = spec.delay.seconds();
+    let times: Vec<f64> = dedup
+        .iter()
+        .map(|(t, _)| (t - t0_ns) as f64 * 1e-9 - delay)
+        .collect();
+    let values: Vec<f64> = dedup.iter().map(|p| p.1).collect();
+    // Flags and the torque request are commands, held and bounded by design.
+    let measured = !signal.is_flag() && signal != Canonical::TorqueRequest;
+    let bad = quality::find_bad(&times, &values, spec.range, measured);
+    let mut masks = quality::masks_of(signal.name(), &times, &bad);
     let factor = units::factor(&spec.unit, signal.dimension()).map_err(err)?;
     let sign = if spec.invert { -1.0 } else { 1.0 };
     let gravity = if spec.gravity == Gravity::Included {
@@ -130,14 +138,89 @@ pub fn clean(
     } else {
         0.0
     };
-    let delay = spec.delay;
-    let (t, v) = dedup
-        .into_iter()
-        .map(|(t, x)| {
+    let (t, v): (Vec<f64>, Vec<f64>) = times
+        .iter()
+        .zip(&values)
+        .zip(&bad)
+        .filter(|(_, b)| b.is_none())
+        .map(|((t, x), _)| {
             let si = (x * factor) * spec.scale + spec.offset;
             // Inversion first: an upside-down accelerometer reads −1 g at rest.
-            ((t - t0_ns) as f64 * 1e-9 - delay, sign * si - gravity)
+            (*t, sign * si - gravity)
         })
         .unzip();
-    Ok(CleanSeries { signal, t, v })
+    let span = times[times.len() - 1] - times[0];
+    let interval = median_interval(&t);
+    let mut gaps = Vec::new();
+    for w in t.windows(2) {
+        let d = w[1] - w[0];
+        let inside_mask = masks.iter().any(|m| m.start <= w[0] && m.end >= w[1]);
+        if d > opts.max_gap {
+            if !inside_mask {
+                masks.push(Mask {
+                    channel: signal.name().to_string(),
+                    reason: MaskReason::Gap,
+                    start: w[0],
+                    end: w[1],
+                    samples: 0,
+                });
+            }
+        } else if d > 3.0 * interval && !inside_mask {
+            gaps.push((w[0], w[1]));
+        }
+    }
+    masks.sort_by(|a, b| a.start.total_cmp(&b.start));
+    let masked: f64 = merged_length(&masks);
+    if t.len() < 2 || span <= 0.0 || masked > (1.0 - opts.min_valid) * span {
+        return Err(err(format!(
+            "too little left to use: {:.3} s of its {:.3} s masked (more than {:.0} %, `min_valid` = {}): {}",
+            masked,
+            span,
+            (1.0 - opts.min_valid) * 100.0,
+            opts.min_valid,
+            quality::describe(&masks)
+        )));
+    }
+    let quality = ChannelQuality {
+        channel: signal.name().to_string(),
+        read,
+        used: t.len(),
+        sorted: reordered,
+        duplicates: dups,
+        gaps,
+        masks,
+        interval,
+    };
+    Ok(Cleaned {
+        series: CleanSeries { signal, t, v },
+        quality,
+    })
+}
+
+/// Median sample interval, s (infinite for fewer than two samples).
+fn median_interval(t: &[f64]) -> f64 {
+    let mut d: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    sandvib_model::signal::median(&mut d).unwrap_or(f64::INFINITY)
+}
+
+/// The length of the union of the masks' spans, s.
+fn merged_length(masks: &[Mask]) -> f64 {
+    let mut spans: Vec<(f64, f64)> = masks.iter().map(|m| (m.start, m.end)).collect();
+    spans.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut total = 0.0;
+    let mut cur: Option<(f64, f64)> = None;
+    for (a, b) in spans {
+        match cur {
+            Some((ca, cb)) if a <= cb => cur = Some((ca, cb.max(b))),
+            Some((ca, cb)) => {
+                total += cb - ca;
+                cur = Some((a, b));
+            }
+            None => cur = Some((a, b)),
+        }
+    }
+    if let Some((a, b)) = cur {
+        total += b - a;
+    }
+    total
 }

@@ -61,12 +61,39 @@ fn expected() -> toml::Table {
 fn every_log_case_is_refused_with_its_error() {
     let table = expected();
     let cases = table["log"].as_array().expect("[[log]] cases");
-    assert!(cases.len() >= 14, "{} cases", cases.len());
+    assert!(cases.len() >= 13, "{} cases", cases.len());
     for case in cases {
         let field = |k: &str| case[k].as_str().unwrap().to_string();
         let file = field("file");
         let error = field("error").replace("{path}", &format!("{BAD}/{file}"));
         check(&file, &field("map"), &error);
+    }
+}
+
+/// Every `[[recovered]]` case: the damaged file's complete part is read, with its warning.
+#[test]
+fn every_recovered_case_is_read_with_its_warning() {
+    let table = expected();
+    let cases = table["recovered"].as_array().expect("[[recovered]] cases");
+    for case in cases {
+        let field = |k: &str| case[k].as_str().unwrap().to_string();
+        let file = field("file");
+        let path = format!("{BAD}/{file}");
+        let warning = field("warning").replace("{path}", &path);
+        let map_name = field("map");
+        let ing = ingest(
+            "recovered",
+            std::path::Path::new(&path),
+            &map_name,
+            &map(&map_name),
+            &IngestOptions::default(),
+        )
+        .unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(
+            ing.warnings.contains(&warning),
+            "{file}: {:?} lacks {warning}",
+            ing.warnings
+        );
     }
 }
 
@@ -76,7 +103,7 @@ fn every_log_case_is_refused_with_its_error() {
 fn every_corpus_file_has_an_expected_error() {
     let table = expected();
     let mut named = std::collections::BTreeSet::new();
-    for kind in ["log", "cli"] {
+    for kind in ["log", "cli", "recovered"] {
         for case in table[kind].as_array().unwrap() {
             named.insert(case["file"].as_str().unwrap().to_string());
         }

@@ -192,9 +192,16 @@ fn truncated_and_corrupt_mcap() {
     let dir = common::tempdir("corrupt");
     let good = write_simple(&dir, "good.mcap", |_| {});
     let bytes = std::fs::read(&good).unwrap();
+    // Cut in half: the complete records before the cut are read, with a warning.
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    let err = check_err(&cut, &simple_map(), &common::opts(), &["MCAP"]);
+    let ing = ingest("cut", &cut, "test", &simple_map(), &common::opts()).unwrap();
+    assert!(ing.run.duration() < 3.0, "{}", ing.run.duration());
+    assert!(ing.warnings[0].contains("cut short"), "{:?}", ing.warnings);
+    // Cut inside the header: nothing complete to read.
+    let stub = dir.join("stub.mcap");
+    std::fs::write(&stub, &bytes[..20]).unwrap();
+    let err = check_err(&stub, &simple_map(), &common::opts(), &["MCAP"]);
     assert!(matches!(err, IngestError::Mcap { .. }), "{err:?}");
     let mut flipped = bytes.clone();
     for b in &mut flipped[200..600] {
@@ -226,11 +233,32 @@ fn empty_channel_and_non_finite_values() {
         text += &format!("{},{},80,8.8,{}\n", k as f64 * 0.01, 100, v);
     }
     std::fs::write(&csv, text).unwrap();
+    // One non-finite sample is masked, not refused: between its neighbours.
+    let ing = ingest("nan", &csv, "test", &csv_simple_map(), &common::opts()).unwrap();
+    assert_eq!(ing.run.masks.len(), 1, "{:?}", ing.run.masks);
+    let m = &ing.run.masks[0];
+    assert_eq!((m.channel.as_str(), m.samples), ("vehicle_speed", 1));
+    assert!(
+        (m.start - 1.22).abs() < 1e-9 && (m.end - 1.24).abs() < 1e-9,
+        "{m:?}"
+    );
+    // A channel non-finite for most of the run is refused, naming its masks.
+    let mut text = String::from("time,tq,wm,ww,v\n");
+    for k in 0..400 {
+        let v = if k > 100 { "nan" } else { "3.0" };
+        text += &format!("{},{},80,8.8,{}\n", k as f64 * 0.01, 100, v);
+    }
+    let csv = dir.join("mostly-nan.csv");
+    std::fs::write(&csv, text).unwrap();
     check_err(
         &csv,
         &csv_simple_map(),
         &common::opts(),
-        &["vehicle_speed", "non-finite", "t = 1.23"],
+        &[
+            "vehicle_speed",
+            "too little left",
+            "non-finite 1.000–3.990 s (299 samples)",
+        ],
     );
 }
 
@@ -281,13 +309,20 @@ fn time_going_backwards_duplicates_and_gaps() {
         &common::opts(),
         &["vehicle_speed", "duplicate timestamp"],
     );
-    // A gap longer than max_gap.
+    // A gap longer than max_gap is masked; one over most of the run is refused.
     let gap = write_simple(&dir, "gap.mcap", |t| t[1].1.drain(100..180).for_each(drop));
+    let ing = ingest("gap", &gap, "test", &map, &common::opts()).unwrap();
+    assert_eq!(ing.run.masks.len(), 1, "{:?}", ing.run.masks);
+    assert_eq!(ing.run.masks[0].reason, sandvib_model::MaskReason::Gap);
+    assert!((ing.run.masks[0].end - ing.run.masks[0].start - 0.81).abs() < 1e-6);
+    let long = write_simple(&dir, "long-gap.mcap", |t| {
+        t[1].1.drain(50..350).for_each(drop)
+    });
     check_err(
-        &gap,
+        &long,
         &map,
         &common::opts(),
-        &["vehicle_speed", "gap of 0.810 s"],
+        &["vehicle_speed", "too little left", "gap"],
     );
     let all_equal = write_simple(&dir, "equal.mcap", |t| {
         t[1].1.iter_mut().for_each(|m| m.0 = 5_000_000)

@@ -23,7 +23,65 @@ pub struct RunData {
     /// and delay compensation, before any filtering or interpolation), time on the grid's
     /// clock. The prediction-error fit takes each measurement at its own instant, so that no
     /// interpolated (and so correlated) noise enters its likelihood. Empty when unknown.
+    /// Masked samples (non-finite, stuck, clipped, out of range) are not in it.
     pub samples: BTreeMap<String, Samples>,
+    /// Spans of a channel whose grid values are not measurements (interpolated across
+    /// dropped samples or a long gap): the checks and the windowed fit leave them out.
+    pub masks: Vec<Mask>,
+    /// The clock each channel was stamped by (an MCAP topic, an MDF 4 channel group, a CSV
+    /// file): channels of one source share their time offset against the others.
+    pub sources: BTreeMap<String, String>,
+}
+
+/// Why samples of a channel were left out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum MaskReason {
+    /// NaN or ±Inf values.
+    NonFinite,
+    /// No samples for longer than the ingest's `max_gap`.
+    Gap,
+    /// The same value repeated while the signal should move (a stale CAN value).
+    Stuck,
+    /// Flat tops at the channel's extreme (a saturated sensor or logger range).
+    Clipped,
+    /// Outside the channel map's declared `range`.
+    OutOfRange,
+    /// A single sample far off both neighbours.
+    Spike,
+}
+
+impl MaskReason {
+    pub fn name(self) -> &'static str {
+        match self {
+            MaskReason::NonFinite => "non-finite",
+            MaskReason::Gap => "gap",
+            MaskReason::Stuck => "stuck",
+            MaskReason::Clipped => "clipped",
+            MaskReason::OutOfRange => "out of range",
+            MaskReason::Spike => "spike",
+        }
+    }
+}
+
+/// One masked span of one channel, on the run's grid clock.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mask {
+    /// Canonical channel name.
+    pub channel: String,
+    pub reason: MaskReason,
+    /// The good samples either side, s: grid points strictly between them are not
+    /// measurements. At the run's ends, the first or last bad sample.
+    pub start: f64,
+    pub end: f64,
+    /// Samples left out (0 for a gap).
+    pub samples: usize,
+}
+
+impl Mask {
+    /// Whether the grid time `t` lies in the span.
+    pub fn covers(&self, t: f64) -> bool {
+        t > self.start && t < self.end
+    }
 }
 
 /// One signal's samples at the logger's own instants.
@@ -51,5 +109,25 @@ impl RunData {
 
     pub fn duration(&self) -> f64 {
         self.t.last().copied().unwrap_or(0.0)
+    }
+
+    /// Per grid point, whether `channel` measured there (not inside one of its masks).
+    pub fn valid(&self, channel: &str) -> Vec<bool> {
+        let mut ok = vec![true; self.t.len()];
+        for m in self.masks.iter().filter(|m| m.channel == channel) {
+            let a = self.t.partition_point(|t| *t <= m.start);
+            let b = self.t.partition_point(|t| *t < m.end);
+            for x in &mut ok[a..b.max(a)] {
+                *x = false;
+            }
+        }
+        ok
+    }
+
+    /// Whether any mask of `channel` overlaps the grid span `[a, b]` (s).
+    pub fn masked_between(&self, channel: &str, a: f64, b: f64) -> bool {
+        self.masks
+            .iter()
+            .any(|m| m.channel == channel && m.start < b && m.end > a)
     }
 }

@@ -22,7 +22,7 @@ pub mod sim;
 pub mod state;
 pub mod surface;
 
-pub use data::{RunData, Samples};
+pub use data::{Mask, MaskReason, RunData, Samples};
 pub use error::{ModelError, Result};
 pub use linear::{Factored, Gp, Mode, Region};
 pub use params::{ParamId, Params, Sand, Vehicle};

@@ -134,20 +134,52 @@ impl Pipeline {
             &path.display().to_string(),
         )?;
         for r in &p.runs {
-            let log = crate::inputs::relative_to(path, &r.log);
-            if !log.is_file() {
-                return Err(PipelineError::invalid(
-                    path.display(),
-                    format!(
-                        "run `{}`: log `{}` not found (looked for {})",
-                        r.name,
-                        r.log,
-                        log.display()
-                    ),
-                ));
+            for f in &r.log.0 {
+                let log = crate::inputs::relative_to(path, f);
+                if !log.is_file() {
+                    return Err(PipelineError::invalid(
+                        path.display(),
+                        format!(
+                            "run `{}`: log `{f}` not found (looked for {})",
+                            r.name,
+                            log.display()
+                        ),
+                    ));
+                }
             }
         }
         Ok(p)
+    }
+}
+
+/// A run's log files: `log = "a.mcap"` or `log = ["a.mcap", "b.mcap"]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogFiles(pub Vec<String>);
+
+impl<'de> Deserialize<'de> for LogFiles {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            One(String),
+            Many(Vec<String>),
+        }
+        match Raw::deserialize(d).map_err(|_| {
+            serde::de::Error::custom("`log` must be a file name or a list of file names")
+        })? {
+            Raw::One(f) => Ok(LogFiles(vec![f])),
+            Raw::Many(fs) if fs.is_empty() => {
+                Err(serde::de::Error::custom("`log` is an empty list"))
+            }
+            Raw::Many(fs) => Ok(LogFiles(fs)),
+        }
+    }
+}
+
+impl std::fmt::Display for LogFiles {
+    /// The files joined by ` + `, as messages and `summary.json` name the run's log.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0.join(" + "))
     }
 }
 
@@ -156,8 +188,9 @@ impl Pipeline {
 #[serde(deny_unknown_fields)]
 pub struct RunEntry {
     pub name: String,
-    /// The log, `.mcap` or `.csv`.
-    pub log: String,
+    /// The log (`.mcap`, `.mf4` or `.csv`), or a list of logs that a logger split the run
+    /// into (rollover), in time order.
+    pub log: LogFiles,
     /// A key of `[vehicles]`.
     pub vehicle: String,
     pub role: Role,
@@ -241,6 +274,24 @@ pub struct FitConfig {
     /// Block length of the robust covariance, s.
     #[serde(default = "default_block")]
     pub block: f64,
+    /// Prediction-error fit: check every source's clock against the powertrain's after the
+    /// fit (default true; the check costs a few filter passes).
+    #[serde(default = "default_true")]
+    pub clock_check: bool,
+    /// Prediction-error fit: a source's clock offset against the powertrain's beyond this is
+    /// compensated and the fit redone on the aligned data, s (`sandvib_ident::clock`).
+    #[serde(default = "default_offset_tolerance")]
+    pub offset_tolerance: f64,
+    /// The largest offset searched, s; an offset beyond it refuses the fit.
+    #[serde(default = "default_max_offset")]
+    pub max_offset: f64,
+}
+
+fn default_offset_tolerance() -> f64 {
+    0.01
+}
+fn default_max_offset() -> f64 {
+    0.2
 }
 
 /// `[fit.surface]`: the surface model of the prediction-error fit (module docs of

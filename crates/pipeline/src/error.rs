@@ -18,6 +18,15 @@ pub enum PipelineError {
         fit_percent: f64,
         min: f64,
     },
+    /// A run's channel disagrees with a redundant one by more than physics allows (a unit,
+    /// scale, gravity or sign slip): no fit proceeds on it.
+    #[error("run `{run}` ({log}): channel `{channel}`: {message}; fix the channel map")]
+    DataFault {
+        run: String,
+        log: String,
+        channel: String,
+        message: String,
+    },
     /// A report could not be read as its type.
     #[error("{origin}: not a sandvib {what}: {source}")]
     Parse {

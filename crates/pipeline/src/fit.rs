@@ -3,10 +3,12 @@
 //! fitted sand file.
 
 use crate::config::{Control, FitConfig, PipelineFile, Role, ValidationConfig};
+use crate::data_quality::{OffsetReport, RunQuality};
 use crate::error::{PipelineError, Result, solver};
 use crate::inputs::sha256_file;
 use crate::progress::{Artifact, Obs};
 use crate::reports::{FitContext, FitReport};
+use sandvib_ident::clock::{self, ClockSettings, SourceOffset};
 use sandvib_ident::fit::{
     Compared, FitProblem, FitResult, FitRun, FitSettings, Method, fit_with_progress,
 };
@@ -178,6 +180,8 @@ pub struct FitStage {
     /// estimate, for the report's residual figure (a prediction-error fit has its
     /// innovations in `result`).
     pub residuals: Option<Compared>,
+    /// Every non-powertrain source's clock offset in every fit run (prediction-error fit).
+    pub offsets: Vec<SourceOffset>,
 }
 
 impl FitStage {
@@ -214,7 +218,7 @@ impl FitStage {
 /// pipeline's sand file ([`crate::run::vehicles`]).
 pub fn fit(
     file: &PipelineFile,
-    ingested: &[(String, Ingested)],
+    ingested: &mut [(String, Ingested)],
     vehicles: &BTreeMap<String, Params>,
     obs: &Obs,
 ) -> Result<FitStage> {
@@ -222,11 +226,19 @@ pub fn fit(
     let origin = file.origin();
     let mut runs = Vec::new();
     let mut logs = BTreeMap::new();
-    for (entry, (_, ing)) in p.runs.iter().zip(ingested) {
+    let mut quality = Vec::new();
+    for (entry, (_, ing)) in p.runs.iter().zip(ingested.iter()) {
         if entry.role != Role::Fit || entry.control != Control::Off {
             continue;
         }
-        logs.insert(entry.name.clone(), sha256_file(&file.resolve(&entry.log))?);
+        let hashes = entry
+            .log
+            .0
+            .iter()
+            .map(|f| sha256_file(&file.resolve(f)))
+            .collect::<Result<Vec<_>>>()?;
+        logs.insert(entry.name.clone(), hashes.join("+"));
+        quality.push(RunQuality::of(&entry.name, entry.log.0.len(), ing));
         runs.push(FitRun {
             data: ing.run.clone(),
             params: vehicles[&entry.vehicle],
@@ -252,11 +264,26 @@ pub fn fit(
         Method::OutputError => None,
         Method::PredictionError => Some(pem_settings(&cfg, p.validation.as_ref(), &origin)?),
     };
-    let res = match &pem {
-        None => fit_with_progress(&runs, &settings, Some(progress)),
-        Some(pem) => sandvib_ident::pem::fit(&runs, &settings, pem, Some(progress)),
+    let mut res = match &pem {
+        None => fit_with_progress(&runs, &settings, Some(progress.clone())),
+        Some(pem) => sandvib_ident::pem::fit(&runs, &settings, pem, Some(progress.clone())),
     }
     .map_err(solver("the fit failed"))?;
+    let mut offsets = Vec::new();
+    if let Some(pem) = pem.as_ref().filter(|_| cfg.clock_check) {
+        let clock = ClockStep {
+            file,
+            cfg: &cfg,
+            settings: &settings,
+            pem,
+            progress,
+            obs,
+        };
+        if let Some((o, refit)) = clock.run(&mut runs, ingested, &res)? {
+            offsets = o;
+            res = refit;
+        }
+    }
     let wall = t.elapsed().as_secs_f64();
     let residuals = match res.method {
         Method::PredictionError => None,
@@ -277,6 +304,7 @@ pub fn fit(
             runs: runs.iter().map(|r| r.data.name.clone()).collect(),
             logs,
             wall_time_s: wall,
+            data_quality: with_offsets(quality, &offsets),
         },
         &res,
     );
@@ -290,5 +318,180 @@ pub fn fit(
         runs,
         report,
         residuals,
+        offsets,
     })
 }
+
+/// The fit runs' quality with each run's estimated clock offsets.
+fn with_offsets(mut quality: Vec<RunQuality>, offsets: &[SourceOffset]) -> Vec<RunQuality> {
+    for q in &mut quality {
+        q.offsets = offsets
+            .iter()
+            .filter(|o| o.run == q.run)
+            .map(OffsetReport::of)
+            .collect();
+    }
+    quality
+}
+
+/// The clocks' check after a prediction-error fit (`sandvib_ident::clock`): every
+/// non-powertrain source's offset in every fit run, profiled by the likelihood at the
+/// estimate; offsets beyond the tolerance, or asked for by `delay = "estimate"`, are
+/// compensated in the fit runs and in `ingested` (so that validation replays aligned data
+/// too) one source at a time, the fit redone from the estimate after each, and the clocks
+/// checked again. An offset at the end of the search is refused, naming the run and the
+/// channels.
+struct ClockStep<'a> {
+    file: &'a PipelineFile,
+    cfg: &'a FitConfig,
+    settings: &'a FitSettings,
+    pem: &'a PemSettings,
+    progress: sandvib_ident::fit::ProgressFn,
+    obs: &'a Obs,
+}
+
+impl ClockStep<'_> {
+    fn run(
+        &self,
+        runs: &mut [FitRun],
+        ingested: &mut [(String, Ingested)],
+        res: &sandvib_ident::fit::FitResult,
+    ) -> Result<Option<(Vec<SourceOffset>, sandvib_ident::fit::FitResult)>> {
+        let Some(report) = &res.pem else {
+            return Ok(None);
+        };
+        let p = &self.file.pipeline;
+        let mut at = self.pem.clone();
+        at.surface = report.model;
+        at.surface.rms_free = false;
+        at.surface.wavelength_min_free = false;
+        at.surface.wavelength_max_free = false;
+        let estimate = p
+            .runs
+            .iter()
+            .filter(|e| e.role == Role::Fit && e.control == Control::Off)
+            .flat_map(|e| {
+                p.channels[&e.channels]
+                    .signals
+                    .iter()
+                    .filter(|(_, spec)| spec.estimate_delay())
+                    .map(|(c, _)| (e.name.clone(), c.name().to_string()))
+            })
+            .collect();
+        let mut cs = ClockSettings {
+            tolerance: self.cfg.offset_tolerance,
+            max_offset: self.cfg.max_offset,
+            estimate,
+        };
+        let mut current = res.clone();
+        let mut applied: BTreeMap<(String, String), f64> = BTreeMap::new();
+        let mut round = 0;
+        loop {
+            self.obs
+                .note("checking each source's clock against the powertrain's");
+            let mut at = at.clone();
+            if let Some(r) = &current.pem {
+                at.surface.rms = r.model.rms;
+                at.surface.wavelength_min = r.model.wavelength_min;
+                at.surface.wavelength_max = r.model.wavelength_max;
+            }
+            let mut offsets = clock::offsets(runs, self.settings, &at, &current.estimate, &cs)
+                .map_err(solver("the clock check"))?;
+            if let Some(o) = offsets.iter().find(|o| o.at_limit) {
+                return Err(PipelineError::DataFault {
+                    run: o.run.clone(),
+                    log: o.source.clone(),
+                    channel: o.channels.join(", "),
+                    message: format!(
+                        "its clock is offset against the powertrain's by more than {} s (the likelihood still falls at the end of the search); set its `delay`",
+                        cs.max_offset
+                    ),
+                });
+            }
+            // One source at a time, the one the likelihood gains most from: a fit on one
+            // offset source biases the others' profiles (on the open fault set's knuckle
+            // stamped 25 ms late, the untouched body IMU of the same run read +15 ms).
+            let best = offsets
+                .iter()
+                .filter(|o| o.compensate)
+                .max_by(|a, b| a.nll_gain.total_cmp(&b.nll_gain))
+                .cloned();
+            let Some(o) = best.filter(|_| round < MAX_CLOCK_ROUNDS) else {
+                // What was applied, plus what remains, is each source's offset.
+                for o in &mut offsets {
+                    if let Some(a) = applied.get(&(o.run.clone(), o.source.clone())) {
+                        o.offset += a;
+                        o.ci95 = (o.ci95.0 + a, o.ci95.1 + a);
+                        o.compensate = true;
+                    } else {
+                        o.compensate = false;
+                    }
+                }
+                return Ok(Some((offsets, current)));
+            };
+            self.obs.warning(&format!(
+                "run `{}`: source `{}` ({}) lags the powertrain clock by {:.1} ms [{:.1}, {:.1}]: compensated, fitting again on the aligned data",
+                o.run,
+                o.source,
+                o.channels.join(", "),
+                o.offset * 1e3,
+                o.ci95.0 * 1e3,
+                o.ci95.1 * 1e3
+            ));
+            *applied
+                .entry((o.run.clone(), o.source.clone()))
+                .or_default() += o.offset;
+            // A compensated source is refined in the next round whatever its residual's
+            // size: the likelihood is sharp at the sub-millisecond scale (on the open fault
+            // set's knuckle, compensating 25.8 ms of a true 25.0 left the same run's body
+            // IMU, sampled at the same instants, with innovations 1.5 times too large).
+            for c in &o.channels {
+                cs.estimate.push((o.run.clone(), c.clone()));
+            }
+            self.realign(&o, &applied, runs, ingested)?;
+            let mut again = self.settings.clone();
+            again.initial = current.estimate[..self.settings.free.len()].to_vec();
+            current = sandvib_ident::pem::fit(runs, &again, self.pem, Some(self.progress.clone()))
+                .map_err(solver("the fit on clock-aligned data failed"))?;
+            round += 1;
+        }
+    }
+}
+
+impl ClockStep<'_> {
+    /// Ingests run `o.run` again with the delays of every source compensated so far added
+    /// to its channel map's, so that the aligned run is exactly what a map with those delays
+    /// gives (the grid starts where every aligned channel has samples).
+    fn realign(
+        &self,
+        o: &SourceOffset,
+        applied: &BTreeMap<(String, String), f64>,
+        runs: &mut [FitRun],
+        ingested: &mut [(String, Ingested)],
+    ) -> Result<()> {
+        let p = &self.file.pipeline;
+        let Some((i, entry)) = p.runs.iter().enumerate().find(|(_, e)| e.name == o.run) else {
+            return Ok(());
+        };
+        let mut map = p.channels[&entry.channels].clone();
+        let sources = &ingested[i].1.run.sources;
+        for (c, spec) in map.signals.iter_mut() {
+            let Some(source) = sources.get(c.name()) else {
+                continue;
+            };
+            if let Some(extra) = applied.get(&(o.run.clone(), source.clone())) {
+                let d = spec.delay.seconds() + extra;
+                spec.delay = sandvib_ingest::DelaySetting::Seconds(d);
+            }
+        }
+        let ing = crate::logs::ingest_run(self.file, entry, &map)?;
+        for r in runs.iter_mut().filter(|r| r.data.name == o.run) {
+            r.data = ing.run.clone();
+        }
+        ingested[i].1 = ing;
+        Ok(())
+    }
+}
+
+/// How many sources the clock check compensates, one refit each, before it reports.
+const MAX_CLOCK_ROUNDS: usize = 4;

@@ -13,11 +13,13 @@
 pub mod calibrate;
 pub mod check;
 pub mod config;
+pub mod data_quality;
 pub mod error;
 pub mod fit;
 pub mod generate;
 pub mod history;
 pub mod inputs;
+pub mod logs;
 pub mod progress;
 pub mod report;
 pub mod reports;

@@ -75,12 +75,22 @@ fn time_panels(
                 Control::Off => "controller off",
                 Control::On => "controller on",
             };
-            lines(
+            let mut panel = lines(
                 &format!("{} ({state})", run.name),
                 "time (s)",
                 label,
                 series,
-            )
+            );
+            if let Panel::Lines(p) = &mut panel {
+                // Where the measured trace is interpolated across masked samples.
+                p.masked = d
+                    .masks
+                    .iter()
+                    .filter(|m| m.channel == *ch)
+                    .map(|m| (m.start, m.end))
+                    .collect();
+            }
+            panel
         })
         .collect()
 }
@@ -347,6 +357,7 @@ fn spectra_figure(r: &ReportInputs<'_>, shown: &[bool]) -> Option<Figure> {
             )],
             log10_x: false,
             band: Some(off.spectral.band()),
+            masked: Vec::new(),
             y_range: None,
         }));
     }
@@ -375,6 +386,7 @@ fn spectra_figure(r: &ReportInputs<'_>, shown: &[bool]) -> Option<Figure> {
             markers: vec![(r.spectral.f_p1, format!(" f_p1 {:.2} Hz", r.spectral.f_p1))],
             log10_x: false,
             band: Some(r.spectral.band()),
+            masked: Vec::new(),
             y_range: None,
         }));
     }
@@ -433,6 +445,7 @@ fn bode_plant_figure(r: &ReportInputs<'_>) -> Result<Figure> {
                 )],
                 log10_x: true,
                 band: None,
+                masked: Vec::new(),
                 y_range: None,
             }),
             Panel::Lines(LinePanel {
@@ -443,6 +456,7 @@ fn bode_plant_figure(r: &ReportInputs<'_>) -> Result<Figure> {
                 markers: vec![],
                 log10_x: true,
                 band: None,
+                masked: Vec::new(),
                 y_range: None,
             }),
         ],
@@ -491,6 +505,7 @@ fn bode_controller_figure(c: &CalibrationStage) -> Figure {
                 markers: vec![((0.25 / cal.ts).log10(), " fs/4".into())],
                 log10_x: true,
                 band: None,
+                masked: Vec::new(),
                 y_range: None,
             })
         })
@@ -631,6 +646,7 @@ fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
                 .to_vec(),
             rows,
         },
+        data_quality_section(r),
         Section {
             title: "Fit quality of the fit runs".into(),
             text: "Fit percent over the windows (SPEC §7): 100 is a perfect match, 0 no better than the mean.".into(),
@@ -671,6 +687,42 @@ fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
             ..Default::default()
         },
     ]
+}
+
+/// What ingest found in every run (masks, gaps, sorted and duplicate samples, files) and
+/// the clock offsets the fit estimated.
+fn data_quality_section(r: &ReportInputs<'_>) -> Section {
+    use crate::data_quality::{OffsetReport, RunQuality, table};
+    let runs: Vec<RunQuality> = r
+        .file
+        .pipeline
+        .runs
+        .iter()
+        .zip(r.ingested)
+        .map(|(entry, (name, ing))| {
+            let mut q = RunQuality::of(name, entry.log.0.len(), ing);
+            q.offsets = r
+                .fit
+                .offsets
+                .iter()
+                .filter(|o| o.run == *name)
+                .map(OffsetReport::of)
+                .collect();
+            q
+        })
+        .collect();
+    let (header, rows) = table(&runs);
+    let text = if rows.is_empty() {
+        "Every sample of every run was used: no value masked, no gap, nothing sorted or dropped, every source's clock within its interval of the powertrain's.".to_string()
+    } else {
+        "Masked samples are left out of the fit and of every check (red on the time-series figures); short gaps are interpolated across; clock offsets are the likelihood's estimate of how much a source lags the powertrain clock (compensated ones were taken out before the final fit). Rows only where something was found.".to_string()
+    };
+    Section {
+        title: "Data quality".into(),
+        text,
+        header,
+        rows,
+    }
 }
 
 fn unit_of(ch: &str) -> &'static str {

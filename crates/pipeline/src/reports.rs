@@ -11,6 +11,7 @@
 
 use crate::PipelineError;
 use crate::config::{Control, Role};
+use crate::data_quality::RunQuality;
 use sandvib_ident::fit::{FitResult, FitSettings, Method};
 use sandvib_ident::pem::PemReport;
 use sandvib_model::{ParamId, Params, SurfaceSpec};
@@ -227,6 +228,9 @@ pub struct FitReport {
     pub tool: String,
     pub wall_time_s: f64,
     pub warnings: Vec<String>,
+    /// Per fit run: what ingest found (masks, gaps, sorted and duplicate samples, files).
+    #[serde(default)]
+    pub data_quality: Vec<RunQuality>,
 }
 
 /// What [`FitReport::new`] needs besides the result.
@@ -241,6 +245,7 @@ pub struct FitContext<'a> {
     pub runs: Vec<String>,
     pub logs: BTreeMap<String, String>,
     pub wall_time_s: f64,
+    pub data_quality: Vec<RunQuality>,
 }
 
 impl FitReport {
@@ -336,6 +341,7 @@ impl FitReport {
             tool: crate::tool(),
             wall_time_s: ctx.wall_time_s,
             warnings: res.warnings.clone(),
+            data_quality: ctx.data_quality.clone(),
         }
     }
 
@@ -540,6 +546,9 @@ pub struct RunSummary {
     pub samples: usize,
     pub signals: Vec<String>,
     pub warnings: Vec<String>,
+    /// What ingest found in the run (masks, gaps, sorted and duplicate samples, files).
+    #[serde(default)]
+    pub data_quality: Option<RunQuality>,
 }
 
 /// One `[[simulate]]` scenario in `summary.json` (paper Fig. 10).

@@ -18,16 +18,13 @@ use std::time::Instant;
 /// Ingests every run of a pipeline, one after another, each with a note and its warnings.
 pub fn ingest(file: &PipelineFile, obs: &Obs) -> Result<Vec<(String, Ingested)>> {
     let p = &file.pipeline;
+    let vehicles = vehicles(file)?;
     let mut out = Vec::with_capacity(p.runs.len());
     for (i, r) in p.runs.iter().enumerate() {
-        let ing = sandvib_ingest::ingest(
-            &r.name,
-            &file.resolve(&r.log),
-            &r.channels,
-            &p.channels[&r.channels],
-            &p.ingest,
-        )
-        .context_of(|| format!("ingesting run `{}`", r.name))?;
+        let ing = crate::logs::ingest_run(file, r, &p.channels[&r.channels])?;
+        if let Some(params) = vehicles.get(&r.vehicle) {
+            check_redundancy(&r.name, &r.log.to_string(), &ing, params)?;
+        }
         for w in &ing.warnings {
             obs.warning(w);
         }
@@ -43,6 +40,23 @@ pub fn ingest(file: &PipelineFile, obs: &Obs) -> Result<Vec<(String, Ingested)>>
         out.push((r.name.clone(), ing));
     }
     Ok(out)
+}
+
+/// Refuses a run whose channels disagree with each other through the vehicle by a unit's
+/// factor (or beyond what physics allows): a fit on it would be confidently wrong.
+fn check_redundancy(run: &str, log: &str, ing: &Ingested, params: &Params) -> Result<()> {
+    let v = &params.vehicle;
+    for c in sandvib_ingest::quality::redundancy(&ing.run, v.gear_ratio, v.tire_radius) {
+        if let Some(message) = c.fault {
+            return Err(crate::PipelineError::DataFault {
+                run: run.to_string(),
+                log: log.to_string(),
+                channel: c.channel.to_string(),
+                message,
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Every vehicle's parameters with the pipeline's sand file.
@@ -177,14 +191,14 @@ pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Output
     };
 
     st.begin(1, "ingest", &format!("{} run(s)", p.runs.len()));
-    let runs = ingest(file, obs)?;
+    let mut runs = ingest(file, obs)?;
     st.end("ingest");
     let run_summaries: Vec<RunSummary> = runs
         .iter()
         .zip(&p.runs)
         .map(|((name, ing), entry)| RunSummary {
             run: name.clone(),
-            log: entry.log.clone(),
+            log: entry.log.to_string(),
             vehicle: entry.vehicle.clone(),
             role: entry.role,
             control: entry.control,
@@ -194,12 +208,17 @@ pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Output
             samples: ing.run.t.len(),
             signals: ing.run.signals.keys().cloned().collect(),
             warnings: ing.warnings.clone(),
+            data_quality: Some(crate::data_quality::RunQuality::of(
+                name,
+                entry.log.0.len(),
+                ing,
+            )),
         })
         .collect();
     let logs_start_ns = runs.iter().filter_map(|(_, ing)| ing.start_ns).min();
 
     st.begin(2, "fit", "sand and traction parameters");
-    let fit = fit(file, &runs, &vehicles, obs)?;
+    let fit = fit(file, &mut runs, &vehicles, obs)?;
     put_all(sink, fit.artifacts())?;
     // Every vehicle gets the fitted values (the sand is shared by all runs).
     let params: BTreeMap<String, Params> = vehicles

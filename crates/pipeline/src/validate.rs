@@ -587,6 +587,76 @@ fn validate_pair(
     Ok((outcome, report, verdicts))
 }
 
+/// How far a fit run's channel may stand out from the same channel of the other fit runs
+/// before the model is said not to explain that run: its normalized innovations' standard
+/// deviation against their median, and its Ljung–Box statistic against theirs. Measured on
+/// the open set (clean, four runs): std within 0.73–1.04 (at most 1.2× the channel's
+/// median), Ljung–Box at most 2.2× its median (the knuckle's 230–897); with a source
+/// left 25 ms off after compensation one body channel read 1.5× and 160×.
+const STD_RATIO_MAX: f64 = 1.4;
+const WHITENESS_RATIO_MAX: f64 = 10.0;
+
+/// One verdict per fit run of a prediction-error fit: the model explains the run, that is no
+/// channel's innovations are far larger, or far less white, than the same channel's in the
+/// other fit runs (at least three runs with the channel). A run that fails names the channel
+/// and both ratios; the gate then refuses the calibration from this fit.
+fn explained_verdicts(fit: &FitStage) -> Vec<Verdict> {
+    let Some(pem) = &fit.result.pem else {
+        return Vec::new();
+    };
+    let median = |mut v: Vec<f64>| sandvib_model::signal::median(&mut v);
+    let check = Check {
+        figure: "innovations",
+        reasons: [
+            "no channel's innovations stand out from the other fit runs'",
+            "the model does not explain this run's channel as it explains the others': a fault the data checks did not find (or a run unlike the others); no calibration from this fit",
+        ],
+    };
+    let mut out = Vec::new();
+    for run in &fit.runs {
+        let name = &run.data.name;
+        let mut worst: Option<(f64, String)> = None;
+        for st in pem.innovations.iter().filter(|s| &s.run == name) {
+            let others: Vec<&sandvib_ident::estimates::InnovationStats> = pem
+                .innovations
+                .iter()
+                .filter(|o| o.channel == st.channel)
+                .collect();
+            if others.len() < 3 {
+                continue;
+            }
+            let (Some(ms), Some(ml)) = (
+                median(others.iter().map(|o| o.std).collect()),
+                median(others.iter().map(|o| o.ljung_box).collect()),
+            ) else {
+                continue;
+            };
+            let rs = st.std / ms.max(1e-12);
+            let rl = st.ljung_box / ml.max(1e-12);
+            let score = (rs / STD_RATIO_MAX).max(rl / WHITENESS_RATIO_MAX);
+            if worst.as_ref().is_none_or(|w| score > w.0) {
+                worst = Some((
+                    score,
+                    format!(
+                        "{}: innovations std {:.2} ({rs:.2}× the fit runs' median), Ljung–Box {:.0} ({rl:.1}×)",
+                        st.channel, st.std, st.ljung_box
+                    ),
+                ));
+            }
+        }
+        if let Some((score, shown)) = worst {
+            out.push(check.within(
+                format!("the model explains fit run {name}"),
+                Some(score),
+                1.0,
+                shown,
+                &format!("(std ≤ {STD_RATIO_MAX}×, Ljung–Box ≤ {WHITENESS_RATIO_MAX}× the median)"),
+            ));
+        }
+    }
+    out
+}
+
 /// The off-run of every on-run that names one, as `(on, off)` indices.
 fn pairs_of(file: &PipelineFile) -> Result<Vec<(usize, usize)>> {
     let runs = &file.pipeline.runs;
@@ -637,7 +707,7 @@ pub fn validate(
     let pair_indices = pairs_of(file)?;
     let surfaces = surfaces(file, &cfg, ingested, params, fit, obs)?;
     let mut runs = Vec::new();
-    let mut verdicts = Vec::new();
+    let mut verdicts = explained_verdicts(fit);
     let mut runs_json = BTreeMap::new();
     let n = p.runs.len();
     let show = |f: Option<f64>| f.map_or("-".into(), |f| format!("{f:.2}"));

@@ -266,3 +266,57 @@ fn the_binary_is_small_and_pipeline_functions_are_short() {
         }
     }
 }
+
+/// The repository is self-contained: no test, example, benchmark, pipeline or CI script reads
+/// the published data beside the clone (`../shared`); the data it tests against is copied
+/// into `data-samples/`. Prose may name the published source; a path to it may not appear.
+#[test]
+fn nothing_reads_the_published_data_beside_the_clone() {
+    let root = crates_dir().join("..");
+    let mut files: Vec<PathBuf> = sources(&crates_dir());
+    for dir in ["pipelines", "data-samples", ".ci", "fuzz"] {
+        let mut stack = vec![root.join(dir)];
+        while let Some(d) = stack.pop() {
+            let Ok(entries) = std::fs::read_dir(&d) else {
+                continue;
+            };
+            for e in entries {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    if !p.ends_with("target") {
+                        stack.push(p);
+                    }
+                } else if p
+                    .extension()
+                    .is_some_and(|x| ["toml", "rs", "py", "sh"].iter().any(|k| x == *k))
+                    || p.file_name().is_some_and(|n| n == "run")
+                {
+                    files.push(p);
+                }
+            }
+        }
+    }
+    // Spelled in two parts so that this file does not name the path itself.
+    let needle = ["..", "/shared"].concat();
+    let mut offenders = Vec::new();
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        for (i, line) in text.lines().enumerate() {
+            let line = line.split('#').next().unwrap_or("");
+            let line = line.find("//").map_or(line, |k| &line[..k]);
+            if line.contains(&needle) {
+                offenders.push(format!("{}:{}: {}", f.display(), i + 1, line.trim()));
+            }
+        }
+    }
+    assert!(
+        files.len() > 100,
+        "too few files scanned ({}): is the walk broken?",
+        files.len()
+    );
+    assert!(
+        offenders.is_empty(),
+        "reads {needle}:\n{}",
+        offenders.join("\n")
+    );
+}

@@ -169,6 +169,17 @@ fn lines<DB: DrawingBackend>(
             )))
             .map_err(|e| err(fig, e))?;
     }
+    for &(a, b) in &p.masked {
+        // At least a pixel's worth wide, so that one masked sample shows.
+        let w = (x1 - x0) / 600.0;
+        let (a, b) = (a.max(x0), b.min(x1).max(a + w));
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(a, y0), (b, y1)],
+                RGBColor(220, 40, 40).mix(0.25).filled(),
+            )))
+            .map_err(|e| err(fig, e))?;
+    }
     let columns = chart.plotting_area().dim_in_pixel().0 as usize;
     for (i, s) in p.series.iter().enumerate() {
         let color = COLORS[s.color.unwrap_or(i) % COLORS.len()];

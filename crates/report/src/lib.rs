@@ -71,6 +71,9 @@ pub struct LinePanel {
     pub log10_x: bool,
     /// An x interval shaded behind the lines (for example the band a figure is read in).
     pub band: Option<(f64, f64)>,
+    /// x intervals shaded red behind the lines: where the measured trace is not a
+    /// measurement (masked samples, a long gap).
+    pub masked: Vec<(f64, f64)>,
     /// The y axis's range; by default that of the data. Panels meant to be compared side
     /// by side (controller off and on) share one.
     pub y_range: Option<(f64, f64)>,

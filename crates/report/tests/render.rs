@@ -38,6 +38,7 @@ fn lines() -> Panel {
         markers: vec![(1.0, "f_p1".into())],
         log10_x: false,
         band: None,
+        masked: Vec::new(),
         y_range: None,
     })
 }
@@ -192,6 +193,7 @@ fn a_dense_sine_renders_without_gaps() {
             markers: Vec::new(),
             log10_x: false,
             band: None,
+            masked: Vec::new(),
             y_range: None,
         }),
     );

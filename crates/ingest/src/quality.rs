@@ -1,0 +1,514 @@
+//! Data quality: the samples a channel's logger got wrong, found and left out rather than
+//! refused.
+//!
+//! A test day costs a course, a driver and a vehicle; a run is not thrown away for two
+//! seconds of one bad channel. Each detector here marks samples of one channel, sorted in
+//! time, as not measurements: non-finite values, values outside the map's declared
+//! `range`, flat tops at the channel's extreme (clipping), and one value repeated while the
+//! channel is otherwise live (a stale CAN value). [`crate::raw::clean`] drops them from the
+//! samples (the prediction-error filter then skips those updates: it needs no
+//! interpolation) and records a [`Mask`] per span; the grid is still interpolated across it
+//! for the output-error windows, which leave masked points out. Long gaps become masks the
+//! same way; short ones are only reported.
+//!
+//! Every detector is tuned so that no clean log of the sample set or the open set is
+//! masked (tests `clean_logs_have_no_masks` in `tests/quality.rs`).
+
+use sandvib_model::{Mask, MaskReason};
+
+/// What ingest found in one channel of one log.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ChannelQuality {
+    /// Canonical channel name.
+    pub channel: String,
+    /// Samples as read from the log.
+    pub read: usize,
+    /// Samples kept (after dropping duplicates and masked samples).
+    pub used: usize,
+    /// Samples out of time order (sorted).
+    pub sorted: usize,
+    /// Exact duplicates (same time, same value) dropped.
+    pub duplicates: usize,
+    /// Gaps longer than three sample intervals but not over `max_gap`: interpolated across,
+    /// reported only. `(start, end)` on the run's grid clock, s.
+    pub gaps: Vec<(f64, f64)>,
+    /// The channel's masks (also in the run's `masks`), on the run's grid clock.
+    pub masks: Vec<Mask>,
+    /// Median sample interval, s.
+    pub interval: f64,
+}
+
+/// The shortest stuck segment: both a duration and a sample count (a 10 Hz channel that
+/// repeats two values is not stuck).
+pub const STUCK_MIN_S: f64 = 0.2;
+pub const STUCK_MIN_SAMPLES: usize = 8;
+/// A channel repeating its previous value in more than this fraction of its samples is
+/// quantized coarsely or held by design: nothing in it counts as stuck or clipped. Measured: the clean logs of the sample and the open set repeat in at most 2.1 %
+/// (the sample logger's wheel speeds at 0.01 rad/s resolution); a torque request held
+/// between steps repeats in over 95 %.
+pub const LIVE_REPEAT_FRACTION: f64 = 0.25;
+/// Clipping: at least this many samples exactly at the channel's extreme, two of them in a
+/// row. The clean logs have at most one sample at either extreme of any channel but one
+/// (two, apart, on the sample logger's quantized body accelerometer).
+pub const CLIP_MIN_SAMPLES: usize = 3;
+
+/// Per sample, why it is not a measurement (`None`: it is). `values` are in the log's unit,
+/// sorted by `t` (s); `range` is the map's declared range in the same unit. `measured`:
+/// whether the channel is a sensor's (a command such as the torque request or a flag is
+/// held and bounded by design: only non-finite and out-of-range values are bad there).
+pub fn find_bad(
+    t: &[f64],
+    values: &[f64],
+    range: Option<[f64; 2]>,
+    measured: bool,
+) -> Vec<Option<MaskReason>> {
+    let mut bad: Vec<Option<MaskReason>> = values
+        .iter()
+        .map(|v| (!v.is_finite()).then_some(MaskReason::NonFinite))
+        .collect();
+    if let Some([lo, hi]) = range {
+        for (b, v) in bad.iter_mut().zip(values) {
+            if b.is_none() && !(lo..=hi).contains(v) {
+                *b = Some(MaskReason::OutOfRange);
+            }
+        }
+    }
+    // A channel that repeats its value in most samples is held by design or quantized
+    // coarsely: neither a flat top nor a repeat is a fault there.
+    let repeats = values.windows(2).filter(|w| w[0] == w[1]).count();
+    if !measured || (repeats as f64) > LIVE_REPEAT_FRACTION * values.len().saturating_sub(1) as f64
+    {
+        return bad;
+    }
+    clipped(values, &mut bad);
+    stuck(t, values, &mut bad);
+    bad
+}
+
+/// Flat tops: the samples exactly at the largest (or smallest) good value, when there are at
+/// least [`CLIP_MIN_SAMPLES`] of them and two in a row. A noisy signal reaches its extreme
+/// once; a saturated one sits on it.
+fn clipped(values: &[f64], bad: &mut [Option<MaskReason>]) {
+    let good = || values.iter().zip(bad.iter()).filter(|(_, b)| b.is_none());
+    let (Some(hi), Some(lo)) = (
+        good().map(|(v, _)| *v).reduce(f64::max),
+        good().map(|(v, _)| *v).reduce(f64::min),
+    ) else {
+        return;
+    };
+    if hi == lo {
+        return;
+    }
+    for extreme in [hi, lo] {
+        let at: Vec<usize> = (0..values.len())
+            .filter(|&i| bad[i].is_none() && values[i] == extreme)
+            .collect();
+        let in_a_row = at.windows(2).any(|w| w[1] == w[0] + 1);
+        if at.len() >= CLIP_MIN_SAMPLES && in_a_row {
+            for i in at {
+                bad[i] = Some(MaskReason::Clipped);
+            }
+        }
+    }
+}
+
+/// Runs of one repeated value lasting at least [`STUCK_MIN_S`] and [`STUCK_MIN_SAMPLES`],
+/// in a channel that otherwise changes from sample to sample. The first sample of the run
+/// is the last live one; the repeats after it are stuck. A value of exactly zero is a
+/// sensor at rest, not a stale value.
+fn stuck(t: &[f64], values: &[f64], bad: &mut [Option<MaskReason>]) {
+    let n = values.len();
+    let mut runs = Vec::new();
+    let mut i = 0;
+    while i < n {
+        let mut j = i + 1;
+        while j < n && values[j] == values[i] {
+            j += 1;
+        }
+        // Samples i+1..j repeat values[i].
+        let repeats = j - i - 1;
+        if repeats >= STUCK_MIN_SAMPLES
+            && t[j - 1] - t[i] >= STUCK_MIN_S
+            && values[i] != 0.0
+            && values[i].is_finite()
+        {
+            runs.push((i + 1, j));
+        }
+        i = j;
+    }
+    for (a, b) in runs {
+        for x in &mut bad[a..b] {
+            if x.is_none() {
+                *x = Some(MaskReason::Stuck);
+            }
+        }
+    }
+}
+
+/// The masks of the bad samples: one per run of consecutive bad samples of one reason,
+/// spanning from the good sample before to the good sample after (the grid is interpolated
+/// between those two), times in s on the clock of `t`.
+pub fn masks_of(channel: &str, t: &[f64], bad: &[Option<MaskReason>]) -> Vec<Mask> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < bad.len() {
+        let Some(reason) = bad[i] else {
+            i += 1;
+            continue;
+        };
+        let mut j = i;
+        while j < bad.len() && bad[j].is_some() {
+            j += 1;
+        }
+        // i..j are bad (of one or more reasons); split them by reason for the report, but
+        // every piece spans to the good samples around the whole run.
+        let start = if i > 0 { t[i - 1] } else { t[i] };
+        let end = if j < t.len() { t[j] } else { t[j - 1] };
+        let mut k = i;
+        while k < j {
+            let r = bad[k].unwrap_or(reason);
+            let mut l = k;
+            while l < j && bad[l] == Some(r) {
+                l += 1;
+            }
+            out.push(Mask {
+                channel: channel.to_string(),
+                reason: r,
+                start,
+                end,
+                samples: l - k,
+            });
+            k = l;
+        }
+        i = j;
+    }
+    out
+}
+
+/// A sentence per mask, for messages: `stuck 10.300–11.100 s (80 samples)`.
+pub fn describe(masks: &[Mask]) -> String {
+    masks
+        .iter()
+        .map(|m| {
+            if m.samples == 0 {
+                format!("{} {:.3}–{:.3} s", m.reason.name(), m.start, m.end)
+            } else {
+                format!(
+                    "{} {:.3}–{:.3} s ({} samples)",
+                    m.reason.name(),
+                    m.start,
+                    m.end,
+                    m.samples
+                )
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t(n: usize, dt: f64) -> Vec<f64> {
+        (0..n).map(|k| k as f64 * dt).collect()
+    }
+
+    /// A noisy sine: every sample differs from its neighbours.
+    fn live(n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|k| (k as f64 * 0.05).sin() + 0.01 * ((k * 7919) % 101) as f64 / 101.0)
+            .collect()
+    }
+
+    #[test]
+    fn a_live_signal_has_no_bad_samples() {
+        let v = live(1000);
+        assert!(
+            find_bad(&t(1000, 0.01), &v, None, true)
+                .iter()
+                .all(Option::is_none)
+        );
+    }
+
+    #[test]
+    fn non_finite_values_are_masked_between_their_good_neighbours() {
+        let mut v = live(100);
+        v[10] = f64::NAN;
+        v[11] = f64::INFINITY;
+        v[50] = f64::NEG_INFINITY;
+        let tt = t(100, 0.01);
+        let bad = find_bad(&tt, &v, None, true);
+        let m = masks_of("x", &tt, &bad);
+        assert_eq!(m.len(), 2, "{m:?}");
+        assert_eq!((m[0].start, m[0].end, m[0].samples), (0.09, 0.12, 2));
+        assert_eq!(m[0].reason, MaskReason::NonFinite);
+        assert_eq!(m[1].samples, 1);
+    }
+
+    #[test]
+    fn a_repeated_value_in_a_live_channel_is_stuck_and_zero_is_not() {
+        let mut v = live(500);
+        let frozen = v[200];
+        for x in &mut v[201..281] {
+            *x = frozen;
+        }
+        let tt = t(500, 0.01);
+        let bad = find_bad(&tt, &v, None, true);
+        let stuck: Vec<usize> = (0..500)
+            .filter(|&i| bad[i] == Some(MaskReason::Stuck))
+            .collect();
+        assert_eq!(stuck, (201..281).collect::<Vec<_>>());
+        // The same at rest, reading zero: not stuck.
+        for x in &mut v[201..281] {
+            *x = 0.0;
+        }
+        v[200] = 0.0;
+        assert!(find_bad(&tt, &v, None, true).iter().all(Option::is_none));
+        // A channel held by design (a torque request in steps): nothing is stuck.
+        let steps: Vec<f64> = (0..500).map(|k| (k / 100) as f64 * 10.0 + 20.0).collect();
+        assert!(
+            find_bad(&tt, &steps, None, true)
+                .iter()
+                .all(Option::is_none)
+        );
+    }
+
+    #[test]
+    fn flat_tops_are_clipped_and_a_single_extreme_is_not() {
+        let mut v = live(1000);
+        let tt = t(1000, 0.002);
+        assert!(find_bad(&tt, &v, None, true).iter().all(Option::is_none));
+        let top = 0.7;
+        let mut n = 0;
+        for x in &mut v {
+            if *x > top {
+                *x = top;
+                n += 1;
+            }
+        }
+        let bad = find_bad(&tt, &v, None, true);
+        let clipped = bad
+            .iter()
+            .filter(|b| **b == Some(MaskReason::Clipped))
+            .count();
+        assert_eq!(clipped, n);
+        assert!(n > 10);
+    }
+
+    #[test]
+    fn values_outside_the_declared_range_are_masked() {
+        let mut v = live(100);
+        v[40] = 99.0;
+        let bad = find_bad(&t(100, 0.01), &v, Some([-2.0, 2.0]), true);
+        assert_eq!(bad[40], Some(MaskReason::OutOfRange));
+        assert_eq!(bad.iter().filter(|b| b.is_some()).count(), 1);
+    }
+}
+
+/// One check of a channel against a redundant one: the median ratio of what they read,
+/// what it should be, and when it is not, the likely cause.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Redundancy {
+    /// The ratio checked, e.g. `motor_speed / (gear_ratio × wheel_speed)`.
+    pub name: &'static str,
+    /// The channel blamed when the check fails.
+    pub channel: &'static str,
+    /// Median of the pointwise ratio where both read well above their noise; `None` when
+    /// too few such points.
+    pub ratio: Option<f64>,
+    /// What a consistent log gives.
+    pub expected: [f64; 2],
+    /// `None` when consistent; else the sentence that names the channel and the likely cause.
+    pub fault: Option<String>,
+}
+
+/// Unit slips that turn one reading into another by a known factor, as (factor, cause).
+const SPEED_SLIPS: [(f64, &str); 6] = [
+    (
+        60.0 / (2.0 * std::f64::consts::PI),
+        "logged in rpm, mapped as rad/s?",
+    ),
+    (
+        2.0 * std::f64::consts::PI / 60.0,
+        "logged in rad/s, mapped as rpm?",
+    ),
+    (3.6, "logged in m/s, mapped as km/h?"),
+    (1.0 / 3.6, "logged in km/h, mapped as m/s?"),
+    (
+        2.0 * std::f64::consts::PI,
+        "logged in rev/s, mapped as rad/s?",
+    ),
+    (
+        1.0 / (2.0 * std::f64::consts::PI),
+        "logged in rad/s, mapped as rev/s?",
+    ),
+];
+
+/// The cause whose factor lies within 15 % of `ratio`.
+fn slip_cause(ratio: f64, extra: &[(f64, String)]) -> Option<String> {
+    SPEED_SLIPS
+        .iter()
+        .map(|(f, c)| (*f, c.to_string()))
+        .chain(extra.iter().cloned())
+        .find(|(f, _)| (ratio / f - 1.0).abs() < 0.15)
+        .map(|(_, c)| c)
+}
+
+/// Median over the grid points where `den` exceeds `min_den` and both channels measured,
+/// of `num / den`.
+fn median_ratio(run: &sandvib_model::RunData, num: &str, den: &str, min_den: f64) -> Option<f64> {
+    let (a, b) = (run.signal(num)?, run.signal(den)?);
+    let (va, vb) = (run.valid(num), run.valid(den));
+    let mut r: Vec<f64> = (0..a.len().min(b.len()))
+        .filter(|&i| va[i] && vb[i] && b[i].abs() > min_den)
+        .map(|i| a[i] / b[i])
+        .collect();
+    if r.len() < 50 {
+        return None;
+    }
+    sandvib_model::signal::median(&mut r)
+}
+
+/// Checks the channels that must agree through the vehicle: motor speed against gear ratio
+/// × wheel speed (the drive shaft's twist is a fraction of a percent), vehicle speed
+/// against wheel speed × tire radius (1 − slip: on sand 0.5–1.05), and the accelerometers'
+/// mean against zero once gravity is taken out (the vehicle drives on the level). A ratio
+/// off by a unit's factor names the channel and the unit slip. Which speed is blamed: the
+/// one that disagrees with both others.
+pub fn redundancy(
+    run: &sandvib_model::RunData,
+    gear_ratio: f64,
+    tire_radius: f64,
+) -> Vec<Redundancy> {
+    let mut out = Vec::new();
+    let geared: Vec<f64> = run
+        .signal("wheel_speed")
+        .map(|w| w.iter().map(|x| x * gear_ratio).collect())
+        .unwrap_or_default();
+    let rolled: Vec<f64> = run
+        .signal("wheel_speed")
+        .map(|w| w.iter().map(|x| x * tire_radius).collect())
+        .unwrap_or_default();
+    let mut scratch = run.clone();
+    scratch.signals.insert("geared".into(), geared);
+    scratch.signals.insert("rolled".into(), rolled);
+    // Wheel speed's masks apply to both products.
+    let wheel_masks: Vec<sandvib_model::Mask> = run
+        .masks
+        .iter()
+        .filter(|m| m.channel == "wheel_speed")
+        .flat_map(|m| {
+            ["geared", "rolled"].map(|c| sandvib_model::Mask {
+                channel: c.into(),
+                ..m.clone()
+            })
+        })
+        .collect();
+    scratch.masks.extend(wheel_masks);
+    // Denominators well above noise and standstill: 2 m/s of rolling speed.
+    let motor = median_ratio(
+        &scratch,
+        "motor_speed",
+        "geared",
+        2.0 / tire_radius * gear_ratio,
+    );
+    let vehicle = median_ratio(&scratch, "vehicle_speed", "rolled", 2.0);
+    let motor_ok = motor.is_none_or(|r| (0.8..=1.25).contains(&r));
+    let vehicle_ok = vehicle.is_none_or(|r| (0.5..=1.1).contains(&r));
+    // When both disagree, the wheel speed is the odd one out.
+    let wheel_blamed = !motor_ok && !vehicle_ok;
+    let gear = [
+        (
+            gear_ratio,
+            "geared at the motor: it already includes the gear ratio?".to_string(),
+        ),
+        (
+            1.0 / gear_ratio,
+            "at the wheel: motor speed without the gear ratio?".to_string(),
+        ),
+    ];
+    out.push(Redundancy {
+        name: "motor_speed / (gear_ratio × wheel_speed)",
+        channel: if wheel_blamed {
+            "wheel_speed"
+        } else {
+            "motor_speed"
+        },
+        ratio: motor,
+        expected: [0.8, 1.25],
+        fault: (!motor_ok).then(|| {
+            let r = motor.expect("checked above");
+            if wheel_blamed {
+                format!(
+                    "wheel_speed reads {:.3} × motor_speed / gear_ratio: {}",
+                    1.0 / r,
+                    slip_cause(1.0 / r, &[]).unwrap_or_else(|| "a unit or scale slip?".into())
+                )
+            } else {
+                format!(
+                    "motor_speed reads {r:.3} × gear_ratio × wheel_speed: {}",
+                    slip_cause(r, &gear).unwrap_or_else(|| "a unit or scale slip?".into())
+                )
+            }
+        }),
+    });
+    out.push(Redundancy {
+        name: "vehicle_speed / (tire_radius × wheel_speed)",
+        channel: if wheel_blamed { "wheel_speed" } else { "vehicle_speed" },
+        ratio: vehicle,
+        expected: [0.5, 1.1],
+        fault: (!vehicle_ok && !wheel_blamed).then(|| {
+            let r = vehicle.expect("checked above");
+            format!(
+                "vehicle_speed reads {r:.3} × tire_radius × wheel_speed (1 − slip would be 0.5–1.1): {}",
+                slip_cause(r, &[]).unwrap_or_else(|| "a unit or scale slip?".into())
+            )
+        }),
+    });
+    for ch in ["accel_body", "accel_tire"] {
+        let Some(a) = run.signal(ch) else { continue };
+        let ok = run.valid(ch);
+        let vals: Vec<f64> = a
+            .iter()
+            .zip(&ok)
+            .filter(|(_, o)| **o)
+            .map(|(x, _)| *x)
+            .collect();
+        if vals.is_empty() {
+            continue;
+        }
+        let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+        let g = crate::units::G;
+        let fault = (mean.abs() > 0.3 * g).then(|| {
+            let cause = if (mean / g - 1.0).abs() < 0.15 {
+                "gravity is in the reading: set gravity = \"included\"?"
+            } else if (mean / g + 1.0).abs() < 0.15 {
+                "gravity is taken out twice, or the sensor is upside down: check gravity and invert?"
+            } else if (mean / g + 2.0).abs() < 0.15 {
+                "the sensor is upside down (reads −1 g at rest): set invert = true?"
+            } else if (mean / (g * g) - 1.0).abs() < 0.15 || (mean / g - (g - 1.0)).abs() < 0.15 {
+                "logged in m/s², mapped as g?"
+            } else {
+                "a unit, gravity or sign slip?"
+            };
+            format!("{ch} reads a mean of {mean:.2} m/s² (a level course gives about 0): {cause}")
+        });
+        out.push(Redundancy {
+            name: if ch == "accel_body" {
+                "mean of accel_body / g"
+            } else {
+                "mean of accel_tire / g"
+            },
+            channel: if ch == "accel_body" {
+                "accel_body"
+            } else {
+                "accel_tire"
+            },
+            ratio: Some(mean / g),
+            expected: [-0.3, 0.3],
+            fault,
+        });
+    }
+    out
+}

@@ -1,0 +1,213 @@
+//! Data quality as an output: what ingest found and did in every run and channel, the
+//! clocks' offsets the fit estimated, and the checks of redundant channels against each
+//! other. `fit.json` (the fit runs) and `summary.json` (every run) carry it typed, and the
+//! report shows it as a table.
+
+use sandvib_ingest::Ingested;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// One masked span of a channel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct MaskReport {
+    /// `non-finite`, `gap`, `stuck`, `clipped`, `out of range` or `spike`.
+    pub reason: String,
+    /// The good samples either side, s from the run's first grid point.
+    pub start_s: f64,
+    pub end_s: f64,
+    /// Samples left out (0 for a gap).
+    pub samples: usize,
+}
+
+/// What ingest found in one channel of one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ChannelQualityReport {
+    pub channel: String,
+    /// Samples as read from the log(s).
+    pub samples_read: usize,
+    /// Samples kept: the measurements the fit and the checks use.
+    pub samples_used: usize,
+    pub samples_masked: usize,
+    /// Samples out of time order, sorted.
+    pub sorted: usize,
+    /// Exact duplicates dropped.
+    pub duplicates: usize,
+    /// Gaps longer than three sample intervals and at most `max_gap`, interpolated across:
+    /// `[start, end]`, s.
+    pub gaps: Vec<[f64; 2]>,
+    pub masks: Vec<MaskReport>,
+}
+
+/// The data quality of one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RunQuality {
+    pub run: String,
+    /// How many files the run was read from (a logger's rollover gives several).
+    pub files: usize,
+    /// What was repaired or recovered, one sentence each (also on stderr).
+    pub warnings: Vec<String>,
+    pub channels: Vec<ChannelQualityReport>,
+    /// Each source's clock offset against the powertrain's, as the prediction-error fit
+    /// estimated it (empty for other methods and for runs not fitted).
+    #[serde(default)]
+    pub offsets: Vec<OffsetReport>,
+}
+
+/// One source's clock offset in one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct OffsetReport {
+    /// The topic (MCAP) or channel group (MDF 4).
+    pub source: String,
+    /// The likelihood channels it stamps.
+    pub channels: Vec<String>,
+    /// How much it lags the powertrain clock, s (positive: stamped late).
+    pub offset_s: f64,
+    pub ci95_s: [f64; 2],
+    /// Whether it was compensated (beyond the tolerance, or `delay = "estimate"`) and the
+    /// fit redone on the aligned data.
+    pub compensated: bool,
+}
+
+impl OffsetReport {
+    pub fn of(o: &sandvib_ident::clock::SourceOffset) -> OffsetReport {
+        OffsetReport {
+            source: o.source.clone(),
+            channels: o.channels.clone(),
+            offset_s: o.offset,
+            ci95_s: [o.ci95.0, o.ci95.1],
+            compensated: o.compensate,
+        }
+    }
+}
+
+impl RunQuality {
+    /// From an ingested run.
+    pub fn of(run: &str, files: usize, ing: &Ingested) -> RunQuality {
+        RunQuality {
+            run: run.to_string(),
+            files,
+            warnings: ing.warnings.clone(),
+            offsets: Vec::new(),
+            channels: ing
+                .quality
+                .iter()
+                .map(|q| ChannelQualityReport {
+                    channel: q.channel.clone(),
+                    samples_read: q.read,
+                    samples_used: q.used,
+                    samples_masked: q.masks.iter().map(|m| m.samples).sum(),
+                    sorted: q.sorted,
+                    duplicates: q.duplicates,
+                    gaps: q.gaps.iter().map(|g| [g.0, g.1]).collect(),
+                    masks: q
+                        .masks
+                        .iter()
+                        .map(|m| MaskReport {
+                            reason: m.reason.name().to_string(),
+                            start_s: m.start,
+                            end_s: m.end,
+                            samples: m.samples,
+                        })
+                        .collect(),
+                })
+                .collect(),
+        }
+    }
+
+    /// Whether anything was found: a mask, a gap, a sorted or duplicate sample, a warning.
+    pub fn anything_found(&self) -> bool {
+        !self.warnings.is_empty()
+            || self.channels.iter().any(|c| {
+                !c.masks.is_empty() || !c.gaps.is_empty() || c.sorted > 0 || c.duplicates > 0
+            })
+    }
+}
+
+/// The report's data-quality table: a row per run and channel with anything to say (a
+/// mask, a gap, a sorted or duplicate sample, a clock offset beyond its interval's floor),
+/// and a row per run with its warnings; the header first.
+pub fn table(runs: &[RunQuality]) -> (Vec<String>, Vec<Vec<String>>) {
+    let header = [
+        "run",
+        "channel",
+        "samples used / read",
+        "masked",
+        "gaps (interpolated)",
+        "sorted / duplicates",
+        "clock offset (ms, 95 %)",
+    ]
+    .map(String::from)
+    .to_vec();
+    let mut rows = Vec::new();
+    for r in runs {
+        for c in &r.channels {
+            let offset = r
+                .offsets
+                .iter()
+                .find(|o| o.channels.contains(&c.channel))
+                .filter(|o| o.compensated || o.ci95_s[0] > 0.0 || o.ci95_s[1] < 0.0);
+            let quiet = c.masks.is_empty()
+                && c.gaps.is_empty()
+                && c.sorted == 0
+                && c.duplicates == 0
+                && offset.is_none();
+            if quiet {
+                continue;
+            }
+            let masks = if c.masks.is_empty() {
+                "-".to_string()
+            } else {
+                c.masks
+                    .iter()
+                    .map(|m| {
+                        let n = if m.samples > 0 {
+                            format!(" ({})", m.samples)
+                        } else {
+                            String::new()
+                        };
+                        format!("{} {:.2}–{:.2} s{n}", m.reason, m.start_s, m.end_s)
+                    })
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            };
+            let gaps = if c.gaps.is_empty() {
+                "-".to_string()
+            } else {
+                c.gaps
+                    .iter()
+                    .map(|g| format!("{:.3}–{:.3} s", g[0], g[1]))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            };
+            rows.push(vec![
+                r.run.clone(),
+                c.channel.clone(),
+                format!("{} / {}", c.samples_used, c.samples_read),
+                masks,
+                gaps,
+                format!("{} / {}", c.sorted, c.duplicates),
+                offset.map_or("-".into(), |o| {
+                    format!(
+                        "{:.1} [{:.1}, {:.1}]{}",
+                        o.offset_s * 1e3,
+                        o.ci95_s[0] * 1e3,
+                        o.ci95_s[1] * 1e3,
+                        if o.compensated { ", compensated" } else { "" }
+                    )
+                }),
+            ]);
+        }
+        for w in &r.warnings {
+            rows.push(vec![
+                r.run.clone(),
+                "-".into(),
+                w.clone(),
+                String::new(),
+                String::new(),
+                String::new(),
+                String::new(),
+            ]);
+        }
+    }
+    (header, rows)
+}
