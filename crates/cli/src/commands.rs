@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-fn terminal() -> Obs {
+pub fn terminal() -> Obs {
     Arc::new(Terminal)
 }
 

@@ -57,8 +57,29 @@ fn print_json(log: &Path, content: Content<'_>) -> Result<()> {
     Ok(())
 }
 
-/// Lists what a log holds, like `mcap info`.
+/// What every run of a pipeline holds after ingest's checks: masks, gaps, sorted and
+/// duplicate samples, per run and channel (`sandvib inspect PIPELINE.toml`).
+fn inspect_pipeline(pipeline: &Path, json_out: bool) -> Result<()> {
+    let file = sandvib_pipeline::config::PipelineFile::load(pipeline)?;
+    let obs = crate::commands::terminal();
+    let quality = sandvib_pipeline::run::data_quality(&file, &obs)?;
+    if json_out {
+        println!("{}", serde_json::to_string_pretty(&quality)?);
+        return Ok(());
+    }
+    print!(
+        "{}",
+        sandvib_pipeline::data_quality::text(pipeline, &quality)
+    );
+    Ok(())
+}
+
+/// Lists what a log holds, like `mcap info`; for a pipeline file, what ingest's checks
+/// found in each of its runs.
 pub fn inspect(log: &Path, json_out: bool, separator: &str, decimal_comma: bool) -> Result<()> {
+    if log.extension().is_some_and(|e| e == "toml") {
+        return inspect_pipeline(log, json_out);
+    }
     match Format::of(log)? {
         Format::Mcap => {
             let (topics, meta) = mcap_read::inspect(log)?;
@@ -81,33 +102,7 @@ pub fn inspect(log: &Path, json_out: bool, separator: &str, decimal_comma: bool)
                     },
                 )?;
             } else {
-                println!("{}: MCAP, {} channel(s)", log.display(), topics.len());
-                println!(
-                    "  {:<24} {:<28} {:<9} {:>9} {:>9} {:>9}",
-                    "topic", "schema", "encoding", "messages", "span [s]", "rate [Hz]"
-                );
-                for t in &topics {
-                    println!(
-                        "  {:<24} {:<28} {:<9} {:>9} {:>9.3} {:>9.1}",
-                        t.topic,
-                        t.schema,
-                        t.message_encoding,
-                        t.messages,
-                        t.end_s - t.start_s,
-                        t.rate_hz
-                    );
-                }
-                for (name, m) in &meta.metadata {
-                    println!("  metadata `{name}`: {m:?}");
-                }
-                for a in &meta.attachments {
-                    println!(
-                        "  attachment `{}` ({}, {} bytes)",
-                        a.name,
-                        a.media_type,
-                        a.data.len()
-                    );
-                }
+                print!("{}", mcap_read::inspect_text(log, &topics, &meta));
             }
         }
         Format::Mdf => {

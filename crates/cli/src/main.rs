@@ -25,7 +25,9 @@ enum Command {
     /// List the topics (MCAP), channel groups and channels (MDF 4) or columns (CSV) of a log
     /// with counts, rates and spans.
     Inspect {
-        /// The log file (.mcap, .mf4/.mdf or .csv).
+        /// The log file (.mcap, .mf4/.mdf or .csv), or a pipeline file (.toml): then what
+        /// ingest's checks find in each of its runs (masks, gaps, sorted and duplicate
+        /// samples).
         log: PathBuf,
         /// Print JSON for scripts.
         #[arg(long)]

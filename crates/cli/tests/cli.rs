@@ -416,6 +416,69 @@ fn simulate_closes_the_loop_with_a_calibration() {
 }
 
 #[test]
+fn inspect_reports_what_a_day_s_logs_got_wrong() {
+    // A pipeline: ingest's checks per run and channel.
+    let out = sandvib(&[
+        "inspect",
+        "data-samples/open-faults/pipelines/o04_wheels_nan_inf.toml",
+    ]);
+    ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let row = text
+        .lines()
+        .find(|l| l.contains("o04 | wheel_speed"))
+        .unwrap_or_else(|| panic!("no row for o04/wheel_speed:\n{text}"));
+    assert!(row.contains("1467 / 1500"), "{row}");
+    assert!(row.contains("non-finite 3.09–3.11 s (1)"), "{row}");
+    assert!(row.contains("non-finite 5.19–5.50 s (30)"), "{row}");
+    let rows = text.lines().filter(|l| l.starts_with("  o0")).count();
+    assert_eq!(rows, 1, "one row only:\n{text}");
+    let out = sandvib(&["inspect", "pipelines/open-set.toml"]);
+    ok(&out);
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("every sample of every run is used"),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    // A log: per topic, messages out of order, duplicates and gaps.
+    let out = sandvib(&[
+        "inspect",
+        "data-samples/open-faults/logs/run01_ev_protobuf_wheels_dup_swap.mcap",
+        "--json",
+    ]);
+    ok(&out);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let wheels = v["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == "/chassis/wheels")
+        .unwrap();
+    assert_eq!(
+        (
+            wheels["out_of_order"].as_u64(),
+            wheels["duplicates"].as_u64()
+        ),
+        (Some(15), Some(15))
+    );
+    let out = sandvib(&[
+        "inspect",
+        "data-samples/open-faults/logs/run01_ev_protobuf_gnss_dropout3s.mcap",
+        "--json",
+    ]);
+    ok(&out);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let gnss = v["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == "/gnss/vel")
+        .unwrap();
+    assert_eq!(gnss["gaps"], 1);
+    assert!((gnss["longest_interval_s"].as_f64().unwrap() - 3.1).abs() < 0.01);
+}
+
+#[test]
 fn inspect_and_ingest_the_sample_logs() {
     let out = sandvib(&["inspect", "data-samples/logs/ev-on-220.mcap", "--json"]);
     ok(&out);

@@ -2,12 +2,17 @@
 //! test day injected into one run by an independent tool), variant by variant as
 //! `expected.toml` says: `sandvib fit` either handles the fault (every estimate inside the
 //! clean fit's 95 % interval, and the fault in fit.json's `data_quality`) or refuses with a
-//! message naming the run, the channel and the fault. None moves an estimate silently.
+//! message naming the run, the channel and the fault. None moves an estimate silently. The
+//! same for `data-samples/faults-made`: faults of those kinds elsewhere.
 
 mod common;
 
 use common::{root, sandvib_on, tempdir};
 use serde_json::Value;
+
+/// The fault sets: the independent one, and faults of its kinds at other places, magnitudes
+/// and channels (`data-samples/faults-made/make.py`).
+const FAULT_SETS: [&str; 2] = ["open-faults", "faults-made"];
 
 fn fit(pipeline: &str, out: &std::path::Path) -> Result<Value, String> {
     let o = sandvib_on(
@@ -74,15 +79,19 @@ fn every_fault_is_handled_or_refused_by_name() {
         "the clean open set reports {:?}",
         anything_reported(&clean)
     );
-    let text =
-        std::fs::read_to_string(root().join("data-samples/open-faults/expected.toml")).unwrap();
-    let table: toml::Table = text.parse().unwrap();
-    let variants = table["variant"].as_array().unwrap();
-    assert!(variants.len() >= 11);
+    let mut variants = Vec::new();
+    for set in FAULT_SETS {
+        let path = root().join(format!("data-samples/{set}/expected.toml"));
+        let table: toml::Table = std::fs::read_to_string(path).unwrap().parse().unwrap();
+        for v in table["variant"].as_array().unwrap() {
+            variants.push((set, v.clone()));
+        }
+    }
+    assert!(variants.len() >= 18, "{} variants", variants.len());
     let mut failures = Vec::new();
-    for v in variants {
+    for (set, v) in &variants {
         let name = v["name"].as_str().unwrap();
-        let pipeline = format!("data-samples/open-faults/pipelines/{name}.toml");
+        let pipeline = format!("data-samples/{set}/pipelines/{name}.toml");
         let result = fit(&pipeline, &dir.join(name));
         match (v["outcome"].as_str().unwrap(), result) {
             ("refused", Err(msg)) => {
@@ -148,8 +157,13 @@ fn reported(name: &str, v: &toml::Value, f: &Value) -> Vec<String> {
             .filter(|x| x["reason"] == reason)
             .collect();
         let n: u64 = masks.iter().map(|x| x["samples"].as_u64().unwrap()).sum();
+        let count_ok = match (m.get("samples"), m.get("min_samples")) {
+            (Some(k), _) => n == k.as_integer().unwrap() as u64,
+            (None, Some(k)) => n >= k.as_integer().unwrap() as u64,
+            (None, None) => true,
+        };
         need(
-            !masks.is_empty() && n == m["samples"].as_integer().unwrap() as u64,
+            !masks.is_empty() && count_ok,
             format!("{run}/{ch}: {} {reason} mask(s), {n} samples", masks.len()),
         );
     }

@@ -902,16 +902,75 @@ pub struct TopicInfo {
     pub start_s: f64,
     pub end_s: f64,
     pub rate_hz: f64,
+    /// Messages whose log time is before the previous message's on the topic.
+    pub out_of_order: u64,
+    /// Messages equal to the previous one on the topic (log time and bytes).
+    pub duplicates: u64,
+    /// Intervals between the topic's messages (in log-time order) longer than three times
+    /// its median interval, and the longest interval, s.
+    pub gaps: u64,
+    pub longest_interval_s: f64,
+}
+
+/// What `sandvib inspect LOG.mcap` prints: one line a topic, then metadata and attachments.
+pub fn inspect_text(path: &Path, topics: &[TopicInfo], meta: &LogMeta) -> String {
+    use std::fmt::Write;
+    let mut s = format!("{}: MCAP, {} channel(s)\n", path.display(), topics.len());
+    if let Some(r) = meta.recovered {
+        let _ = writeln!(
+            s,
+            "  cut short: the complete records end at byte {} of {}; listed up to there",
+            r.kept_bytes, r.file_bytes
+        );
+    }
+    s += "  topic                    schema                       encoding   messages  span [s] rate [Hz]  order  dups  gaps   gap [s]\n";
+    for t in topics {
+        let _ = writeln!(
+            s,
+            "  {:<24} {:<28} {:<9} {:>9} {:>9.3} {:>9.1} {:>6} {:>5} {:>5} {:>9.3}",
+            t.topic,
+            t.schema,
+            t.message_encoding,
+            t.messages,
+            t.end_s - t.start_s,
+            t.rate_hz,
+            t.out_of_order,
+            t.duplicates,
+            t.gaps,
+            t.longest_interval_s
+        );
+    }
+    s += "  (order: messages before the previous one's log time; dups: equal to the previous; gaps: intervals over 3× the median, and the longest)\n";
+    for (name, m) in &meta.metadata {
+        let _ = writeln!(s, "  metadata `{name}`: {m:?}");
+    }
+    for a in &meta.attachments {
+        let _ = writeln!(
+            s,
+            "  attachment `{}` ({}, {} bytes)",
+            a.name,
+            a.media_type,
+            a.data.len()
+        );
+    }
+    s
 }
 
 /// Lists every channel with its message count, span and rate (streams the whole file).
 pub fn inspect(path: &Path) -> Result<(Vec<TopicInfo>, LogMeta)> {
     let file = path.display().to_string();
     let mapped = Mapped::open(path)?;
-    let buf = mapped.bytes();
+    // A file cut short is listed as far as its complete records go.
+    let recovered = recover_prefix(mapped.bytes());
+    let buf: &[u8] = recovered
+        .as_ref()
+        .map_or(mapped.bytes(), |(b, _)| b.as_slice());
     check_structure(&file, buf, true, &|o, l| mapped.release(o, l))?;
     guarded(&file, || {
         let mut by_id: BTreeMap<u16, (TopicInfo, u64, u64)> = BTreeMap::new();
+        // Per channel: every log time, and the previous message (time, bytes).
+        let mut times: BTreeMap<u16, Vec<u64>> = BTreeMap::new();
+        let mut last: BTreeMap<u16, (u64, Vec<u8>)> = BTreeMap::new();
         for msg in mcap::MessageStream::new(buf).map_err(|e| mcap_err(&file, e))? {
             let msg = msg.map_err(|e| mcap_err(&file, e))?;
             let e = by_id.entry(msg.channel.id).or_insert_with(|| {
@@ -932,16 +991,40 @@ pub fn inspect(path: &Path) -> Result<(Vec<TopicInfo>, LogMeta)> {
                         start_s: 0.0,
                         end_s: 0.0,
                         rate_hz: 0.0,
+                        out_of_order: 0,
+                        duplicates: 0,
+                        gaps: 0,
+                        longest_interval_s: 0.0,
                     },
                     u64::MAX,
                     0,
                 )
             });
+            if let Some((t, data)) = last.get(&msg.channel.id) {
+                if msg.log_time < *t {
+                    e.0.out_of_order += 1;
+                }
+                if msg.log_time == *t && data.as_slice() == &*msg.data {
+                    e.0.duplicates += 1;
+                }
+            }
+            last.insert(msg.channel.id, (msg.log_time, msg.data.to_vec()));
+            times.entry(msg.channel.id).or_default().push(msg.log_time);
             e.0.messages += 1;
             e.1 = e.1.min(msg.log_time);
             e.2 = e.2.max(msg.log_time);
         }
         let t0 = by_id.values().map(|e| e.1).min().unwrap_or(0);
+        for (id, t) in &mut times {
+            t.sort_unstable();
+            let mut d: Vec<f64> = t.windows(2).map(|w| (w[1] - w[0]) as f64 * 1e-9).collect();
+            d.retain(|x| *x > 0.0);
+            let Some(e) = by_id.get_mut(id) else { continue };
+            e.0.longest_interval_s = d.iter().copied().fold(0.0, f64::max);
+            if let Some(med) = sandvib_model::signal::median(&mut d.clone()) {
+                e.0.gaps = d.iter().filter(|x| **x > 3.0 * med).count() as u64;
+            }
+        }
         let infos = by_id
             .into_values()
             .map(|(mut info, lo, hi)| {
@@ -960,7 +1043,8 @@ pub fn inspect(path: &Path) -> Result<(Vec<TopicInfo>, LogMeta)> {
             csv: Default::default(),
             signals: BTreeMap::new(),
         };
-        let (_, meta) = read_bytes(&file, buf, &empty, &|_, _| {})?;
+        let (_, mut meta) = read_bytes(&file, buf, &empty, &|_, _| {})?;
+        meta.recovered = recovered.as_ref().map(|r| r.1);
         Ok((infos, meta))
     })
 }

@@ -4,8 +4,8 @@
 //! A test day costs a course, a driver and a vehicle; a run is not thrown away for two
 //! seconds of one bad channel. Each detector here marks samples of one channel, sorted in
 //! time, as not measurements: non-finite values, values outside the map's declared
-//! `range`, flat tops at the channel's extreme (clipping), and one value repeated while the
-//! channel is otherwise live (a stale CAN value). [`crate::raw::clean`] drops them from the
+//! `range`, flat tops at the channel's extreme (clipping), one value repeated while the
+//! channel is otherwise live (a stale CAN value), and single-sample glitches (spikes). [`crate::raw::clean`] drops them from the
 //! samples (the prediction-error filter then skips those updates: it needs no
 //! interpolation) and records a [`Mask`] per span; the grid is still interpolated across it
 //! for the output-error windows, which leave masked points out. Long gaps become masks the
@@ -82,7 +82,39 @@ pub fn find_bad(
     }
     clipped(values, &mut bad);
     stuck(t, values, &mut bad);
+    spikes(values, &mut bad);
     bad
+}
+
+/// A spike: one sample that departs from the straight line through its two neighbours by
+/// more than [`SPIKE_SCALES`] robust scales of that departure over the channel, while the
+/// neighbours agree with each other to within a tenth of that. A sensor's glitch, not a
+/// signal: a signal sampled well above its bandwidth moves its neighbours too.
+pub const SPIKE_SCALES: f64 = 40.0;
+
+fn spikes(values: &[f64], bad: &mut [Option<MaskReason>]) {
+    let n = values.len();
+    if n < 16 {
+        return;
+    }
+    let good: Vec<usize> = (0..n).filter(|&i| bad[i].is_none()).collect();
+    let dev = |k: usize| {
+        let (a, b, c) = (values[good[k - 1]], values[good[k]], values[good[k + 1]]);
+        (b - 0.5 * (a + c), (c - a).abs())
+    };
+    let mut d: Vec<f64> = (1..good.len() - 1).map(|k| dev(k).0.abs()).collect();
+    let Some(scale) = sandvib_model::signal::median(&mut d).map(|m| 1.4826 * m) else {
+        return;
+    };
+    if scale <= 0.0 {
+        return;
+    }
+    for k in 1..good.len() - 1 {
+        let (e, across) = dev(k);
+        if e.abs() > SPIKE_SCALES * scale && across < 0.1 * e.abs() {
+            bad[good[k]] = Some(MaskReason::Spike);
+        }
+    }
 }
 
 /// Flat tops: the samples exactly at the largest (or smallest) good value, when there are at
@@ -297,6 +329,46 @@ mod tests {
     }
 
     #[test]
+    fn a_single_glitch_is_a_spike_and_a_fast_signal_is_not() {
+        let tt = t(2000, 0.002);
+        let mut v = live(2000);
+        v[700] += 5.0;
+        let bad = find_bad(&tt, &v, None, true);
+        let spikes: Vec<usize> = (0..2000)
+            .filter(|&i| bad[i] == Some(MaskReason::Spike))
+            .collect();
+        assert_eq!(spikes, vec![700]);
+        // A step moves its neighbours apart: not a spike.
+        let mut step = live(2000);
+        for x in &mut step[900..] {
+            *x += 5.0;
+        }
+        assert!(find_bad(&tt, &step, None, true).iter().all(Option::is_none));
+    }
+
+    /// Each slip's factor is what a value in the logged unit reads when converted as the
+    /// mapped one (the units' own factors), and the cause names the two units that way.
+    #[test]
+    fn a_unit_slip_is_named_by_the_units_that_make_its_factor() {
+        use crate::units::{Dimension, factor};
+        for (logged, mapped, dim) in [
+            ("rpm", "rad/s", Dimension::AngularSpeed),
+            ("rad/s", "rpm", Dimension::AngularSpeed),
+            ("rad/s", "rev/s", Dimension::AngularSpeed),
+            ("rev/s", "rad/s", Dimension::AngularSpeed),
+            ("m/s", "km/h", Dimension::Speed),
+            ("km/h", "m/s", Dimension::Speed),
+        ] {
+            let ratio = factor(mapped, dim).unwrap() / factor(logged, dim).unwrap();
+            assert_eq!(
+                slip_cause(ratio, &[]).as_deref(),
+                Some(format!("logged in {logged}, mapped as {mapped}?").as_str()),
+                "{logged} as {mapped}: {ratio}"
+            );
+        }
+    }
+
+    #[test]
     fn values_outside_the_declared_range_are_masked() {
         let mut v = live(100);
         v[40] = 99.0;
@@ -323,7 +395,9 @@ pub struct Redundancy {
     pub fault: Option<String>,
 }
 
-/// Unit slips that turn one reading into another by a known factor, as (factor, cause).
+/// Unit slips that turn one reading into another by a known factor, as (factor, cause): the
+/// factor is what the channel reads over what it should (a value in rpm read as rad/s reads
+/// 60/2π ≈ 9.55 times too much).
 const SPEED_SLIPS: [(f64, &str); 6] = [
     (
         60.0 / (2.0 * std::f64::consts::PI),
@@ -333,15 +407,15 @@ const SPEED_SLIPS: [(f64, &str); 6] = [
         2.0 * std::f64::consts::PI / 60.0,
         "logged in rad/s, mapped as rpm?",
     ),
-    (3.6, "logged in m/s, mapped as km/h?"),
-    (1.0 / 3.6, "logged in km/h, mapped as m/s?"),
+    (3.6, "logged in km/h, mapped as m/s?"),
+    (1.0 / 3.6, "logged in m/s, mapped as km/h?"),
     (
         2.0 * std::f64::consts::PI,
-        "logged in rev/s, mapped as rad/s?",
+        "logged in rad/s, mapped as rev/s?",
     ),
     (
         1.0 / (2.0 * std::f64::consts::PI),
-        "logged in rad/s, mapped as rev/s?",
+        "logged in rev/s, mapped as rad/s?",
     ),
 ];
 

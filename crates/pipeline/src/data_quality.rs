@@ -211,3 +211,17 @@ pub fn table(runs: &[RunQuality]) -> (Vec<String>, Vec<Vec<String>>) {
     }
     (header, rows)
 }
+
+/// The table as text, one line a row (what `sandvib inspect PIPELINE.toml` prints).
+pub fn text(pipeline: &std::path::Path, runs: &[RunQuality]) -> String {
+    let (header, rows) = table(runs);
+    let mut out = format!("{}: {} run(s)\n", pipeline.display(), runs.len());
+    if rows.is_empty() {
+        out += "  every sample of every run is used: nothing masked, no gap, nothing sorted or dropped\n";
+    } else {
+        for r in std::iter::once(&header).chain(&rows) {
+            out += &format!("  {}\n", r.join(" | "));
+        }
+    }
+    out
+}

@@ -59,6 +59,22 @@ fn check_redundancy(run: &str, log: &str, ing: &Ingested, params: &Params) -> Re
     Ok(())
 }
 
+/// Every run of the pipeline ingested and checked ([`ingest`]: a run that is refused stops
+/// here, naming it), and what ingest found in each (`sandvib inspect PIPELINE.toml`).
+pub fn data_quality(
+    file: &PipelineFile,
+    obs: &Obs,
+) -> Result<Vec<crate::data_quality::RunQuality>> {
+    let runs = ingest(file, obs)?;
+    Ok(runs
+        .iter()
+        .zip(&file.pipeline.runs)
+        .map(|((name, ing), entry)| {
+            crate::data_quality::RunQuality::of(name, entry.log.0.len(), ing)
+        })
+        .collect())
+}
+
 /// Every vehicle's parameters with the pipeline's sand file.
 pub fn vehicles(file: &PipelineFile) -> Result<BTreeMap<String, Params>> {
     let sand = file.resolve(&file.pipeline.sand);
