@@ -581,6 +581,29 @@ fn synthesize_from_a_fit_carries_provenance_and_refuses_a_poor_fit() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("below the required 99.99 %"));
     assert!(!refused.join("calibration.dcm").exists());
+    // A fit whose model does not explain one run as it explains the others: refused,
+    // naming the run and the channel.
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let e = &mut v["explained"][1];
+    e["std_ratio"] = 1.9.into();
+    let (run, channel) = (e["run"].clone(), e["channel"].clone());
+    let bad = fit.join("unexplained.json");
+    std::fs::write(&bad, serde_json::to_string(&v).unwrap()).unwrap();
+    let mut a = args("90", &fit.join("unexplained"));
+    a[6] = bad.to_str().unwrap().to_string();
+    let out = run(a);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!(
+            "the model does not explain run `{}` channel `{}`",
+            run.as_str().unwrap(),
+            channel.as_str().unwrap()
+        )),
+        "{err}"
+    );
+    assert!(!fit.join("unexplained").join("calibration.dcm").exists());
 }
 
 /// The `[[cli]]` cases of `data-samples/bad/expected.toml`: each corpus file that the CLI

@@ -106,6 +106,7 @@ fn every_fault_is_handled_or_refused_by_name() {
             ("handled", Err(msg)) => failures.push(format!("{name}: refused: {msg}")),
             ("handled", Ok(f)) => {
                 failures.extend(outside_clean(name, &clean, &f));
+                failures.extend(unexplained(name, &f));
                 failures.extend(reported(name, v, &f));
             }
             (other, _) => panic!("{name}: unknown outcome {other}"),
@@ -131,6 +132,23 @@ fn outside_clean(name: &str, clean: &Value, f: &Value) -> Vec<String> {
                 "{name}: {p} = {e:e} outside the clean interval [{lo:e}, {hi:e}]"
             ));
         }
+    }
+    out
+}
+
+/// A handled fault leaves every fit run explained as well as the others (fit.json
+/// `explained`, each with a score at most 1), else no calibration would be written.
+fn unexplained(name: &str, f: &Value) -> Vec<String> {
+    let e = f["explained"].as_array().unwrap();
+    let mut out: Vec<String> = e
+        .iter()
+        .filter(|x| {
+            x["std_ratio"].as_f64().unwrap() > 1.4 || x["ljung_box_ratio"].as_f64().unwrap() > 10.0
+        })
+        .map(|x| format!("{name}: the model does not explain {x}"))
+        .collect();
+    if e.len() != 4 {
+        out.push(format!("{name}: {} runs in `explained`, not 4", e.len()));
     }
     out
 }

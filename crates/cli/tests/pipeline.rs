@@ -403,6 +403,22 @@ fn the_report_and_fit_json_say_what_holds_a0_and_a1() {
         ),
         "the report does not say what holds a0 and a1"
     );
+    // The data-quality section: on the sample, nothing was found.
+    assert!(
+        page.contains("<h2>Data quality</h2>")
+            && page.contains("Every sample of every run was used"),
+        "the report has no data-quality section saying the sample is clean"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sample().join("summary.json")).unwrap())
+            .unwrap();
+    for r in summary["runs"].as_array().unwrap() {
+        let q = &r["data_quality"];
+        assert_eq!(q["run"], r["run"]);
+        for c in q["channels"].as_array().unwrap() {
+            assert_eq!(c["samples_used"], c["samples_read"], "{c}");
+        }
+    }
 }
 
 /// The report opens in headless Chromium at 1280 px: every image loads, nothing scrolls

@@ -347,9 +347,11 @@ mod tests {
     }
 
     /// Each slip's factor is what a value in the logged unit reads when converted as the
-    /// mapped one (the units' own factors), and the cause names the two units that way.
+    /// mapped one (the units' own factors), and the cause names the two units that way; a
+    /// sensor the other way round reads −1 times.
     #[test]
     fn a_unit_slip_is_named_by_the_units_that_make_its_factor() {
+        assert!(slip_cause(-0.98, &[]).unwrap().contains("invert"));
         use crate::units::{Dimension, factor};
         for (logged, mapped, dim) in [
             ("rpm", "rad/s", Dimension::AngularSpeed),
@@ -360,6 +362,7 @@ mod tests {
             ("km/h", "m/s", Dimension::Speed),
         ] {
             let ratio = factor(mapped, dim).unwrap() / factor(logged, dim).unwrap();
+            assert!(slip_cause(-ratio, &[]).is_none() || ratio == 1.0);
             assert_eq!(
                 slip_cause(ratio, &[]).as_deref(),
                 Some(format!("logged in {logged}, mapped as {mapped}?").as_str()),
@@ -398,7 +401,8 @@ pub struct Redundancy {
 /// Unit slips that turn one reading into another by a known factor, as (factor, cause): the
 /// factor is what the channel reads over what it should (a value in rpm read as rad/s reads
 /// 60/2π ≈ 9.55 times too much).
-const SPEED_SLIPS: [(f64, &str); 6] = [
+const SPEED_SLIPS: [(f64, &str); 7] = [
+    (-1.0, "its sign is inverted: set invert = true?"),
     (
         60.0 / (2.0 * std::f64::consts::PI),
         "logged in rpm, mapped as rad/s?",

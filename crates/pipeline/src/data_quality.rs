@@ -225,3 +225,79 @@ pub fn text(pipeline: &std::path::Path, runs: &[RunQuality]) -> String {
     }
     out
 }
+
+/// How far a fit run's channel may stand out from the same channel of the other fit runs
+/// before the model is said not to explain that run: its normalized innovations' standard
+/// deviation against their median, and its Ljung–Box statistic against theirs. Measured on
+/// the open set (clean, four runs): std within 0.73–1.04 (at most 1.2× the channel's
+/// median), Ljung–Box at most 2.2× its median (the knuckle's 230–897); with a source
+/// left 0.8 ms off after compensation one body channel read 1.5× and 160×.
+pub const STD_RATIO_MAX: f64 = 1.4;
+pub const WHITENESS_RATIO_MAX: f64 = 10.0;
+
+/// A fit run's channel that stands out most from the same channel of the other fit runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Explained {
+    pub run: String,
+    pub channel: String,
+    /// Its normalized innovations' standard deviation, and that over the fit runs' median.
+    pub std: f64,
+    pub std_ratio: f64,
+    /// Its Ljung–Box statistic, and that over the fit runs' median.
+    pub ljung_box: f64,
+    pub ljung_box_ratio: f64,
+}
+
+impl Explained {
+    /// Above 1 when the model does not explain the run: the larger of the two ratios, each
+    /// over its limit.
+    pub fn score(&self) -> f64 {
+        (self.std_ratio / STD_RATIO_MAX).max(self.ljung_box_ratio / WHITENESS_RATIO_MAX)
+    }
+}
+
+/// Per fit run of a prediction-error fit, its channel that stands out most (channels that
+/// at least three runs have): a run whose [`Explained::score`] is above 1 is one the model
+/// does not explain as it explains the others (a fault the data checks did not find, or a
+/// run unlike the others).
+pub fn explained(innovations: &[sandvib_ident::estimates::InnovationStats]) -> Vec<Explained> {
+    let median = |mut v: Vec<f64>| sandvib_model::signal::median(&mut v);
+    let mut runs: Vec<&str> = Vec::new();
+    for s in innovations {
+        if !runs.contains(&s.run.as_str()) {
+            runs.push(&s.run);
+        }
+    }
+    let mut out = Vec::new();
+    for run in runs {
+        let mut worst: Option<Explained> = None;
+        for st in innovations.iter().filter(|s| s.run == run) {
+            let others: Vec<_> = innovations
+                .iter()
+                .filter(|o| o.channel == st.channel)
+                .collect();
+            if others.len() < 3 {
+                continue;
+            }
+            let (Some(ms), Some(ml)) = (
+                median(others.iter().map(|o| o.std).collect()),
+                median(others.iter().map(|o| o.ljung_box).collect()),
+            ) else {
+                continue;
+            };
+            let e = Explained {
+                run: run.to_string(),
+                channel: st.channel.clone(),
+                std: st.std,
+                std_ratio: st.std / ms.max(1e-12),
+                ljung_box: st.ljung_box,
+                ljung_box_ratio: st.ljung_box / ml.max(1e-12),
+            };
+            if worst.as_ref().is_none_or(|w| e.score() > w.score()) {
+                worst = Some(e);
+            }
+        }
+        out.extend(worst);
+    }
+    out
+}

@@ -27,6 +27,17 @@ pub enum PipelineError {
         channel: String,
         message: String,
     },
+    /// The model does not explain a fit run's channel as it explains the other runs'.
+    #[error(
+        "{origin}: the model does not explain run `{run}` channel `{channel}` as it explains the other fit runs' (innovations {std_ratio:.2}× their median std, Ljung–Box {ljung_box_ratio:.1}×): a fault the data checks did not find, or a run unlike the others; no calibration is written"
+    )]
+    Unexplained {
+        origin: String,
+        run: String,
+        channel: String,
+        std_ratio: f64,
+        ljung_box_ratio: f64,
+    },
     /// A report could not be read as its type.
     #[error("{origin}: not a sandvib {what}: {source}")]
     Parse {

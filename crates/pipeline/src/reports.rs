@@ -11,7 +11,7 @@
 
 use crate::PipelineError;
 use crate::config::{Control, Role};
-use crate::data_quality::RunQuality;
+use crate::data_quality::{Explained, RunQuality};
 use sandvib_ident::fit::{FitResult, FitSettings, Method};
 use sandvib_ident::pem::PemReport;
 use sandvib_model::{ParamId, Params, SurfaceSpec};
@@ -231,6 +231,11 @@ pub struct FitReport {
     /// Per fit run: what ingest found (masks, gaps, sorted and duplicate samples, files).
     #[serde(default)]
     pub data_quality: Vec<RunQuality>,
+    /// Prediction error: per fit run, the channel whose innovations stand out most from the
+    /// same channel's in the other fit runs; a `score` above 1 means the model does not
+    /// explain that run, and no calibration is written from this fit.
+    #[serde(default)]
+    pub explained: Vec<Explained>,
 }
 
 /// What [`FitReport::new`] needs besides the result.
@@ -342,6 +347,10 @@ impl FitReport {
             wall_time_s: ctx.wall_time_s,
             warnings: res.warnings.clone(),
             data_quality: ctx.data_quality.clone(),
+            explained: res
+                .pem
+                .as_ref()
+                .map_or_else(Vec::new, |p| crate::data_quality::explained(&p.innovations)),
         }
     }
 
@@ -366,6 +375,15 @@ impl FitReport {
         origin: &str,
         min_fit_percent: Option<f64>,
     ) -> Result<Provenance, PipelineError> {
+        if let Some(e) = self.explained.iter().find(|e| e.score() > 1.0) {
+            return Err(PipelineError::Unexplained {
+                origin: origin.to_string(),
+                run: e.run.clone(),
+                channel: e.channel.clone(),
+                std_ratio: e.std_ratio,
+                ljung_box_ratio: e.ljung_box_ratio,
+            });
+        }
         let mut quality = BTreeMap::new();
         for (run, chans) in &self.fit_percent {
             for (ch, fp) in chans {

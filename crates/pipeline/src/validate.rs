@@ -587,24 +587,13 @@ fn validate_pair(
     Ok((outcome, report, verdicts))
 }
 
-/// How far a fit run's channel may stand out from the same channel of the other fit runs
-/// before the model is said not to explain that run: its normalized innovations' standard
-/// deviation against their median, and its Ljung–Box statistic against theirs. Measured on
-/// the open set (clean, four runs): std within 0.73–1.04 (at most 1.2× the channel's
-/// median), Ljung–Box at most 2.2× its median (the knuckle's 230–897); with a source
-/// left 25 ms off after compensation one body channel read 1.5× and 160×.
-const STD_RATIO_MAX: f64 = 1.4;
-const WHITENESS_RATIO_MAX: f64 = 10.0;
-
-/// One verdict per fit run of a prediction-error fit: the model explains the run, that is no
-/// channel's innovations are far larger, or far less white, than the same channel's in the
-/// other fit runs (at least three runs with the channel). A run that fails names the channel
-/// and both ratios; the gate then refuses the calibration from this fit.
+/// One verdict per fit run of a prediction-error fit: the model explains the run
+/// ([`crate::data_quality::explained`]); a run that fails names the channel and both ratios.
 fn explained_verdicts(fit: &FitStage) -> Vec<Verdict> {
+    use crate::data_quality::{STD_RATIO_MAX, WHITENESS_RATIO_MAX, explained};
     let Some(pem) = &fit.result.pem else {
         return Vec::new();
     };
-    let median = |mut v: Vec<f64>| sandvib_model::signal::median(&mut v);
     let check = Check {
         figure: "innovations",
         reasons: [
@@ -612,49 +601,21 @@ fn explained_verdicts(fit: &FitStage) -> Vec<Verdict> {
             "the model does not explain this run's channel as it explains the others': a fault the data checks did not find (or a run unlike the others); no calibration from this fit",
         ],
     };
-    let mut out = Vec::new();
-    for run in &fit.runs {
-        let name = &run.data.name;
-        let mut worst: Option<(f64, String)> = None;
-        for st in pem.innovations.iter().filter(|s| &s.run == name) {
-            let others: Vec<&sandvib_ident::estimates::InnovationStats> = pem
-                .innovations
-                .iter()
-                .filter(|o| o.channel == st.channel)
-                .collect();
-            if others.len() < 3 {
-                continue;
-            }
-            let (Some(ms), Some(ml)) = (
-                median(others.iter().map(|o| o.std).collect()),
-                median(others.iter().map(|o| o.ljung_box).collect()),
-            ) else {
-                continue;
-            };
-            let rs = st.std / ms.max(1e-12);
-            let rl = st.ljung_box / ml.max(1e-12);
-            let score = (rs / STD_RATIO_MAX).max(rl / WHITENESS_RATIO_MAX);
-            if worst.as_ref().is_none_or(|w| score > w.0) {
-                worst = Some((
-                    score,
-                    format!(
-                        "{}: innovations std {:.2} ({rs:.2}× the fit runs' median), Ljung–Box {:.0} ({rl:.1}×)",
-                        st.channel, st.std, st.ljung_box
-                    ),
-                ));
-            }
-        }
-        if let Some((score, shown)) = worst {
-            out.push(check.within(
-                format!("the model explains fit run {name}"),
-                Some(score),
+    explained(&pem.innovations)
+        .iter()
+        .map(|e| {
+            check.within(
+                format!("the model explains fit run {}", e.run),
+                Some(e.score()),
                 1.0,
-                shown,
+                format!(
+                    "{}: innovations std {:.2} ({:.2}× the fit runs' median), Ljung–Box {:.0} ({:.1}×)",
+                    e.channel, e.std, e.std_ratio, e.ljung_box, e.ljung_box_ratio
+                ),
                 &format!("(std ≤ {STD_RATIO_MAX}×, Ljung–Box ≤ {WHITENESS_RATIO_MAX}× the median)"),
-            ));
-        }
-    }
-    out
+            )
+        })
+        .collect()
 }
 
 /// The off-run of every on-run that names one, as `(on, off)` indices.
