@@ -587,7 +587,7 @@ fn synthesize_from_a_fit_carries_provenance_and_refuses_a_poor_fit() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let e = &mut v["explained"][1];
     e["std_ratio"] = 1.9.into();
-    let (run, channel) = (e["run"].clone(), e["channel"].clone());
+    let (bad_run, bad_channel) = (e["run"].clone(), e["channel"].clone());
     let bad = fit.join("unexplained.json");
     std::fs::write(&bad, serde_json::to_string(&v).unwrap()).unwrap();
     let mut a = args("90", &fit.join("unexplained"));
@@ -598,8 +598,8 @@ fn synthesize_from_a_fit_carries_provenance_and_refuses_a_poor_fit() {
     assert!(
         err.contains(&format!(
             "the model does not explain run `{}` channel `{}`",
-            run.as_str().unwrap(),
-            channel.as_str().unwrap()
+            bad_run.as_str().unwrap(),
+            bad_channel.as_str().unwrap()
         )),
         "{err}"
     );
