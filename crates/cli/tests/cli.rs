@@ -505,6 +505,10 @@ fn inspect_and_ingest_the_sample_logs() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("ingest.json")).unwrap()).unwrap();
     assert_eq!(summary["runs"].as_array().unwrap().len(), 11);
+    for r in summary["runs"].as_array().unwrap() {
+        assert_eq!(r["data_quality"]["run"], r["run"]);
+        assert!(r["data_quality"]["channels"].as_array().unwrap().len() >= 4);
+    }
     let csv = std::fs::read_to_string(dir.join("ev-off-150.csv")).unwrap();
     assert!(csv.starts_with("t,"));
     assert_eq!(csv.lines().count(), 9901 + 1);

@@ -126,6 +126,8 @@ pub struct IngestedRun {
     pub signals: Vec<String>,
     pub t0_ns: i64,
     pub warnings: Vec<String>,
+    /// What ingest found in the run, as `fit.json` and `summary.json` carry it.
+    pub data_quality: crate::data_quality::RunQuality,
 }
 
 /// `ingest.json`.
@@ -138,7 +140,7 @@ pub struct IngestReport {
 pub fn ingest_outputs(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<usize> {
     let runs = ingest(file, obs)?;
     let mut report = IngestReport { runs: Vec::new() };
-    for (name, ing) in &runs {
+    for ((name, ing), entry) in runs.iter().zip(&file.pipeline.runs) {
         let csv = format!("{name}.csv");
         put(
             sink,
@@ -160,6 +162,7 @@ pub fn ingest_outputs(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Re
             signals: ing.run.signals.keys().cloned().collect(),
             t0_ns: ing.run.t0_ns,
             warnings: ing.warnings.clone(),
+            data_quality: crate::data_quality::RunQuality::of(name, entry.log.0.len(), ing),
         });
     }
     put(sink, Artifact::json("ingest.json", &report))?;
