@@ -8,6 +8,7 @@
 mod common;
 
 use common::{root, sandvib_on, tempdir};
+use sandvib_pipeline::data_quality::{STD_RATIO_MAX, WHITENESS_RATIO_MAX};
 use serde_json::Value;
 
 /// The fault sets: the independent one, and faults of its kinds at other places, magnitudes
@@ -143,7 +144,8 @@ fn unexplained(name: &str, f: &Value) -> Vec<String> {
     let mut out: Vec<String> = e
         .iter()
         .filter(|x| {
-            x["std_ratio"].as_f64().unwrap() > 1.4 || x["ljung_box_ratio"].as_f64().unwrap() > 10.0
+            x["std_ratio"].as_f64().unwrap() > STD_RATIO_MAX
+                || x["ljung_box_ratio"].as_f64().unwrap() > WHITENESS_RATIO_MAX
         })
         .map(|x| format!("{name}: the model does not explain {x}"))
         .collect();

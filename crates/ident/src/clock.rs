@@ -13,9 +13,10 @@
 //! run. The pipeline compensates
 //! an offset beyond the tolerance (or one the channel map asks to estimate) and fits again.
 //!
-//! The interval is the likelihood's curvature (`1/√(d²NLL/dδ²)`), which is sharp (on the
-//! open set about ±0.1 ms), with a floor of [`MIN_HALF_WIDTH`]: the innovations are not
-//! white, so the curvature alone overstates what the data know.
+//! The interval is the likelihood's curvature (`1/√(d²NLL/dδ²)`), which is sharp (the
+//! issue's measurement, ±10 ms costing about 6 500, puts σ near 0.1 ms), with a floor of
+//! [`MIN_HALF_WIDTH`]: the innovations are not white, so the curvature alone overstates
+//! what the data know.
 
 use crate::fit::{FitRun, FitSettings};
 use crate::pem::{CHANNELS, PemProblem, PemSettings};
@@ -46,16 +47,6 @@ pub struct ClockSettings {
     /// `(run, channel)` whose source the channel map asks to estimate (`delay =
     /// "estimate"`): compensated whatever its size.
     pub estimate: Vec<(String, String)>,
-}
-
-impl Default for ClockSettings {
-    fn default() -> Self {
-        ClockSettings {
-            tolerance: 0.01,
-            max_offset: 0.2,
-            estimate: Vec::new(),
-        }
-    }
 }
 
 /// One source's offset in one run.

@@ -499,11 +499,6 @@ impl<'a> PemProblem<'a> {
             .sum())
     }
 
-    /// The index of each fit run by name.
-    pub fn run_names(&self) -> Vec<&str> {
-        self.runs.iter().map(|r| r.name.as_str()).collect()
-    }
-
     /// Names of the full parameter vector.
     pub fn names(&self) -> Vec<&'static str> {
         let mut n: Vec<&'static str> = self.fit.free.iter().map(|id| id.name()).collect();

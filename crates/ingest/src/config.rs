@@ -143,13 +143,17 @@ fn one() -> f64 {
 }
 
 /// A channel's `delay`: seconds, or `"estimate"`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum DelaySetting {
     Seconds(f64),
     /// Estimated by the fit (starting from zero).
-    #[default]
-    Zero,
     Estimate,
+}
+
+impl Default for DelaySetting {
+    fn default() -> Self {
+        DelaySetting::Seconds(0.0)
+    }
 }
 
 impl DelaySetting {
@@ -157,7 +161,7 @@ impl DelaySetting {
     pub fn seconds(self) -> f64 {
         match self {
             DelaySetting::Seconds(s) => s,
-            DelaySetting::Zero | DelaySetting::Estimate => 0.0,
+            DelaySetting::Estimate => 0.0,
         }
     }
 }

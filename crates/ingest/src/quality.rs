@@ -34,8 +34,6 @@ pub struct ChannelQuality {
     pub gaps: Vec<(f64, f64)>,
     /// The channel's masks (also in the run's `masks`), on the run's grid clock.
     pub masks: Vec<Mask>,
-    /// Median sample interval, s.
-    pub interval: f64,
 }
 
 /// The shortest stuck segment: both a duration and a sample count (a 10 Hz channel that
@@ -43,13 +41,11 @@ pub struct ChannelQuality {
 pub const STUCK_MIN_S: f64 = 0.2;
 pub const STUCK_MIN_SAMPLES: usize = 8;
 /// A channel repeating its previous value in more than this fraction of its samples is
-/// quantized coarsely or held by design: nothing in it counts as stuck or clipped. Measured: the clean logs of the sample and the open set repeat in at most 2.1 %
-/// (the sample logger's wheel speeds at 0.01 rad/s resolution); a torque request held
-/// between steps repeats in over 95 %.
+/// quantized coarsely or held by design (a torque request between its steps): nothing in it
+/// counts as stuck or clipped.
 pub const LIVE_REPEAT_FRACTION: f64 = 0.25;
 /// Clipping: at least this many samples exactly at the channel's extreme, two of them in a
-/// row. The clean logs have at most one sample at either extreme of any channel but one
-/// (two, apart, on the sample logger's quantized body accelerometer).
+/// row (no clean log of the sample, MDF 4 or open set meets it: `tests/quality.rs`).
 pub const CLIP_MIN_SAMPLES: usize = 3;
 
 /// Per sample, why it is not a measurement (`None`: it is). `values` are in the log's unit,
@@ -433,14 +429,20 @@ fn slip_cause(ratio: f64, extra: &[(f64, String)]) -> Option<String> {
         .map(|(_, c)| c)
 }
 
-/// Median over the grid points where `den` exceeds `min_den` and both channels measured,
-/// of `num / den`.
-fn median_ratio(run: &sandvib_model::RunData, num: &str, den: &str, min_den: f64) -> Option<f64> {
+/// Median over the grid points where both channels measured and `den` (scaled by `k`)
+/// exceeds `min_den`, of `num / (k × den)`.
+fn median_ratio(
+    run: &sandvib_model::RunData,
+    num: &str,
+    den: &str,
+    k: f64,
+    min_den: f64,
+) -> Option<f64> {
     let (a, b) = (run.signal(num)?, run.signal(den)?);
     let (va, vb) = (run.valid(num), run.valid(den));
     let mut r: Vec<f64> = (0..a.len().min(b.len()))
-        .filter(|&i| va[i] && vb[i] && b[i].abs() > min_den)
-        .map(|i| a[i] / b[i])
+        .filter(|&i| va[i] && vb[i] && (k * b[i]).abs() > min_den)
+        .map(|i| a[i] / (k * b[i]))
         .collect();
     if r.len() < 50 {
         return None;
@@ -460,38 +462,15 @@ pub fn redundancy(
     tire_radius: f64,
 ) -> Vec<Redundancy> {
     let mut out = Vec::new();
-    let geared: Vec<f64> = run
-        .signal("wheel_speed")
-        .map(|w| w.iter().map(|x| x * gear_ratio).collect())
-        .unwrap_or_default();
-    let rolled: Vec<f64> = run
-        .signal("wheel_speed")
-        .map(|w| w.iter().map(|x| x * tire_radius).collect())
-        .unwrap_or_default();
-    let mut scratch = run.clone();
-    scratch.signals.insert("geared".into(), geared);
-    scratch.signals.insert("rolled".into(), rolled);
-    // Wheel speed's masks apply to both products.
-    let wheel_masks: Vec<sandvib_model::Mask> = run
-        .masks
-        .iter()
-        .filter(|m| m.channel == "wheel_speed")
-        .flat_map(|m| {
-            ["geared", "rolled"].map(|c| sandvib_model::Mask {
-                channel: c.into(),
-                ..m.clone()
-            })
-        })
-        .collect();
-    scratch.masks.extend(wheel_masks);
     // Denominators well above noise and standstill: 2 m/s of rolling speed.
     let motor = median_ratio(
-        &scratch,
+        run,
         "motor_speed",
-        "geared",
+        "wheel_speed",
+        gear_ratio,
         2.0 / tire_radius * gear_ratio,
     );
-    let vehicle = median_ratio(&scratch, "vehicle_speed", "rolled", 2.0);
+    let vehicle = median_ratio(run, "vehicle_speed", "wheel_speed", tire_radius, 2.0);
     let motor_ok = motor.is_none_or(|r| (0.8..=1.25).contains(&r));
     let vehicle_ok = vehicle.is_none_or(|r| (0.5..=1.1).contains(&r));
     // When both disagree, the wheel speed is the odd one out.

@@ -189,7 +189,6 @@ pub fn clean(
         duplicates: dups,
         gaps,
         masks,
-        interval,
     };
     Ok(Cleaned {
         series: CleanSeries { signal, t, v },
@@ -197,7 +196,8 @@ pub fn clean(
     })
 }
 
-/// Median sample interval, s (infinite for fewer than two samples).
+/// Median sample interval, s (infinite for fewer than two samples). `align::median_dt` is
+/// the same, but `align` imports this module.
 fn median_interval(t: &[f64]) -> f64 {
     let mut d: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
     sandvib_model::signal::median(&mut d).unwrap_or(f64::INFINITY)

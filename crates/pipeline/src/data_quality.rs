@@ -81,6 +81,16 @@ impl OffsetReport {
 }
 
 impl RunQuality {
+    /// With the run's clock offsets among `offsets` (every fit run's).
+    pub fn with_offsets(mut self, offsets: &[sandvib_ident::clock::SourceOffset]) -> Self {
+        self.offsets = offsets
+            .iter()
+            .filter(|o| o.run == self.run)
+            .map(OffsetReport::of)
+            .collect();
+        self
+    }
+
     /// From an ingested run.
     pub fn of(run: &str, files: usize, ing: &Ingested) -> RunQuality {
         RunQuality {
@@ -112,14 +122,6 @@ impl RunQuality {
                 })
                 .collect(),
         }
-    }
-
-    /// Whether anything was found: a mask, a gap, a sorted or duplicate sample, a warning.
-    pub fn anything_found(&self) -> bool {
-        !self.warnings.is_empty()
-            || self.channels.iter().any(|c| {
-                !c.masks.is_empty() || !c.gaps.is_empty() || c.sorted > 0 || c.duplicates > 0
-            })
     }
 }
 

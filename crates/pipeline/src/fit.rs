@@ -3,7 +3,7 @@
 //! fitted sand file.
 
 use crate::config::{Control, FitConfig, PipelineFile, Role, ValidationConfig};
-use crate::data_quality::{OffsetReport, RunQuality};
+use crate::data_quality::RunQuality;
 use crate::error::{PipelineError, Result, solver};
 use crate::inputs::sha256_file;
 use crate::progress::{Artifact, Obs};
@@ -304,7 +304,10 @@ pub fn fit(
             runs: runs.iter().map(|r| r.data.name.clone()).collect(),
             logs,
             wall_time_s: wall,
-            data_quality: with_offsets(quality, &offsets),
+            data_quality: quality
+                .into_iter()
+                .map(|q| q.with_offsets(&offsets))
+                .collect(),
         },
         &res,
     );
@@ -320,18 +323,6 @@ pub fn fit(
         residuals,
         offsets,
     })
-}
-
-/// The fit runs' quality with each run's estimated clock offsets.
-fn with_offsets(mut quality: Vec<RunQuality>, offsets: &[SourceOffset]) -> Vec<RunQuality> {
-    for q in &mut quality {
-        q.offsets = offsets
-            .iter()
-            .filter(|o| o.run == q.run)
-            .map(OffsetReport::of)
-            .collect();
-    }
-    quality
 }
 
 /// The clocks' check after a prediction-error fit (`sandvib_ident::clock`): every
@@ -357,15 +348,10 @@ impl ClockStep<'_> {
         ingested: &mut [(String, Ingested)],
         res: &sandvib_ident::fit::FitResult,
     ) -> Result<Option<(Vec<SourceOffset>, sandvib_ident::fit::FitResult)>> {
-        let Some(report) = &res.pem else {
+        if res.pem.is_none() {
             return Ok(None);
-        };
+        }
         let p = &self.file.pipeline;
-        let mut at = self.pem.clone();
-        at.surface = report.model;
-        at.surface.rms_free = false;
-        at.surface.wavelength_min_free = false;
-        at.surface.wavelength_max_free = false;
         let estimate = p
             .runs
             .iter()
@@ -389,11 +375,13 @@ impl ClockStep<'_> {
         loop {
             self.obs
                 .note("checking each source's clock against the powertrain's");
-            let mut at = at.clone();
+            // The surface model at the current estimate, held fixed for the profile.
+            let mut at = self.pem.clone();
             if let Some(r) = &current.pem {
-                at.surface.rms = r.model.rms;
-                at.surface.wavelength_min = r.model.wavelength_min;
-                at.surface.wavelength_max = r.model.wavelength_max;
+                at.surface = r.model;
+                at.surface.rms_free = false;
+                at.surface.wavelength_min_free = false;
+                at.surface.wavelength_max_free = false;
             }
             let mut offsets = clock::offsets(runs, self.settings, &at, &current.estimate, &cs)
                 .map_err(solver("the clock check"))?;
@@ -409,8 +397,9 @@ impl ClockStep<'_> {
                 });
             }
             // One source at a time, the one the likelihood gains most from: a fit on one
-            // offset source biases the others' profiles (on the open fault set's knuckle
-            // stamped 25 ms late, the untouched body IMU of the same run read +15 ms).
+            // offset source biases the others' profiles (with the knuckle of open-set run 02
+            // 25 ms off, the untouched body IMU of the same run read −12 ms at the biased
+            // estimate, and +15 ms with the knuckle 25 ms early).
             let best = offsets
                 .iter()
                 .filter(|o| o.compensate)
@@ -456,9 +445,7 @@ impl ClockStep<'_> {
             round += 1;
         }
     }
-}
 
-impl ClockStep<'_> {
     /// Ingests run `o.run` again with the delays of every source compensated so far added
     /// to its channel map's, so that the aligned run is exactly what a map with those delays
     /// gives (the grid starts where every aligned channel has samples).

@@ -692,7 +692,7 @@ fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
 /// What ingest found in every run (masks, gaps, sorted and duplicate samples, files) and
 /// the clock offsets the fit estimated.
 fn data_quality_section(r: &ReportInputs<'_>) -> Section {
-    use crate::data_quality::{OffsetReport, RunQuality, table};
+    use crate::data_quality::{RunQuality, table};
     let runs: Vec<RunQuality> = r
         .file
         .pipeline
@@ -700,15 +700,7 @@ fn data_quality_section(r: &ReportInputs<'_>) -> Section {
         .iter()
         .zip(r.ingested)
         .map(|(entry, (name, ing))| {
-            let mut q = RunQuality::of(name, entry.log.0.len(), ing);
-            q.offsets = r
-                .fit
-                .offsets
-                .iter()
-                .filter(|o| o.run == *name)
-                .map(OffsetReport::of)
-                .collect();
-            q
+            RunQuality::of(name, entry.log.0.len(), ing).with_offsets(&r.fit.offsets)
         })
         .collect();
     let (header, rows) = table(&runs);

@@ -587,13 +587,11 @@ fn validate_pair(
     Ok((outcome, report, verdicts))
 }
 
-/// One verdict per fit run of a prediction-error fit: the model explains the run
-/// ([`crate::data_quality::explained`]); a run that fails names the channel and both ratios.
+/// One verdict per fit run of a prediction-error fit: the model explains the run (the fit
+/// report's `explained`, [`crate::data_quality::explained`]); a run that fails names the
+/// channel and both ratios.
 fn explained_verdicts(fit: &FitStage) -> Vec<Verdict> {
-    use crate::data_quality::{STD_RATIO_MAX, WHITENESS_RATIO_MAX, explained};
-    let Some(pem) = &fit.result.pem else {
-        return Vec::new();
-    };
+    use crate::data_quality::{STD_RATIO_MAX, WHITENESS_RATIO_MAX};
     let check = Check {
         figure: "innovations",
         reasons: [
@@ -601,7 +599,8 @@ fn explained_verdicts(fit: &FitStage) -> Vec<Verdict> {
             "the model does not explain this run's channel as it explains the others': a fault the data checks did not find (or a run unlike the others); no calibration from this fit",
         ],
     };
-    explained(&pem.innovations)
+    fit.report
+        .explained
         .iter()
         .map(|e| {
             check.within(
