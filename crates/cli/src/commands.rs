@@ -6,13 +6,13 @@ use crate::terminal::{Terminal, print_fit};
 use anyhow::{Context, Result, bail};
 use sandvib_calib::{Provenance, diff};
 use sandvib_model::control::FILTER_NAMES;
-use sandvib_pipeline::calibrate::{
-    analyse, calibration_artifacts, check_a2l, read_labels, region_of, synthesize,
-};
 use sandvib_pipeline::inputs::load_calibration;
 use sandvib_pipeline::inputs::{load_scenario, read_text};
 use sandvib_pipeline::run::Sink;
-use sandvib_pipeline::simulate::{simulate_with, to_csv};
+use sandvib_pipeline::stage::calibrate::{
+    analyse, calibration_artifacts, check_a2l, read_labels, region_of, synthesize,
+};
+use sandvib_pipeline::stage::simulate::{simulate_with, to_csv};
 use sandvib_pipeline::{FitReport, Obs, PipelineFile};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -83,7 +83,7 @@ pub fn fit(pipeline: &Path, out: &Path, force: bool) -> Result<()> {
     let vehicles = sandvib_pipeline::run::vehicles(&file)?;
     let mut runs = sandvib_pipeline::run::ingest(&file, &obs)?;
     eprintln!("[2/2] fitting");
-    let fit = sandvib_pipeline::fit::fit(&file, &mut runs, &vehicles, &obs)?;
+    let fit = sandvib_pipeline::stage::fit::fit(&file, &mut runs, &vehicles, &obs)?;
     print_fit(&fit);
     let mut sink = DirSink::new(out);
     for a in fit.artifacts() {
@@ -103,10 +103,10 @@ pub fn ingest(pipeline: &Path, out: &Path, force: bool) -> Result<()> {
     Ok(())
 }
 
-/// `sandvib synth`: a plan's runs as logger files.
-pub fn synth(plan: &Path, out: &Path, force: bool, truth: bool) -> Result<()> {
+/// `sandvib generate`: a plan's runs as logger files.
+pub fn generate(plan: &Path, out: &Path, force: bool, truth: bool) -> Result<()> {
     prepare_out_dir(out, force)?;
-    sandvib_pipeline::generate::synth(plan, truth, &terminal(), &mut DirSink::new(out))?;
+    sandvib_pipeline::generate::logs(plan, truth, &terminal(), &mut DirSink::new(out))?;
     Ok(())
 }
 

@@ -41,7 +41,7 @@ pub fn run(dirs: &[PathBuf], baseline: Option<&Path>, out: &Path, force: bool) -
         (serde_json::to_string_pretty(&h)? + "\n").as_bytes(),
     )?;
     let figures = history::figures(&h);
-    let (plots, rendered) = sandvib_pipeline::report::render_plots(&figures)?;
+    let (plots, rendered) = sandvib_pipeline::stage::report::render_plots(&figures)?;
     let mut sink = crate::files::DirSink::new(out);
     for a in plots {
         sandvib_pipeline::run::Sink::put(&mut sink, a)?;

@@ -117,40 +117,7 @@ pub fn inspect(log: &Path, json_out: bool, separator: &str, decimal_comma: bool)
                     },
                 )?;
             } else {
-                println!(
-                    "{}: MDF {}, started {}, {} channel group(s)",
-                    log.display(),
-                    info.version,
-                    sandvib_ingest::utc::format(info.start_ns),
-                    info.groups.len()
-                );
-                for g in &info.groups {
-                    println!(
-                        "  group {} `{}`{}: {} samples",
-                        g.index,
-                        g.acquisition_name,
-                        g.source
-                            .as_ref()
-                            .map_or(String::new(), |s| format!(" (source `{s}`)")),
-                        g.samples
-                    );
-                    println!(
-                        "    {:<24} {:<10} {:>9} {:>9} {:>9}",
-                        "channel", "unit", "samples", "span [s]", "rate [Hz]"
-                    );
-                    for c in &g.channels {
-                        println!(
-                            "    {:<24} {:<10} {:>9} {:>9} {:>9}{}",
-                            c.name,
-                            c.unit,
-                            c.samples,
-                            c.span_s
-                                .map_or("-".into(), |(a, b)| format!("{:.3}", b - a)),
-                            c.rate_hz.map_or("-".into(), |r| format!("{r:.1}")),
-                            if c.master { "  (master)" } else { "" }
-                        );
-                    }
-                }
+                print!("{}", sandvib_ingest::mdf_read::inspect_text(log, &info));
             }
         }
         Format::Csv => {

@@ -51,7 +51,8 @@ enum Command {
         force: bool,
     },
     /// Simulate the runs of a plan and write them as a data logger would (MCAP, CSV).
-    Synth {
+    #[command(alias = "synth")]
+    Generate {
         /// The plan file (TOML): per run a vehicle, a sand, a scenario and the log formats.
         plan: PathBuf,
         /// Output directory (created; an existing one is refused unless --force).
@@ -151,12 +152,12 @@ fn main() -> ExitCode {
             out,
             force,
         } => commands::ingest(&pipeline, &out, force),
-        Command::Synth {
+        Command::Generate {
             plan,
             out,
             force,
             truth,
-        } => commands::synth(&plan, &out, force, truth),
+        } => commands::generate(&plan, &out, force, truth),
         Command::Fit {
             pipeline,
             out,

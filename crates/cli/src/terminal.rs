@@ -1,8 +1,8 @@
 //! What the binary prints: the pipeline's progress on stderr, results on stdout.
 
-use sandvib_ident::fit::Progress;
+use sandvib_ident::Progress;
 use sandvib_pipeline::Observer;
-use sandvib_pipeline::fit::FitStage;
+use sandvib_pipeline::stage::fit::FitStage;
 
 /// Prints the pipeline's progress to stderr, as `sandvib run` always has.
 #[derive(Debug, Default)]

@@ -187,6 +187,44 @@ fn reported(name: &str, v: &toml::Value, f: &Value) -> Vec<String> {
             format!("{run}/{ch}: {} {reason} mask(s), {n} samples", masks.len()),
         );
     }
+    // Each finding is also a typed warning of fit.json, keyed by its code.
+    let coded = |code: &str, run: &str, channel: Option<&str>| {
+        f["warnings"].as_array().unwrap().iter().any(|w| {
+            w["code"] == code && w["run"] == run && channel.is_none_or(|c| w["channel"] == c)
+        })
+    };
+    if let Some(m) = v.get("mask") {
+        let (run, ch) = (m["run"].as_str().unwrap(), m["channel"].as_str().unwrap());
+        need(
+            coded("masked", run, Some(ch)),
+            format!("{run}/{ch}: no `masked` warning in {}", f["warnings"]),
+        );
+    }
+    if let Some(o) = v.get("offset") {
+        let run = o["run"].as_str().unwrap();
+        need(
+            coded("clock_offset", run, None),
+            format!("{run}: no `clock_offset` warning in {}", f["warnings"]),
+        );
+    }
+    if v.get("clean").is_some() {
+        let dq = [
+            "masked",
+            "clock_offset",
+            "cut_file",
+            "joined_files",
+            "sorted_samples",
+            "duplicate_samples",
+            "unexplained",
+        ];
+        let found: Vec<&Value> = f["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|w| dq.iter().any(|c| w["code"] == *c))
+            .collect();
+        need(found.is_empty(), format!("data-quality warnings {found:?}"));
+    }
     if let Some(o) = v.get("offset") {
         let run = o["run"].as_str().unwrap();
         let found = run_quality(f, run)["offsets"]
@@ -212,8 +250,15 @@ fn reported(name: &str, v: &toml::Value, f: &Value) -> Vec<String> {
             ws.as_array()
                 .unwrap()
                 .iter()
-                .any(|x| x.as_str().unwrap().contains(needle)),
+                .any(|x| x["message"].as_str().unwrap().contains(needle)),
             format!("{run}: warnings {ws} lack `{needle}`"),
+        );
+        need(
+            coded(w["code"].as_str().unwrap(), run, None),
+            format!(
+                "{run}: no `{}` warning in fit.json's {}",
+                w["code"], f["warnings"]
+            ),
         );
     }
     if let Some(x) = v.get("files") {

@@ -246,6 +246,17 @@ fn the_gate_passes_on_the_committed_baseline_and_catches_regressions() {
         )),
         "{junit}"
     );
+
+    // A warning code the baseline fails on: the sample fit has the f0–c0 correlation.
+    let mut b: toml::Table = committed.parse().unwrap();
+    b["warnings"]["fail_on"] = toml::Value::Array(vec!["correlated".into()]);
+    let (ok, junit) = gate("gate-warning", &toml::to_string(&b).unwrap());
+    assert!(!ok);
+    assert!(
+        junit.contains("<testcase classname=\"warnings\" name=\"correlated\"><failure"),
+        "{junit}"
+    );
+    assert!(junit.contains("failures=\"1\""), "{junit}");
 }
 
 /// What headless Chromium saw of a page at 1280 px wide.
@@ -493,7 +504,8 @@ fn another_day(tag: &str, start: &str, scale: &[(&str, f64)], seed: u64) -> Path
     ];
     let samples = root.join("data-samples");
     let mut plan: toml::Table =
-        toml::from_str(&std::fs::read_to_string(samples.join("synth-plan.toml")).unwrap()).unwrap();
+        toml::from_str(&std::fs::read_to_string(samples.join("generate-plan.toml")).unwrap())
+            .unwrap();
     let runs: Vec<toml::Value> = plan["runs"]
         .as_array()
         .unwrap()
@@ -522,7 +534,7 @@ fn another_day(tag: &str, start: &str, scale: &[(&str, f64)], seed: u64) -> Path
     std::fs::write(dir.join("plan.toml"), toml::to_string(&plan).unwrap()).unwrap();
     let logs = dir.join("logs");
     sandvib_into(
-        "synth",
+        "generate",
         dir.join("plan.toml").to_str().unwrap(),
         &logs,
         None,

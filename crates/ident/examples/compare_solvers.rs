@@ -10,7 +10,7 @@ mod common;
 
 use argmin::core::{CostFunction, Executor, Operator, State};
 use argmin::solver::neldermead::NelderMead;
-use sandvib_ident::fit::{FitProblem, fit};
+use sandvib_ident::output_error::{FitProblem, fit};
 use sandvib_model::ParamId;
 use std::time::Instant;
 

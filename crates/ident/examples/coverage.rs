@@ -31,8 +31,8 @@
 #[path = "../tests/common/mod.rs"]
 mod common;
 
-use sandvib_ident::fit::{FitRun, FitSettings};
 use sandvib_ident::pem::fit;
+use sandvib_ident::{FitRun, FitSettings};
 use sandvib_ingest::ChannelMap;
 use sandvib_model::{ParamId, Params, Sand, Surface, Vehicle};
 use std::path::Path;
@@ -127,7 +127,7 @@ fn main() {
     }
     pem.surface.wavelength_max_free = std::env::var_os("COVERAGE_WLMAX_FREE").is_some();
     if std::env::var_os("COVERAGE_NOISE_TRUE").is_some() {
-        // The sample logger's noise (ingest::synth), in SI units.
+        // The sample logger's noise (ingest::generate), in SI units.
         let g = 9.80665;
         pem.noise = vec![
             ("motor_speed".into(), 0.5 * std::f64::consts::TAU / 60.0),
@@ -164,7 +164,11 @@ fn main() {
             let ok = lo <= truth[i] && truth[i] <= hi;
             inside[i] += usize::from(ok);
             errors[i].push(rel.abs());
-            if res.warnings.iter().any(|w| w.starts_with(names[i])) {
+            if res
+                .warnings
+                .iter()
+                .any(|w| w.parameters.first().is_some_and(|p| p == names[i]))
+            {
                 warned[i] += 1;
             }
             line += &format!(" {:+6.1}%{}", 100.0 * rel, if ok { " " } else { "*" });

@@ -18,9 +18,9 @@
 //! [`MIN_HALF_WIDTH`]: the innovations are not white, so the curvature alone overstates
 //! what the data know.
 
-use crate::fit::{FitRun, FitSettings};
+use crate::error::IdentError;
 use crate::pem::{CHANNELS, PemProblem, PemSettings};
-use argmin::core::Error;
+use crate::settings::{FitRun, FitSettings};
 
 /// The fine step of the profile, s.
 pub const STEP: f64 = 0.005;
@@ -76,7 +76,7 @@ pub fn offsets(
     pem: &PemSettings,
     values: &[f64],
     settings: &ClockSettings,
-) -> Result<Vec<SourceOffset>, Error> {
+) -> Result<Vec<SourceOffset>, IdentError> {
     let problem = PemProblem::new(runs, fit, pem)?;
     let mut jobs = Vec::new();
     for (ri, run) in runs.iter().enumerate() {
@@ -110,7 +110,7 @@ pub fn offsets(
     jobs.par_iter()
         .map(|(ri, source, chans, window)| {
             // An offset at which the filter diverges is as unlikely as can be, not an error.
-            let f = |d: f64| -> Result<f64, Error> {
+            let f = |d: f64| -> Result<f64, IdentError> {
                 Ok(problem
                     .run_nll_shifted(values, *ri, chans, d, *window)
                     .unwrap_or(f64::INFINITY))
@@ -149,9 +149,9 @@ pub fn offsets(
 /// The minimum of `f` over `[-max, max]` near 0: (its place, the curvature there, `f(0)`
 /// less the minimum, whether it lies at the limit).
 fn profile(
-    f: impl Fn(f64) -> Result<f64, Error>,
+    f: impl Fn(f64) -> Result<f64, IdentError>,
     max: f64,
-) -> Result<(f64, f64, f64, bool), Error> {
+) -> Result<(f64, f64, f64, bool), IdentError> {
     let h = STEP;
     let f0 = f(0.0)?;
     // The coarse grid: the best of 0, ±COARSE, ±2 COARSE is where the fine search starts.
@@ -207,11 +207,11 @@ fn parabola(h: f64, fm: f64, f0: f64, fp: f64) -> (f64, f64) {
 
 /// Golden-section search of `f` on `[lo, hi]`, knowing an inner point; to [`PRECISION`].
 fn golden(
-    f: &impl Fn(f64) -> Result<f64, Error>,
+    f: &impl Fn(f64) -> Result<f64, IdentError>,
     mut lo: f64,
     mut hi: f64,
     known: (f64, f64),
-) -> Result<(f64, f64), Error> {
+) -> Result<(f64, f64), IdentError> {
     let g = 0.5 * (5f64.sqrt() - 1.0);
     let (mut x1, mut x2) = (hi - g * (hi - lo), lo + g * (hi - lo));
     let (mut f1, mut f2) = (f(x1)?, f(x2)?);
@@ -239,7 +239,7 @@ mod tests {
     #[test]
     fn the_profile_finds_a_minimum_inside_the_first_step_and_far_from_it() {
         for truth in [0.0012, -0.003, 0.025, -0.061, 0.14] {
-            let f = |d: f64| -> Result<f64, Error> { Ok(1e6 * (d - truth).powi(2) + 7.0) };
+            let f = |d: f64| -> Result<f64, IdentError> { Ok(1e6 * (d - truth).powi(2) + 7.0) };
             let (x, c, gain, limit) = profile(f, 0.2).unwrap();
             assert!(!limit);
             assert!((x - truth).abs() < 5e-4, "{truth}: {x}");
@@ -249,7 +249,7 @@ mod tests {
                 "{gain}"
             );
         }
-        let f = |d: f64| -> Result<f64, Error> { Ok(-d) };
+        let f = |d: f64| -> Result<f64, IdentError> { Ok(-d) };
         let (x, _, _, limit) = profile(f, 0.2).unwrap();
         assert!(limit && (x - 0.2).abs() < 1e-12);
     }

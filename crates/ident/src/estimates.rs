@@ -1,6 +1,9 @@
-//! What the prediction-error fit reports beside the estimate: the surface model at the
-//! estimate and the innovations' statistics. Plain data in a module of its own, so that
-//! `fit`'s result can carry it without `fit` and `pem` importing each other.
+//! What a fit gives: the estimate with its intervals and how each was made, the starts, the
+//! typed warnings, and what the prediction-error fit adds (the surface model at the
+//! estimate, the innovations' statistics, the static sinkage). Plain data that both
+//! estimators fill and the pipeline reports.
+
+use sandvib_model::Warning;
 
 /// The surface model's parameters: RMS of `h₁` and the band's wavelengths, each either
 /// fixed or estimated.
@@ -42,7 +45,7 @@ pub struct InnovationStats {
     pub normalized: Vec<f64>,
 }
 
-/// What the prediction-error fit adds to a [`crate::fit::FitResult`].
+/// What the prediction-error fit adds to a [`FitResult`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct PemReport {
     /// The surface model at the estimate, as the filter uses it ([`crate::pem::surface_track`]).
@@ -94,4 +97,67 @@ pub struct StaticSinkage {
     pub sum_ci95: (f64, f64),
     /// The splits `(a0, a1)` at which the other parameters were refitted.
     pub refits: Vec<(f64, f64)>,
+}
+/// What a fit found.
+#[derive(Debug, Clone)]
+pub struct FitResult {
+    pub names: Vec<&'static str>,
+    pub estimate: Vec<f64>,
+    pub std_error: Vec<f64>,
+    pub ci95: Vec<(f64, f64)>,
+    pub correlation: Vec<Vec<f64>>,
+    pub cost_initial: f64,
+    pub cost_final: f64,
+    pub iterations: u64,
+    pub simulations: usize,
+    /// Per run, per channel: fit percent over the windows.
+    pub fit_percent: Vec<Vec<Option<f64>>>,
+    pub warnings: Vec<Warning>,
+    /// Per parameter: how its 95 % interval was made.
+    pub interval: Vec<IntervalMethod>,
+    /// Per parameter: the standard error the interval stands for, where it is not
+    /// `std_error` (an interval widened to hold the loads' line or the static split).
+    pub interval_std_error: Vec<Option<f64>>,
+    /// Every start of a multi-start fit, in order (`None`: that start failed).
+    pub starts: Vec<Option<StartResult>>,
+    /// The method that produced it.
+    pub method: crate::settings::Method,
+    /// What the prediction-error method adds (surface, noise, innovations).
+    pub pem: Option<PemReport>,
+}
+
+/// How one start of a multi-start fit ended.
+#[derive(Debug, Clone)]
+pub struct StartResult {
+    pub initial: Vec<f64>,
+    pub estimate: Vec<f64>,
+    pub cost_final: f64,
+    pub iterations: u64,
+}
+
+/// How a parameter's 95 % interval was made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IntervalMethod {
+    /// The likelihood's sandwich covariance `I⁻¹ B I⁻¹` (never narrower than `I⁻¹`).
+    Sandwich,
+    /// Widened to hold the line through the static sinkages at the fit runs' loads
+    /// ([`crate::pem::split::LoadLine`]).
+    LoadsLine,
+    /// The static sinkage's split over its line, or widened to hold the refits at the ends
+    /// of that line ([`crate::pem::split::StaticSplit`]).
+    StaticSplit,
+    /// The output-error fit's `σ² (JᵀJ)⁻¹`, inflated for the residuals' autocorrelation.
+    Residuals,
+}
+
+impl IntervalMethod {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            IntervalMethod::Sandwich => "sandwich",
+            IntervalMethod::LoadsLine => "loads_line",
+            IntervalMethod::StaticSplit => "static_split",
+            IntervalMethod::Residuals => "residuals",
+        }
+    }
 }

@@ -1,32 +1,30 @@
 //! Identification of the sand and traction parameters against the full nonlinear model,
-//! and validation of a fitted model against measured runs.
+//! and replays of a fitted model against measured runs. No IO: runs come in as
+//! [`sandvib_model::RunData`], settings as values.
 //!
-//! [`lm`] is the bounded Levenberg–Marquardt least-squares solver that runs under argmin's
-//! `Executor`, with the parallel finite-difference Jacobian; [`fit`] the windowed
-//! output-error fit with its uncertainty; [`validate`] the free runs, spectra and on/off
-//! reductions of SPEC §7. No IO: runs come in as [`sandvib_model::RunData`].
+//! - [`settings`]: what a fit takes (runs, settings, progress); [`estimates`]: what it gives
+//!   (estimate, intervals and how they were made, typed warnings, the likelihood's report);
+//!   [`uncertainty`]: intervals and correlations from a covariance, for both methods.
+//! - [`pem`]: the default estimator, maximum likelihood with an extended Kalman filter that
+//!   tracks the surface; [`output_error`]: the windowed output-error fit.
+//! - [`lm`]: the bounded Levenberg–Marquardt solver (an argmin `Solver`) and the parallel
+//!   finite-difference Jacobian; [`kalman`]: the filter's covariance arithmetic.
+//! - [`clock`]: each source's clock offset from the likelihood.
+//! - [`replay`]: free runs of a measured run, spectra and on/off reductions (SPEC §7).
+//! - [`error`]: what any of it fails on.
 
 pub mod clock;
+pub mod error;
 pub mod estimates;
-pub mod fit;
 pub mod kalman;
 pub mod lm;
+pub mod output_error;
 pub mod pem;
-pub mod validate;
+pub mod replay;
+pub mod settings;
+pub mod uncertainty;
 
-/// The solvers' error (argmin's), which the fit and the prediction-error functions return.
-pub use argmin::core::Error as SolverError;
-
-/// What validation can fail on. The fit reports through argmin's `Error`, whose solvers
-/// and executor need it.
-#[derive(Debug, thiserror::Error)]
-pub enum IdentError {
-    #[error("run `{run}` has no channel `{channel}`")]
-    MissingChannel { run: String, channel: String },
-    #[error(
-        "run `{run}`: its grid of {rate} Hz is not a whole multiple of the control period {ts} s"
-    )]
-    Rate { run: String, rate: f64, ts: f64 },
-    #[error(transparent)]
-    Model(#[from] sandvib_model::ModelError),
-}
+pub use error::{FilterError, IdentError, LmError};
+pub use estimates::{FitResult, IntervalMethod, StartResult};
+pub use sandvib_model::{Warning, WarningCode};
+pub use settings::{FitRun, FitSettings, Loss, Method, Progress, ProgressFn};

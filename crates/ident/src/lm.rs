@@ -19,8 +19,12 @@
 //! and `JᵀJ` the curvature, while steps are still accepted on the cost `½‖r‖²`. That is
 //! how a likelihood whose residuals include variance terms gets Fisher scoring.
 
+use crate::error::{IdentError, LmError};
+use crate::settings::{Progress, ProgressFn};
+use argmin::core::observers::{Observe, ObserverMode};
 use argmin::core::{
-    Error, IterState, Jacobian, KV, Operator, Problem, Solver, TerminationReason, TerminationStatus,
+    Error, Executor, IterState, Jacobian, KV, Operator, Problem, Solver, State, TerminationReason,
+    TerminationStatus,
 };
 use faer::Mat;
 use faer::linalg::solvers::Solve;
@@ -240,16 +244,14 @@ where
         problem: &mut Problem<O>,
         mut state: LmState,
     ) -> Result<(LmState, Option<KV>), Error> {
-        let mut x = state
-            .take_param()
-            .ok_or_else(|| Error::msg("Levenberg-Marquardt needs an initial parameter vector"))?;
+        let mut x = state.take_param().ok_or(LmError::NoStart)?;
         if x.len() != self.lower.len() || x.len() != self.upper.len() {
-            return Err(Error::msg(format!(
-                "{} parameters but {} lower and {} upper bounds",
-                x.len(),
-                self.lower.len(),
-                self.upper.len()
-            )));
+            return Err(LmError::Bounds {
+                params: x.len(),
+                lower: self.lower.len(),
+                upper: self.upper.len(),
+            }
+            .into());
         }
         self.project(&mut x);
         self.skip_acceleration = false;
@@ -268,15 +270,9 @@ where
         problem: &mut Problem<O>,
         mut state: LmState,
     ) -> Result<(LmState, Option<KV>), Error> {
-        let x = state
-            .take_param()
-            .ok_or_else(|| Error::msg("no parameters"))?;
-        let r = state
-            .take_residuals()
-            .ok_or_else(|| Error::msg("no residuals"))?;
-        let j = state
-            .take_jacobian()
-            .ok_or_else(|| Error::msg("no Jacobian"))?;
+        let x = state.take_param().ok_or(LmError::State("parameters"))?;
+        let r = state.take_residuals().ok_or(LmError::State("residuals"))?;
+        let j = state.take_jacobian().ok_or(LmError::State("Jacobian"))?;
         let cost = state.get_cost();
         let n = x.len();
         let w = working(problem, &r);
@@ -612,14 +608,94 @@ where
             xp[i] += h;
             let r = f(&xp)?;
             if r.len() != r0.len() {
-                return Err(Error::msg(format!(
-                    "parameter {i} perturbed by {h:e} gave {} residuals where the base has {}",
-                    r.len(),
-                    r0.len()
-                )));
+                return Err(LmError::Residuals {
+                    index: i,
+                    step: h,
+                    got: r.len(),
+                    base: r0.len(),
+                }
+                .into());
             }
             Ok(r.iter().zip(r0).map(|(a, b)| (a - b) / h).collect())
         })
         .collect::<Result<_, Error>>()?;
     Ok(Mat::from_fn(r0.len(), x.len(), |k, i| cols[i][k]))
+}
+/// Passes argmin's per-iteration state to a [`ProgressFn`].
+pub(crate) struct ProgressObserver {
+    pub(crate) start: usize,
+    pub(crate) starts: usize,
+    pub(crate) held: Vec<(&'static str, f64)>,
+    pub(crate) report: ProgressFn,
+}
+
+impl Observe<LmState> for ProgressObserver {
+    fn observe_iter(&mut self, state: &LmState, kv: &KV) -> Result<(), Error> {
+        (self.report)(&Progress {
+            start: self.start,
+            starts: self.starts,
+            held: self.held.clone(),
+            iteration: state.get_iter(),
+            cost: state.get_cost(),
+            step: kv
+                .get("step")
+                .and_then(|v| v.get_float())
+                .unwrap_or(f64::NAN),
+        });
+        Ok(())
+    }
+}
+
+/// What [`solve`] ends with.
+pub(crate) struct Solution<P> {
+    /// The best point and its cost.
+    pub z: Vec<f64>,
+    pub cost: f64,
+    pub iterations: u64,
+    /// The problem back (for its counters and caches).
+    pub problem: P,
+    /// The Jacobian the solver holds at `z` (`None` when it ended elsewhere), so that the
+    /// uncertainty need not difference the model once more.
+    pub jacobian: Option<Mat<f64>>,
+}
+
+/// Runs the Levenberg–Marquardt solver on `problem` from `z0` under argmin's executor, with
+/// progress when an observer is given.
+pub(crate) fn solve<P>(
+    problem: P,
+    lm: LevenbergMarquardt,
+    z0: Vec<f64>,
+    max_iters: u64,
+    observer: Option<ProgressObserver>,
+) -> Result<Solution<P>, IdentError>
+where
+    P: Operator<Param = Vec<f64>, Output = Vec<f64>>
+        + Jacobian<Param = Vec<f64>, Jacobian = Mat<f64>>
+        + WorkingResiduals,
+{
+    let mut exec = Executor::new(problem, lm).configure(|s| s.param(z0).max_iters(max_iters));
+    if let Some(obs) = observer {
+        exec = exec.add_observer(obs, ObserverMode::Always);
+    }
+    let mut res = exec.run().map_err(IdentError::from_solver)?;
+    let z = res
+        .state
+        .get_best_param()
+        .ok_or(IdentError::NoParameters)?
+        .clone();
+    // The solver only ever moves to a point of lower cost, so its current point is the best
+    // one; the check keeps that an assumption that cannot go wrong silently.
+    let jacobian = if res.state.get_param() == Some(&z) {
+        res.state.take_jacobian()
+    } else {
+        None
+    };
+    let problem = res.problem.problem.ok_or(IdentError::ProblemLost)?;
+    Ok(Solution {
+        z,
+        cost: res.state.get_best_cost(),
+        iterations: res.state.get_iter(),
+        problem,
+        jacobian,
+    })
 }

@@ -13,7 +13,7 @@ mod counting;
 use argmin::core::Operator;
 use common::root;
 use counting::allocations;
-use sandvib_ident::fit::FitRun;
+use sandvib_ident::FitRun;
 use sandvib_ident::pem::PemProblem;
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{Params, RunData, Samples, Sand, Vehicle};

@@ -6,10 +6,10 @@
 mod common;
 
 use common::root;
-use sandvib_ident::fit::{FitRun, FitSettings};
 use sandvib_ident::pem::{PemSettings, SurfaceModel, fit, surface_track};
+use sandvib_ident::{FitRun, FitSettings};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
-use sandvib_model::{Params, Sand, Vehicle};
+use sandvib_model::{Params, Sand, Vehicle, Warning, WarningCode};
 
 /// The published truth (data-samples/open-set/README.md), in `ParamId::SAND` order.
 const TRUTH: [f64; 7] = [450000.0, 0.030, 1.8e-6, 0.015, 4.5, 2100.0, 0.060];
@@ -91,7 +91,9 @@ fn one_run_finds_the_traction_and_says_what_it_cannot_separate() {
     // a0 and a1 are not determined by one static load: the fit says so for both.
     for p in ["a0", "a1"] {
         assert!(
-            res.warnings.iter().any(|w| w.starts_with(p)),
+            res.warnings
+                .iter()
+                .any(|w| w.code == WarningCode::WideInterval && w.parameters == [p]),
             "{p}: {:?}",
             res.warnings
         );
@@ -125,7 +127,7 @@ fn two_runs_at_one_load_give_intervals_that_hold() {
 
 /// The fit says that every run has one static load, and the static sinkage a0 F_z + a1 it
 /// reports instead holds the truth's.
-fn assert_one_load(res: &sandvib_ident::fit::FitResult, vehicle: &Params) {
+fn assert_one_load(res: &sandvib_ident::FitResult, vehicle: &Params) {
     let load = sandvib_model::Plant::new(vehicle).static_load();
     let sum = TRUTH[2] * load + TRUTH[3];
     let st = res.pem.as_ref().unwrap().static_sinkage.as_ref().unwrap();
@@ -134,7 +136,8 @@ fn assert_one_load(res: &sandvib_ident::fit::FitResult, vehicle: &Params) {
     assert!(
         res.warnings
             .iter()
-            .any(|w| w.starts_with("every fit run has one static load")),
+            .any(|w| w.code == WarningCode::NotDetermined
+                && w.message.starts_with("every fit run has one static load")),
         "{:?}",
         res.warnings
     );
@@ -162,10 +165,10 @@ fn three_loads_determine_all_seven() {
     }
     assert_truth_inside(&res);
     // No parameter is undetermined: no interval wider than ±50 %, none on a bound.
-    let undetermined: Vec<&String> = res
+    let undetermined: Vec<&Warning> = res
         .warnings
         .iter()
-        .filter(|w| w.contains("wider than") || w.contains("bound"))
+        .filter(|w| [WarningCode::WideInterval, WarningCode::AtBound].contains(&w.code))
         .collect();
     assert!(undetermined.is_empty(), "{undetermined:?}");
     // The one correlation beyond 0.95 is f0–c0's (−0.993; −0.980 by the Fisher information
@@ -178,21 +181,26 @@ fn three_loads_determine_all_seven() {
     // (BENCHMARKS.md "The process noise's discretization"). What the data know is their
     // product, the slip-sinkage drag `r b f0 c0 s`, to ±0.22 % (each alone ±1.9 %), and the
     // warning must say so rather than that the data hardly separate them.
-    let correlated: Vec<&String> = res
+    let correlated: Vec<&Warning> = res
         .warnings
         .iter()
-        .filter(|w| w.contains("correlated"))
+        .filter(|w| w.code == WarningCode::Correlated)
         .collect();
     assert!(
         correlated.len() == 1
-            && correlated[0].starts_with("f0 and c0 are correlated")
-            && correlated[0].contains("the data determine their product (±0.2"),
+            && correlated[0].parameters == ["f0", "c0"]
+            && correlated[0]
+                .message
+                .starts_with("f0 and c0 are correlated")
+            && correlated[0]
+                .message
+                .contains("the data determine their product (±0.2"),
         "{correlated:?}"
     );
 }
 
 /// Every free parameter's 95 % interval holds the published truth.
-fn assert_truth_inside(res: &sandvib_ident::fit::FitResult) {
+fn assert_truth_inside(res: &sandvib_ident::FitResult) {
     for (i, name) in res.names.iter().enumerate() {
         let (lo, hi) = res.ci95[i];
         assert!(
@@ -203,7 +211,7 @@ fn assert_truth_inside(res: &sandvib_ident::fit::FitResult) {
     }
 }
 
-fn report(res: &sandvib_ident::fit::FitResult) {
+fn report(res: &sandvib_ident::FitResult) {
     for (i, name) in res.names.iter().enumerate() {
         eprintln!(
             "{name:8} est {:12.5e} ({:+6.1} %) ci [{:.4e}, {:.4e}]",

@@ -3,7 +3,8 @@
 mod common;
 
 use common::{params, pem_defaults, root, sample_runs, settings_from};
-use sandvib_ident::fit::{FitResult, FitRun, FitSettings, fit};
+use sandvib_ident::output_error::fit;
+use sandvib_ident::{FitResult, FitRun, FitSettings};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{ParamId, Params};
 use std::sync::OnceLock;
@@ -111,7 +112,8 @@ fn fixed_parameters_stay_and_divergence_names_the_values() {
     bad.initial = vec![1e-7];
     bad.lower = vec![1e-9];
     bad.upper = vec![1.0];
-    let msg = format!("{:#}", fit(&runs, &bad).unwrap_err());
+    // The error keeps what caused it: the run and values on top, the model's reason below.
+    let msg = sandvib_ident::error::chain(&fit(&runs, &bad).unwrap_err());
     assert!(
         msg.contains("non-finite") && msg.contains("tau_kt = 9.99999"),
         "{msg}"
@@ -123,7 +125,7 @@ fn fixed_parameters_stay_and_divergence_names_the_values() {
 /// free run's body acceleration peaks where the measured one does (within 0.2 Hz).
 #[test]
 fn validation_run_is_reproduced() {
-    use sandvib_ident::fit::FitProblem;
+    use sandvib_ident::output_error::FitProblem;
     use sandvib_ident::pem::surface_track;
     use sandvib_model::signal::welch;
     use sandvib_model::sim::Sampled;
@@ -247,7 +249,7 @@ fn multi_start_keeps_the_best_start() {
 /// stays much closer to its clean fit.
 #[test]
 fn robust_loss_resists_outliers() {
-    use sandvib_ident::fit::Loss;
+    use sandvib_ident::Loss;
     let clean = sample_runs();
     let mut spiky = clean.clone();
     for run in &mut spiky {

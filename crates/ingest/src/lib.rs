@@ -13,11 +13,11 @@ pub mod align;
 pub mod config;
 pub mod csv_read;
 pub mod error;
+pub mod generate;
 pub mod mcap_read;
 pub mod mdf_read;
 pub mod quality;
 pub mod raw;
-pub mod synth;
 pub mod units;
 pub mod utc;
 
@@ -27,7 +27,7 @@ pub use mcap_read::{Attachment, LogMeta, Recovered};
 pub use quality::ChannelQuality;
 
 use polars::prelude::DataFrame;
-use sandvib_model::RunData;
+use sandvib_model::{RunData, Warning, WarningCode};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -76,7 +76,7 @@ pub struct Ingested {
     /// master time); `None` for CSV exports, which count from zero.
     pub start_ns: Option<i64>,
     /// What was repaired (sorted, duplicates dropped), one sentence each.
-    pub warnings: Vec<String>,
+    pub warnings: Vec<sandvib_model::Warning>,
     /// Per mapped channel: samples read and used, sorted, duplicates, gaps and masks (times
     /// on the run's grid clock, as `run.masks`).
     pub quality: Vec<ChannelQuality>,
@@ -111,80 +111,14 @@ pub fn ingest_files(
             message: "no log file given".into(),
         });
     };
-    let file = if paths.len() == 1 {
-        first.display().to_string()
-    } else {
-        paths
-            .iter()
-            .map(|p| p.display().to_string())
-            .collect::<Vec<_>>()
-            .join(" + ")
-    };
+    let file = paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(" + ");
     let format = Format::of(first)?;
     map.validate(map_name, format)?;
-    let mut raw: BTreeMap<Canonical, raw::RawSeries> = BTreeMap::new();
-    let mut meta = LogMeta::default();
-    let mut warnings = Vec::new();
-    for path in paths {
-        let this = Format::of(path)?;
-        if this != format || (paths.len() > 1 && format == Format::Csv) {
-            return Err(IngestError::Run {
-                file: path.display().to_string(),
-                message: format!(
-                    "a run of several files needs them all MCAP or all MDF 4 (files with wall-clock time); this one is {this:?} and the first {format:?}"
-                ),
-            });
-        }
-        let (r, m) = read_one(path, format, map)?;
-        if let Some(rec) = m.recovered {
-            let last = r
-                .values()
-                .filter_map(|s| s.time_ns.iter().max().copied())
-                .max();
-            let first_t = r
-                .values()
-                .filter_map(|s| s.time_ns.iter().min().copied())
-                .min();
-            let kept = match (first_t, last) {
-                (Some(a), Some(b)) => format!("{:.2} s of messages", (b - a) as f64 * 1e-9),
-                _ => "no message".into(),
-            };
-            warnings.push(format!(
-                "{}: the file is cut short (power loss, or the logger still writing): {kept} recovered from the complete records, {} of its {} bytes ({:.0} %); the rest is lost",
-                path.display(),
-                rec.kept_bytes,
-                rec.file_bytes,
-                100.0 * rec.kept_bytes as f64 / rec.file_bytes as f64
-            ));
-        }
-        for (c, series) in r {
-            let e = raw.entry(c).or_default();
-            if let (Some(prev_end), Some(start)) =
-                (e.time_ns.iter().max(), series.time_ns.iter().min())
-                && *start < *prev_end - (opts.max_reorder * 1e9) as i64
-            {
-                return Err(IngestError::Channel {
-                    file: path.display().to_string(),
-                    channel: c.name().to_string(),
-                    message: format!(
-                        "starts {:.3} s before the previous file of the run ends: the files overlap, or are not given in time order",
-                        (*prev_end - *start) as f64 * 1e-9
-                    ),
-                });
-            }
-            e.time_ns.extend(series.time_ns);
-            e.values.extend(series.values);
-        }
-        meta.metadata.extend(m.metadata);
-        meta.attachments.extend(m.attachments);
-        meta.recovered = meta.recovered.or(m.recovered);
-    }
-    if paths.len() > 1 {
-        warnings.push(format!(
-            "run `{run_name}`: joined from {} files in time order",
-            paths.len()
-        ));
-    }
+    let (raw, meta, mut warnings) = read_all(run_name, paths, format, map, opts)?;
     // Run time zero: the earliest sample of any mapped channel.
     let t0_ns = raw
         .values()
@@ -213,14 +147,7 @@ pub fn ingest_files(
     let (frame, start) = align::align(&file, &cleaned, opts)?;
     // Masks and gaps onto the grid's clock.
     for q in &mut quality {
-        for m in &mut q.masks {
-            m.start -= start;
-            m.end -= start;
-        }
-        for g in &mut q.gaps {
-            g.0 -= start;
-            g.1 -= start;
-        }
+        q.shift(start);
     }
     let masks = quality.iter().flat_map(|q| q.masks.clone()).collect();
     let t = align::column(&frame, "t").expect("align writes t");
@@ -246,18 +173,7 @@ pub fn ingest_files(
             )
         })
         .collect();
-    let sources = map
-        .signals
-        .iter()
-        .map(|(c, spec)| {
-            let source = match format {
-                Format::Mcap => spec.topic.clone().unwrap_or_default(),
-                Format::Mdf => spec.group.clone().unwrap_or_else(|| "file".into()),
-                Format::Csv => "file".into(),
-            };
-            (c.name().to_string(), source)
-        })
-        .collect();
+    let sources = sources(map, format);
     let run = RunData {
         name: run_name.to_string(),
         t0_ns: t0_ns + (start * 1e9).round() as i64,
@@ -278,6 +194,118 @@ pub fn ingest_files(
         warnings,
         quality,
     })
+}
+
+/// Each channel's clock source: its MCAP topic or MDF 4 group (a CSV has one clock).
+fn sources(map: &ChannelMap, format: Format) -> BTreeMap<String, String> {
+    map.signals
+        .iter()
+        .map(|(c, spec)| {
+            let source = match format {
+                Format::Mcap => spec.topic.clone().unwrap_or_default(),
+                Format::Mdf => spec.group.clone().unwrap_or_else(|| "file".into()),
+                Format::Csv => "file".into(),
+            };
+            (c.name().to_string(), source)
+        })
+        .collect()
+}
+
+/// Every file of a run read and joined in time order: the mapped series, the metadata and
+/// what was recovered (a cut file), and that the run was joined.
+type Joined = (BTreeMap<Canonical, raw::RawSeries>, LogMeta, Vec<Warning>);
+
+fn read_all(
+    run_name: &str,
+    paths: &[&Path],
+    format: Format,
+    map: &ChannelMap,
+    opts: &IngestOptions,
+) -> Result<Joined> {
+    let mut raw: BTreeMap<Canonical, raw::RawSeries> = BTreeMap::new();
+    let mut meta = LogMeta::default();
+    let mut warnings = Vec::new();
+    for path in paths {
+        let this = Format::of(path)?;
+        if this != format || (paths.len() > 1 && format == Format::Csv) {
+            return Err(IngestError::Run {
+                file: path.display().to_string(),
+                message: format!(
+                    "a run of several files needs them all MCAP or all MDF 4 (files with wall-clock time); this one is {this:?} and the first {format:?}"
+                ),
+            });
+        }
+        let (r, m) = read_one(path, format, map)?;
+        if let Some(rec) = m.recovered {
+            warnings.push(cut_file(run_name, path, &r, rec));
+        }
+        for (c, series) in r {
+            let e = raw.entry(c).or_default();
+            if let (Some(prev_end), Some(start)) =
+                (e.time_ns.iter().max(), series.time_ns.iter().min())
+                && *start < *prev_end - (opts.max_reorder * 1e9) as i64
+            {
+                return Err(IngestError::Channel {
+                    file: path.display().to_string(),
+                    channel: c.name().to_string(),
+                    message: format!(
+                        "starts {:.3} s before the previous file of the run ends: the files overlap, or are not given in time order",
+                        (*prev_end - *start) as f64 * 1e-9
+                    ),
+                });
+            }
+            e.time_ns.extend(series.time_ns);
+            e.values.extend(series.values);
+        }
+        meta.metadata.extend(m.metadata);
+        meta.attachments.extend(m.attachments);
+        meta.recovered = meta.recovered.or(m.recovered);
+    }
+    if paths.len() > 1 {
+        warnings.push(
+            Warning::new(
+                WarningCode::JoinedFiles,
+                format!(
+                    "run `{run_name}`: joined from {} files in time order",
+                    paths.len()
+                ),
+            )
+            .run(run_name),
+        );
+    }
+    Ok((raw, meta, warnings))
+}
+
+/// The warning for a file cut short: how much of it was recovered.
+fn cut_file(
+    run_name: &str,
+    path: &Path,
+    r: &BTreeMap<Canonical, raw::RawSeries>,
+    rec: Recovered,
+) -> Warning {
+    let last = r
+        .values()
+        .filter_map(|s| s.time_ns.iter().max().copied())
+        .max();
+    let first_t = r
+        .values()
+        .filter_map(|s| s.time_ns.iter().min().copied())
+        .min();
+    let kept = match (first_t, last) {
+        (Some(a), Some(b)) => format!("{:.2} s of messages", (b - a) as f64 * 1e-9),
+        _ => "no message".into(),
+    };
+    Warning::new(
+        WarningCode::CutFile,
+        format!(
+            "{}: the file is cut short (power loss, or the logger still writing): {kept} recovered from the complete records, {} of its {} bytes ({:.0} %); the rest is lost",
+            path.display(),
+            rec.kept_bytes,
+            rec.file_bytes,
+            100.0 * rec.kept_bytes as f64 / rec.file_bytes as f64
+        ),
+    )
+    .run(run_name)
 }
 
 /// One file's mapped series and what it says about itself.

@@ -128,21 +128,17 @@ fn find<'a>(
     }
 }
 
-/// Reads one signal: its channel(s) with the group's master time, invalid samples dropped,
-/// several channels averaged.
-fn read_signal(
+/// The channels of one signal share one channel group (one time base), and each has the
+/// map's unit where the file gives one.
+fn check_channels(
     file: &str,
     mdf: &Mf4File,
     signal: Canonical,
     spec: &ChannelSpec,
-) -> Result<RawSeries> {
-    let names = spec.mdf_channels();
-    let chans = names
-        .iter()
-        .map(|n| find(file, mdf, signal, n, spec.group.as_deref()))
-        .collect::<Result<Vec<_>>>()?;
+    chans: &[&Channel],
+) -> Result<()> {
     let first = chans[0];
-    for c in &chans {
+    for c in chans {
         if c.data_group_index != first.data_group_index
             || c.channel_group_index != first.channel_group_index
         {
@@ -171,6 +167,24 @@ fn read_signal(
             ));
         }
     }
+    Ok(())
+}
+
+/// Reads one signal: its channel(s) with the group's master time, invalid samples dropped,
+/// several channels averaged.
+fn read_signal(
+    file: &str,
+    mdf: &Mf4File,
+    signal: Canonical,
+    spec: &ChannelSpec,
+) -> Result<RawSeries> {
+    let names = spec.mdf_channels();
+    let chans = names
+        .iter()
+        .map(|n| find(file, mdf, signal, n, spec.group.as_deref()))
+        .collect::<Result<Vec<_>>>()?;
+    let first = chans[0];
+    check_channels(file, mdf, signal, spec, &chans)?;
     let cg = group_of(mdf, first);
     let master = cg.master_channel().ok_or_else(|| {
         channel_err(
@@ -288,6 +302,51 @@ pub struct MdfInfo {
     /// The recording's start, ns since the Unix epoch.
     pub start_ns: i64,
     pub groups: Vec<GroupInfo>,
+}
+
+/// [`inspect`]'s findings as text, one group after another with a line per channel.
+pub fn inspect_text(path: &Path, info: &MdfInfo) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{}: MDF {}, started {}, {} channel group(s)",
+        path.display(),
+        info.version,
+        crate::utc::format(info.start_ns),
+        info.groups.len()
+    );
+    for g in &info.groups {
+        let _ = writeln!(
+            out,
+            "  group {} `{}`{}: {} samples",
+            g.index,
+            g.acquisition_name,
+            g.source
+                .as_ref()
+                .map_or(String::new(), |s| format!(" (source `{s}`)")),
+            g.samples
+        );
+        let _ = writeln!(
+            out,
+            "    {:<24} {:<10} {:>9} {:>9} {:>9}",
+            "channel", "unit", "samples", "span [s]", "rate [Hz]"
+        );
+        for c in &g.channels {
+            let _ = writeln!(
+                out,
+                "    {:<24} {:<10} {:>9} {:>9} {:>9}{}",
+                c.name,
+                c.unit,
+                c.samples,
+                c.span_s
+                    .map_or("-".into(), |(a, b)| format!("{:.3}", b - a)),
+                c.rate_hz.map_or("-".into(), |r| format!("{r:.1}")),
+                if c.master { "  (master)" } else { "" }
+            );
+        }
+    }
+    out
 }
 
 /// Lists the file's groups and channels. Each group's master is read once for the span

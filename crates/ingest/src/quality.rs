@@ -36,6 +36,20 @@ pub struct ChannelQuality {
     pub masks: Vec<Mask>,
 }
 
+impl ChannelQuality {
+    /// Masks and gaps moved `start` s earlier: from the logs' clock onto the grid's.
+    pub fn shift(&mut self, start: f64) {
+        for m in &mut self.masks {
+            m.start -= start;
+            m.end -= start;
+        }
+        for g in &mut self.gaps {
+            g.0 -= start;
+            g.1 -= start;
+        }
+    }
+}
+
 /// The shortest stuck segment: both a duration and a sample count (a 10 Hz channel that
 /// repeats two values is not stuck).
 pub const STUCK_MIN_S: f64 = 0.2;

@@ -90,7 +90,7 @@ fn every_recovered_case_is_read_with_its_warning() {
         )
         .unwrap_or_else(|e| panic!("{file}: {e}"));
         assert!(
-            ing.warnings.contains(&warning),
+            ing.warnings.iter().any(|w| w.message == warning),
             "{file}: {:?} lacks {warning}",
             ing.warnings
         );

@@ -197,7 +197,12 @@ fn truncated_and_corrupt_mcap() {
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     let ing = ingest("cut", &cut, "test", &simple_map(), &common::opts()).unwrap();
     assert!(ing.run.duration() < 3.0, "{}", ing.run.duration());
-    assert!(ing.warnings[0].contains("cut short"), "{:?}", ing.warnings);
+    assert!(
+        ing.warnings[0].code == sandvib_model::WarningCode::CutFile
+            && ing.warnings[0].message.contains("cut short"),
+        "{:?}",
+        ing.warnings
+    );
     // Cut inside the header: nothing complete to read.
     let stub = dir.join("stub.mcap");
     std::fs::write(&stub, &bytes[..20]).unwrap();
@@ -286,7 +291,7 @@ fn time_going_backwards_duplicates_and_gaps() {
     assert!(
         ing.warnings
             .iter()
-            .any(|w| w.contains("vehicle_speed") && w.contains("sorted")),
+            .any(|w| w.channel.as_deref() == Some("vehicle_speed") && w.message.contains("sorted")),
         "{:?}",
         ing.warnings
     );

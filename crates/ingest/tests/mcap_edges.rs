@@ -37,7 +37,9 @@ fn messages_out_of_log_time_order_are_sorted() {
     json_mcap(&clean, &simple_topics(), true);
     let reference = ingest("c", &clean, "t", &simple_map(), &common::opts()).unwrap();
     assert_eq!(ing.run.signals, reference.run.signals);
-    assert!(ing.warnings.iter().any(|w| w.contains("sorted")));
+    assert!(ing.warnings.iter().any(
+        |w| w.code == sandvib_model::WarningCode::SortedSamples && w.message.contains("sorted")
+    ));
 }
 
 #[test]

@@ -6,7 +6,7 @@ mod common;
 
 use common::root;
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest_files};
-use sandvib_model::MaskReason;
+use sandvib_model::{MaskReason, WarningCode};
 use std::path::{Path, PathBuf};
 
 /// Every run of a pipeline file: (name, log files, channel map, ingest options).
@@ -164,7 +164,9 @@ fn the_open_fault_set_is_found_where_it_was_injected() {
         ing.run.duration()
     );
     assert!(
-        ing.warnings.iter().any(|w| w.contains("cut short")),
+        ing.warnings
+            .iter()
+            .any(|w| w.code == WarningCode::CutFile && w.message.contains("cut short")),
         "{:?}",
         ing.warnings
     );
@@ -174,9 +176,9 @@ fn the_open_fault_set_is_found_where_it_was_injected() {
     assert!(ing.run.masks.is_empty());
     assert!(ing.run.duration() > 14.8);
     assert!(
-        ing.warnings
-            .iter()
-            .any(|w| w.contains("joined from 2 files"))
+        ing.warnings.iter().any(
+            |w| w.code == WarningCode::JoinedFiles && w.message.contains("joined from 2 files")
+        )
     );
 
     // Duplicates and swaps: 15 of each, counted.

@@ -3,7 +3,7 @@
 
 mod common;
 
-use sandvib_ingest::synth::{self, BASE_NS};
+use sandvib_ingest::generate::{self, BASE_NS};
 use sandvib_ingest::{Ingested, ingest};
 use sandvib_model::Trajectory;
 use sandvib_model::sim::idx;
@@ -63,9 +63,9 @@ fn three_formats_agree_with_each_other_and_the_truth() {
     let truth = common::ev_truth();
     let request: Vec<f64> = truth.aux.iter().map(|a| a.t_m).collect();
     let rec = common::recording(&truth, &request, 7);
-    std::fs::write(dir.join("pb.mcap"), synth::to_mcap(&rec, true).unwrap()).unwrap();
-    std::fs::write(dir.join("js.mcap"), synth::to_mcap(&rec, false).unwrap()).unwrap();
-    std::fs::write(dir.join("log.csv"), synth::to_csv(&rec)).unwrap();
+    std::fs::write(dir.join("pb.mcap"), generate::to_mcap(&rec, true).unwrap()).unwrap();
+    std::fs::write(dir.join("js.mcap"), generate::to_mcap(&rec, false).unwrap()).unwrap();
+    std::fs::write(dir.join("log.csv"), generate::to_csv(&rec)).unwrap();
     let mcap_map = common::sample_map("testrig");
     let csv_map = common::sample_map("testrig_csv");
     let opts = common::opts();
@@ -164,13 +164,13 @@ fn three_formats_agree_with_each_other_and_the_truth() {
 fn generator_is_deterministic() {
     let truth = common::ev_truth();
     let request: Vec<f64> = truth.aux.iter().map(|a| a.t_m).collect();
-    let a = synth::to_mcap(&common::recording(&truth, &request, 9), true).unwrap();
-    let b = synth::to_mcap(&common::recording(&truth, &request, 9), true).unwrap();
-    let c = synth::to_mcap(&common::recording(&truth, &request, 10), true).unwrap();
+    let a = generate::to_mcap(&common::recording(&truth, &request, 9), true).unwrap();
+    let b = generate::to_mcap(&common::recording(&truth, &request, 9), true).unwrap();
+    let c = generate::to_mcap(&common::recording(&truth, &request, 10), true).unwrap();
     assert_eq!(a, b);
     assert_ne!(a, c);
     assert_eq!(
-        synth::to_csv(&common::recording(&truth, &request, 9)),
-        synth::to_csv(&common::recording(&truth, &request, 9))
+        generate::to_csv(&common::recording(&truth, &request, 9)),
+        generate::to_csv(&common::recording(&truth, &request, 9))
     );
 }

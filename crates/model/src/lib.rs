@@ -21,6 +21,7 @@ pub mod signal;
 pub mod sim;
 pub mod state;
 pub mod surface;
+pub mod warning;
 
 pub use data::{Mask, MaskReason, RunData, Samples};
 pub use error::{ModelError, Result};
@@ -28,3 +29,4 @@ pub use linear::{Factored, Gp, Mode, Region};
 pub use params::{ParamId, Params, Sand, Vehicle};
 pub use sim::{Aux, Plant, Simulator, State, Trajectory};
 pub use surface::{Surface, SurfaceSpec};
+pub use warning::{Warning, WarningCode};

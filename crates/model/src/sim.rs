@@ -173,7 +173,7 @@ impl Plant {
 
     /// The smooth traction law of SPEC §3 (completion 2): steady-state traction for slip `s`
     /// at wheel load `f_z`, and its slope `∂F_ss/∂s` (exact, through a dual number, from the
-    /// one law in [`Plant::traction_t`]).
+    /// one law in `Plant::traction_t`).
     #[inline]
     pub fn traction(&self, slip: f64, f_z: f64) -> (f64, f64) {
         let d = self.traction_t(Dual::<1>::var(slip, 0), Dual::cst(f_z));

@@ -1,7 +1,8 @@
 //! The CI gate: a run's [`FitReport`] and [`ValidationReport`] against a committed
 //! [`Baseline`]. Pure: the binary reads the files, prints [`table`] and writes [`junit`].
 
-use crate::reports::{FitReport, ValidationReport};
+use crate::outputs::{FitReport, ValidationReport};
+use sandvib_model::{Warning, WarningCode};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -37,6 +38,17 @@ pub struct Baseline {
     /// Whether every verdict of validation.json must pass (default true).
     #[serde(default = "yes")]
     pub verdicts_pass: bool,
+    /// Warnings of fit.json that fail the gate, by code.
+    #[serde(default)]
+    pub warnings: Option<WarningGate>,
+}
+
+/// `[warnings]` of a baseline: the codes (`at_bound`, `not_determined`, …) that fail the
+/// gate when fit.json has a warning of that code.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct WarningGate {
+    pub fail_on: Vec<WarningCode>,
 }
 
 fn yes() -> bool {
@@ -61,6 +73,8 @@ pub struct Reached {
     pub reductions: BTreeMap<String, f64>,
     /// `(check, passed, "value (threshold …)")`.
     pub verdicts: Vec<(String, bool, String)>,
+    /// fit.json's warnings.
+    pub warnings: Vec<Warning>,
 }
 
 /// What the run of `fit` and `validation` reached.
@@ -114,6 +128,7 @@ pub fn reached(fit: &FitReport, validation: &ValidationReport) -> Reached {
             )
         })
         .collect();
+    r.warnings = fit.warnings.clone();
     r
 }
 
@@ -166,6 +181,18 @@ pub fn compare(baseline: &Baseline, r: &Reached) -> Vec<Outcome> {
                 message,
             });
         }
+    }
+    for code in baseline.warnings.iter().flat_map(|w| &w.fail_on) {
+        let hits: Vec<&Warning> = r.warnings.iter().filter(|w| w.code == *code).collect();
+        out.push(Outcome {
+            group: "warnings",
+            name: code.to_string(),
+            passed: hits.is_empty(),
+            message: match hits.first() {
+                None => "none in fit.json".into(),
+                Some(w) => format!("{} in fit.json; the first: {}", hits.len(), w.message),
+            },
+        });
     }
     if baseline.verdicts_pass {
         for (check, passed, msg) in &r.verdicts {
@@ -230,7 +257,8 @@ pub fn junit(outcomes: &[Outcome]) -> String {
 }
 
 /// A baseline from what a run reached: every free parameter with a relative tolerance of
-/// 5 %, every fit percent with a margin of 0.5 points, every reduction with 1 dB.
+/// 5 %, every fit percent with a margin of 0.5 points, every reduction with 1 dB, and
+/// every [`GATED_WARNINGS`] code the run does not have.
 pub fn baseline_from(r: &Reached) -> Baseline {
     Baseline {
         parameters: r
@@ -255,5 +283,21 @@ pub fn baseline_from(r: &Reached) -> Baseline {
             values: r.reductions.clone(),
         }),
         verdicts_pass: true,
+        warnings: Some(WarningGate {
+            fail_on: GATED_WARNINGS
+                .into_iter()
+                .filter(|c| r.warnings.iter().all(|w| w.code != *c))
+                .collect(),
+        }),
     }
 }
+
+/// The warnings a written baseline fails on (those the run it is written from has not):
+/// a fit whose estimate is a bound's, whose split or parameter the data do not determine,
+/// whose refit failed, or one of whose runs the model does not explain.
+pub const GATED_WARNINGS: [WarningCode; 4] = [
+    WarningCode::AtBound,
+    WarningCode::NotDetermined,
+    WarningCode::RefitFailed,
+    WarningCode::Unexplained,
+];

@@ -3,8 +3,8 @@
 //! must resolve, runs named once).
 
 use crate::error::{PipelineError, Result};
-use sandvib_ident::fit::{Loss, Method};
-use sandvib_ident::validate::SensorModel;
+use sandvib_ident::replay::SensorModel;
+use sandvib_ident::{Loss, Method};
 use sandvib_ingest::{ChannelMap, IngestOptions};
 use sandvib_model::{ParamId, SurfaceSpec};
 use schemars::JsonSchema;
@@ -449,7 +449,7 @@ impl Default for CalibrationConfig {
 #[serde(deny_unknown_fields)]
 pub struct ValidationConfig {
     /// The course's surface statistics for the free runs that are not replayed on a tracked
-    /// surface (see the module docs of `sandvib_ident::validate`); none: the course a
+    /// surface (see the module docs of `sandvib_ident::replay`); none: the course a
     /// prediction-error fit estimated, else a flat surface.
     #[serde(default)]
     pub surface: Option<SurfaceSpec>,

@@ -4,6 +4,7 @@
 //! report shows it as a table.
 
 use sandvib_ingest::Ingested;
+use sandvib_model::{Warning, WarningCode};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -44,8 +45,8 @@ pub struct RunQuality {
     pub run: String,
     /// How many files the run was read from (a logger's rollover gives several).
     pub files: usize,
-    /// What was repaired or recovered, one sentence each (also on stderr).
-    pub warnings: Vec<String>,
+    /// What was repaired or recovered (also on stderr).
+    pub warnings: Vec<Warning>,
     pub channels: Vec<ChannelQualityReport>,
     /// Each source's clock offset against the powertrain's, as the prediction-error fit
     /// estimated it (empty for other methods and for runs not fitted).
@@ -203,7 +204,7 @@ pub fn table(runs: &[RunQuality]) -> (Vec<String>, Vec<Vec<String>>) {
             rows.push(vec![
                 r.run.clone(),
                 "-".into(),
-                w.clone(),
+                w.message.clone(),
                 String::new(),
                 String::new(),
                 String::new(),
@@ -300,6 +301,67 @@ pub fn explained(innovations: &[sandvib_ident::estimates::InnovationStats]) -> V
             }
         }
         out.extend(worst);
+    }
+    out
+}
+
+/// The data-quality findings of the fit runs as warnings, run by run: what ingest repaired,
+/// each masked channel (`masked`), each compensated clock offset (`clock_offset`), and each
+/// run the model does not explain (`unexplained`), so that `fit.json`'s one list holds
+/// every warning a script or the gate may key on.
+pub fn warnings(quality: &[RunQuality], explained: &[Explained]) -> Vec<Warning> {
+    let mut out = Vec::new();
+    for q in quality {
+        out.extend(q.warnings.iter().map(|w| w.clone().run(q.run.clone())));
+        for c in q.channels.iter().filter(|c| !c.masks.is_empty()) {
+            let mut reasons: Vec<&str> = c.masks.iter().map(|m| m.reason.as_str()).collect();
+            reasons.dedup();
+            out.push(
+                Warning::new(
+                    WarningCode::Masked,
+                    format!(
+                        "run `{}`, channel `{}`: {} sample(s) in {} span(s) masked ({}) and left out of the fit",
+                        q.run,
+                        c.channel,
+                        c.samples_masked,
+                        c.masks.len(),
+                        reasons.join(", ")
+                    ),
+                )
+                .run(q.run.clone())
+                .channel(c.channel.clone()),
+            );
+        }
+        for o in q.offsets.iter().filter(|o| o.compensated) {
+            out.push(
+                Warning::new(
+                    WarningCode::ClockOffset,
+                    format!(
+                        "run `{}`: `{}` ({}) stamped {:.1} ms late [{:.1}, {:.1}] against the powertrain; compensated and fitted again",
+                        q.run,
+                        o.source,
+                        o.channels.join(", "),
+                        o.offset_s * 1e3,
+                        o.ci95_s[0] * 1e3,
+                        o.ci95_s[1] * 1e3
+                    ),
+                )
+                .run(q.run.clone()),
+            );
+        }
+    }
+    for e in explained.iter().filter(|e| e.score() > 1.0) {
+        out.push(
+            Warning::new(
+                WarningCode::Unexplained,
+                format!(
+                    "run `{}`: the model does not explain it as it explains the other fit runs: `{}` innovations' std {:.2}× and Ljung–Box {:.1}× the fit runs' median; no calibration is written from this fit",
+                    e.run, e.channel, e.std_ratio, e.ljung_box_ratio
+                ),
+            )
+            .run(e.run.clone())
+            .channel(e.channel.clone()),
+        );
     }
     out
 }

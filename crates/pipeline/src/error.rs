@@ -81,9 +81,13 @@ pub enum PipelineError {
     Calib(#[from] sandvib_calib::CalibError),
     #[error(transparent)]
     Report(#[from] sandvib_report::ReportError),
-    /// The solver (argmin) failed; its error chain, as text.
-    #[error("{what}: {chain}")]
-    Solver { what: String, chain: String },
+    /// Identification (a fit, a clock profile, a surface track) failed while doing `what`.
+    #[error("{what}")]
+    Identification {
+        what: String,
+        #[source]
+        source: sandvib_ident::IdentError,
+    },
     /// What the pipeline was doing when `source` happened.
     #[error("{context}")]
     Context {
@@ -106,14 +110,13 @@ impl PipelineError {
     }
 }
 
-/// Turns an `argmin` error (the identification's solver errors) into
-/// [`PipelineError::Solver`], with what was being done.
-pub fn solver(what: impl Into<String>) -> impl FnOnce(sandvib_ident::SolverError) -> PipelineError {
+/// Turns an identification error into [`PipelineError::Identification`], with what was
+/// being done.
+pub fn identifying(
+    what: impl Into<String>,
+) -> impl FnOnce(sandvib_ident::IdentError) -> PipelineError {
     let what = what.into();
-    move |e| PipelineError::Solver {
-        what,
-        chain: format!("{e:#}"),
-    }
+    move |source| PipelineError::Identification { what, source }
 }
 
 /// Adds what the pipeline was doing to an error, as `anyhow`'s `with_context` does in the

@@ -5,16 +5,16 @@ use crate::error::{PipelineError, Result};
 use crate::inputs::{load_params, load_scenario, read_text, relative_to};
 use crate::progress::{Artifact, Obs};
 use crate::run::{Sink, put};
-use sandvib_ingest::synth::{LogFormat, Plan, Recording};
+use sandvib_ingest::generate::{LogFormat, Plan, Recording};
 use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Simulates every run of a plan and writes its logs and truth.
-pub fn synth(plan_path: &Path, truth_csv: bool, obs: &Obs, sink: &mut dyn Sink) -> Result<()> {
+pub fn logs(plan_path: &Path, truth_csv: bool, obs: &Obs, sink: &mut dyn Sink) -> Result<()> {
     let plan: Plan =
         toml::from_str(&read_text(plan_path)?).map_err(|source| PipelineError::Toml {
             origin: plan_path.display().to_string(),
-            what: "invalid synth plan",
+            what: "invalid generation plan",
             source: Box::new(source),
         })?;
     for (i, r) in plan.runs.iter().enumerate() {
@@ -30,7 +30,7 @@ pub fn synth(plan_path: &Path, truth_csv: bool, obs: &Obs, sink: &mut dyn Sink) 
             .map(crate::inputs::load_calibration)
             .transpose()?;
         let (truth, torque_request) =
-            crate::simulate::simulate_with(&p, &sc, &sc_path, cal.as_ref())?;
+            crate::stage::simulate::simulate_with(&p, &sc, &sc_path, cal.as_ref())?;
         let mut metadata = BTreeMap::from([
             ("run".to_string(), r.name.clone()),
             ("vehicle".to_string(), r.vehicle.clone()),
@@ -53,7 +53,7 @@ pub fn synth(plan_path: &Path, truth_csv: bool, obs: &Obs, sink: &mut dyn Sink) 
             ));
         }
         let start_ns = match &r.start {
-            None => sandvib_ingest::synth::BASE_NS,
+            None => sandvib_ingest::generate::BASE_NS,
             Some(s) => sandvib_ingest::utc::parse(s).map_err(|e| {
                 PipelineError::invalid(plan_path.display(), format!("run `{}`: start: {e}", r.name))
             })?,
@@ -73,7 +73,7 @@ pub fn synth(plan_path: &Path, truth_csv: bool, obs: &Obs, sink: &mut dyn Sink) 
             let (file, bytes) = match f {
                 LogFormat::Csv => (
                     format!("{}.csv", r.name),
-                    sandvib_ingest::synth::to_csv(&rec),
+                    sandvib_ingest::generate::to_csv(&rec),
                 ),
                 LogFormat::McapProtobuf | LogFormat::McapJson => {
                     let stem = if mcap_written == 0 {
@@ -84,7 +84,7 @@ pub fn synth(plan_path: &Path, truth_csv: bool, obs: &Obs, sink: &mut dyn Sink) 
                     mcap_written += 1;
                     (
                         format!("{stem}.mcap"),
-                        sandvib_ingest::synth::to_mcap(&rec, *f == LogFormat::McapProtobuf)?,
+                        sandvib_ingest::generate::to_mcap(&rec, *f == LogFormat::McapProtobuf)?,
                     )
                 }
             };
@@ -98,7 +98,7 @@ pub fn synth(plan_path: &Path, truth_csv: bool, obs: &Obs, sink: &mut dyn Sink) 
             put(sink, Artifact::new(file, bytes))?;
         }
         if truth_csv {
-            let truth = sandvib_ingest::synth::truth_csv(&rec);
+            let truth = sandvib_ingest::generate::truth_csv(&rec);
             put(sink, Artifact::new(format!("{}.truth.csv", r.name), truth))?;
         }
     }

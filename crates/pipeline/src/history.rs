@@ -4,7 +4,7 @@
 use crate::check::{Baseline, reached};
 use crate::error::{PipelineError, Result};
 use crate::inputs::read_text;
-use crate::reports::{FitReport, Summary, ValidationReport};
+use crate::outputs::{FitReport, Summary, ValidationReport};
 use sandvib_report::history::{Band, Day, Estimate};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -64,6 +64,10 @@ pub fn day(dir: &Path) -> Result<Day> {
         reductions: r.reductions,
         shifted: Vec::new(),
         outside_baseline: Vec::new(),
+        warnings: r.warnings.iter().fold(BTreeMap::new(), |mut m, w| {
+            *m.entry(w.code.to_string()).or_default() += 1;
+            m
+        }),
     })
 }
 

@@ -10,29 +10,25 @@
 //! nothing prints and nothing is written: progress goes to an [`Observer`], every output is
 //! an [`Artifact`] handed to a [`run::Sink`], and the binary prints and writes.
 
-pub mod calibrate;
 pub mod check;
 pub mod config;
 pub mod data_quality;
 pub mod error;
-pub mod fit;
 pub mod generate;
 pub mod history;
 pub mod inputs;
 pub mod logs;
+pub mod outputs;
 pub mod progress;
-pub mod report;
-pub mod reports;
 pub mod run;
 pub mod schema;
-pub mod simulate;
-pub mod validate;
+pub mod stage;
 pub mod verdict;
 
 pub use config::{Pipeline, PipelineFile};
 pub use error::{PipelineError, Result};
+pub use outputs::{FitReport, Summary, ValidationReport};
 pub use progress::{Artifact, Obs, Observer};
-pub use reports::{FitReport, Summary, ValidationReport};
 pub use verdict::Verdict;
 
 /// `sandvib X.Y.Z`, as every output names the tool that wrote it.

@@ -1,7 +1,7 @@
 //! Progress of a long pipeline run, reported through an [`Observer`] so that the library
 //! never prints: the binary's observer writes to the terminal.
 
-use sandvib_ident::fit::Progress;
+use sandvib_ident::Progress;
 use std::sync::Arc;
 
 /// What a pipeline run reports while it works. Every method does nothing by default.

@@ -2,14 +2,14 @@
 //! `[[simulate]]` scenarios) → report, each stage's result handed to the next, every output
 //! returned as an [`Artifact`] for the binary to write.
 
-use crate::calibrate::{CalibrationStage, calibrate, calibration_artifacts, modes};
 use crate::config::PipelineFile;
 use crate::error::{Context, Result};
-use crate::fit::{FitStage, fit};
 use crate::inputs::load_params;
+use crate::outputs::{RunSummary, Summary};
 use crate::progress::{Artifact, Obs};
-use crate::reports::{RunSummary, Summary};
-use crate::validate::{Validation, validate};
+use crate::stage::calibrate::{CalibrationStage, calibrate, calibration_artifacts, modes};
+use crate::stage::fit::{FitStage, fit};
+use crate::stage::validate::{Validation, validate};
 use sandvib_ingest::Ingested;
 use sandvib_model::Params;
 use std::collections::BTreeMap;
@@ -26,7 +26,7 @@ pub fn ingest(file: &PipelineFile, obs: &Obs) -> Result<Vec<(String, Ingested)>>
             check_redundancy(&r.name, &r.log.to_string(), &ing, params)?;
         }
         for w in &ing.warnings {
-            obs.warning(w);
+            obs.warning(&w.message);
         }
         obs.note(&format!(
             "({}/{}) {}: {:.2} s at {} Hz, {} signals",
@@ -125,7 +125,7 @@ pub struct IngestedRun {
     pub samples: usize,
     pub signals: Vec<String>,
     pub t0_ns: i64,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<sandvib_model::Warning>,
     /// What ingest found in the run, as `fit.json` and `summary.json` carry it.
     pub data_quality: crate::data_quality::RunQuality,
 }
@@ -173,7 +173,7 @@ pub fn ingest_outputs(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Re
 #[derive(Debug)]
 pub struct Outputs {
     pub fit: FitStage,
-    pub modes: crate::calibrate::Modes,
+    pub modes: crate::stage::calibrate::Modes,
     pub calibration: CalibrationStage,
     pub validation: Validation,
     pub summary: Summary,
@@ -198,23 +198,10 @@ impl Stages<'_> {
     }
 }
 
-/// Runs the pipeline of `file` through every stage; every output goes to `sink`.
-pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Outputs> {
-    let total = Instant::now();
-    let p = &file.pipeline;
-    let vehicles = vehicles(file)?;
-    let mut st = Stages {
-        obs,
-        start: Instant::now(),
-        done: Vec::new(),
-    };
-
-    st.begin(1, "ingest", &format!("{} run(s)", p.runs.len()));
-    let mut runs = ingest(file, obs)?;
-    st.end("ingest");
-    let run_summaries: Vec<RunSummary> = runs
-        .iter()
-        .zip(&p.runs)
+/// Per run, what `summary.json` says of it.
+fn run_summaries(runs: &[(String, Ingested)], file: &PipelineFile) -> Vec<RunSummary> {
+    runs.iter()
+        .zip(&file.pipeline.runs)
         .map(|((name, ing), entry)| RunSummary {
             run: name.clone(),
             log: entry.log.to_string(),
@@ -233,7 +220,24 @@ pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Output
                 ing,
             )),
         })
-        .collect();
+        .collect()
+}
+
+/// Runs the pipeline of `file` through every stage; every output goes to `sink`.
+pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Outputs> {
+    let total = Instant::now();
+    let p = &file.pipeline;
+    let vehicles = vehicles(file)?;
+    let mut st = Stages {
+        obs,
+        start: Instant::now(),
+        done: Vec::new(),
+    };
+
+    st.begin(1, "ingest", &format!("{} run(s)", p.runs.len()));
+    let mut runs = ingest(file, obs)?;
+    st.end("ingest");
+    let run_summaries = run_summaries(&runs, file);
     let logs_start_ns = runs.iter().filter_map(|(_, ing)| ing.start_ns).min();
 
     st.begin(2, "fit", "sand and traction parameters");
@@ -271,7 +275,7 @@ pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Output
     validation
         .report
         .prepend_verdicts(vec![calibration.verdict()]);
-    let scenarios = crate::simulate::simulate_scenarios(file, &params, obs)?;
+    let scenarios = crate::stage::simulate::simulate_scenarios(file, &params, obs)?;
     put_all(
         sink,
         [Artifact::json("validation.json", &validation.report)],
@@ -280,7 +284,7 @@ pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Output
     st.end("validate");
 
     st.begin(6, "report", "plots and report.html");
-    let inputs = crate::report::ReportInputs {
+    let inputs = crate::stage::report::ReportInputs {
         file,
         ingested: &runs,
         params: &params,
@@ -289,7 +293,7 @@ pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Output
         validation: &validation,
         scenarios: &scenarios,
     };
-    put_all(sink, crate::report::report(&inputs, &dcm)?)?;
+    put_all(sink, crate::stage::report::report(&inputs, &dcm)?)?;
     st.end("report");
 
     let summary = Summary {

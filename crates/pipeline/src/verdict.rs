@@ -17,7 +17,7 @@ impl Check<'_> {
             check,
             figure: Some(self.figure.to_string()),
             limit: Some(limit),
-            measured: crate::reports::finite(measured),
+            measured: crate::outputs::finite(measured),
             passed,
             reason: self.reasons[usize::from(!passed)].to_string(),
             threshold: String::new(),

@@ -1,10 +1,11 @@
 //! The Architecture Invariants of ARCHITECTURE.md that a test can check, read from the
 //! sources and manifests of the workspace:
-//! - no import circle between the modules of any crate;
+//! - no import circle between the modules of any crate, nested modules included;
+//! - no function longer than 100 lines outside tests, but for a named list of at most five;
+//! - `fit.json`'s warnings are typed: a `code` of every `WarningCode`;
 //! - `pipeline` does no terminal output and knows nothing of clap;
 //! - polars is a dependency of `ingest` only, anyhow of the binary only;
-//! - the binary stays small (under 1 000 lines) and no function of `pipeline` is longer than
-//!   150 lines.
+//! - the binary stays small (under 1 000 lines).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -39,54 +40,114 @@ fn code(text: &str) -> String {
         .join("\n")
 }
 
-/// The top-level module a source file belongs to (`None` for the crate root).
+/// The module a source file is (`pem::filter` for `pem/filter.rs`, `pem` for
+/// `pem/mod.rs`); `None` for the crate root.
 fn module_of(src: &Path, file: &Path) -> Option<String> {
     let rel = file.strip_prefix(src).unwrap();
-    let first = rel
+    let mut segs: Vec<String> = rel
         .components()
-        .next()?
-        .as_os_str()
-        .to_string_lossy()
-        .into_owned();
-    let name = first.trim_end_matches(".rs").to_string();
-    (name != "lib" && name != "main").then_some(name)
+        .map(|c| {
+            c.as_os_str()
+                .to_string_lossy()
+                .trim_end_matches(".rs")
+                .to_string()
+        })
+        .collect();
+    if segs.last().is_some_and(|l| l == "mod") {
+        segs.pop();
+    }
+    let root = segs.len() == 1 && (segs[0] == "lib" || segs[0] == "main");
+    (!root && !segs.is_empty()).then(|| segs.join("::"))
 }
 
-/// The top-level modules that `text` names through `crate::`, including inside
-/// `use crate::{a::X, b}` groups.
-fn crate_refs(text: &str) -> BTreeSet<String> {
-    let mut out = BTreeSet::new();
-    let ident = |s: &str| -> String {
-        s.chars()
-            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-            .collect()
-    };
-    for (i, _) in text.match_indices("crate::") {
-        let rest = &text[i + "crate::".len()..];
+/// The code of a file before its test module (`#[cfg(test)]` at the top level), whose
+/// `super::` is the file's own module.
+fn before_tests(text: &str) -> &str {
+    text.find("\n#[cfg(test)]").map_or(text, |i| &text[..i])
+}
+
+/// Every path that `text` names after `prefix` (`crate::`, `super::`), groups expanded:
+/// `crate::{a::X, b::{c, d}}` gives `a::X`, `b::c` and `b::d`.
+fn paths_after(text: &str, prefix: &str) -> Vec<String> {
+    fn expand(rest: &str, base: &str, out: &mut Vec<String>) {
+        let rest = rest.trim_start();
         if let Some(group) = rest.strip_prefix('{') {
-            let mut depth = 1;
-            let mut item = String::new();
-            for c in group.chars() {
+            let (mut depth, mut start) = (0, 0);
+            for (k, c) in group.char_indices() {
                 match c {
                     '{' => depth += 1,
+                    '}' if depth == 0 => return expand(&group[start..k], base, out),
                     '}' => depth -= 1,
+                    ',' if depth == 0 => {
+                        expand(&group[start..k], base, out);
+                        start = k + 1;
+                    }
                     _ => {}
                 }
-                if depth == 0 {
-                    break;
-                }
-                if depth == 1 && c == ',' {
-                    out.insert(ident(item.trim()));
-                    item.clear();
-                } else if depth == 1 {
-                    item.push(c);
-                }
             }
-            out.insert(ident(item.trim()));
-        } else {
-            out.insert(ident(rest));
+            return;
+        }
+        let seg: String = rest
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect();
+        let path = match (base.is_empty(), seg.is_empty()) {
+            (_, true) => base.to_string(),
+            (true, false) => seg.clone(),
+            (false, false) => format!("{base}::{seg}"),
+        };
+        match rest[seg.len()..].strip_prefix("::") {
+            Some(next) if !seg.is_empty() => expand(next, &path, out),
+            _ if !path.is_empty() => out.push(path),
+            _ => {}
         }
     }
+    let mut out = Vec::new();
+    for (i, _) in text.match_indices(prefix) {
+        let before = text[..i].chars().last();
+        if before.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_' || c == ':') {
+            continue;
+        }
+        expand(&text[i + prefix.len()..], "", &mut out);
+    }
+    out
+}
+
+/// The module that `path` (relative to `base`, a module path or the root) names: the
+/// longest prefix of `base::path` that is a module.
+fn resolve(path: &str, base: &str, modules: &BTreeSet<String>) -> Option<String> {
+    let full = if base.is_empty() {
+        path.to_string()
+    } else {
+        format!("{base}::{path}")
+    };
+    let segs: Vec<&str> = full.split("::").collect();
+    (1..=segs.len())
+        .rev()
+        .map(|k| segs[..k].join("::"))
+        .find(|m| modules.contains(m))
+}
+
+/// The modules that module `me` uses: through `crate::` and `super::` paths, and every
+/// module it declares (a parent uses its children, so a child that uses its parent closes a
+/// circle).
+fn module_refs(text: &str, me: &str, modules: &BTreeSet<String>) -> BTreeSet<String> {
+    let parent = me.rsplit_once("::").map_or("", |(p, _)| p);
+    let mut out: BTreeSet<String> = paths_after(text, "crate::")
+        .iter()
+        .filter_map(|p| resolve(p, "", modules))
+        .collect();
+    out.extend(
+        paths_after(text, "super::")
+            .iter()
+            .filter_map(|p| resolve(p, parent, modules)),
+    );
+    let children = modules.iter().filter(|m| {
+        m.strip_prefix(me)
+            .is_some_and(|r| r.starts_with("::") && !r[2..].contains("::"))
+    });
+    out.extend(children.cloned());
+    out.remove(me);
     out
 }
 
@@ -131,9 +192,10 @@ fn find_cycle(graph: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>>
     None
 }
 
-/// No module imports, directly or through others, a module that imports it. The crate root
-/// (`lib.rs`) is left out: it declares the modules and re-exports their items, and a
-/// module's `crate::Item` through a re-export names the root, not a module.
+/// No module imports, directly or through others, a module that imports it, nested
+/// modules included. The crate root (`lib.rs`) is left out: it declares the modules and
+/// re-exports their items, and a module's `crate::Item` through a re-export names the
+/// root, not a module.
 #[test]
 fn no_module_import_circle_in_any_crate() {
     let mut checked = 0;
@@ -149,9 +211,9 @@ fn no_module_import_circle_in_any_crate() {
             let Some(m) = module_of(&src, f) else {
                 continue;
             };
-            let refs = crate_refs(&code(&std::fs::read_to_string(f).unwrap()));
-            let edges = graph.entry(m.clone()).or_default();
-            edges.extend(refs.into_iter().filter(|r| *r != m && modules.contains(r)));
+            let text = std::fs::read_to_string(f).unwrap();
+            let refs = module_refs(&code(before_tests(&text)), &m, &modules);
+            graph.entry(m.clone()).or_default().extend(refs);
         }
         assert_eq!(
             find_cycle(&graph),
@@ -176,10 +238,36 @@ fn the_cycle_finder_finds_circles() {
     };
     assert!(find_cycle(&g(&[("a", "b"), ("b", "c"), ("c", "a")])).is_some());
     assert!(find_cycle(&g(&[("a", "b"), ("b", "c"), ("a", "c")])).is_none());
-    let refs = crate_refs("use crate::{fit::FitStage, validate::{a, b}};\nlet x = crate::tool();");
+    let paths = paths_after(
+        "use crate::{fit::FitStage, validate::{a, b}};\nlet x = crate::tool();",
+        "crate::",
+    );
+    assert_eq!(
+        paths,
+        ["fit::FitStage", "validate::a", "validate::b", "tool"].map(String::from)
+    );
+    // A child's `super::sibling::X` names the sibling, its `super::X` the parent; a parent
+    // uses its children.
+    let modules: BTreeSet<String> = ["pem", "pem::filter", "pem::problem", "clock"]
+        .map(String::from)
+        .into_iter()
+        .collect();
+    let refs = module_refs(
+        "use super::filter::Innov; use super::Thing; use crate::clock::X;",
+        "pem::problem",
+        &modules,
+    );
     assert_eq!(
         refs,
-        ["fit", "tool", "validate"]
+        ["clock", "pem", "pem::filter"]
+            .map(String::from)
+            .into_iter()
+            .collect()
+    );
+    let refs = module_refs("", "pem", &modules);
+    assert_eq!(
+        refs,
+        ["pem::filter", "pem::problem"]
             .map(String::from)
             .into_iter()
             .collect()
@@ -232,39 +320,148 @@ fn polars_only_in_ingest_and_anyhow_only_in_the_binary() {
     }
 }
 
-#[test]
-fn the_binary_is_small_and_pipeline_functions_are_short() {
-    let cli: usize = sources(&crates_dir().join("cli/src"))
-        .iter()
-        .map(|f| std::fs::read_to_string(f).unwrap().lines().count())
-        .sum();
-    assert!(cli < 1000, "crates/cli/src has {cli} lines");
-    for f in sources(&crates_dir().join("pipeline/src")) {
+/// The functions that may be longer than 100 lines, and why (at most five).
+const LONG_FUNCTIONS: [(&str, &str, &str); 5] = [
+    (
+        "calib/src/dcm.rs",
+        "parse_dcm",
+        "the reader of sandvib's own DCM, which issue 34's whole-format reader replaces",
+    ),
+    (
+        "calib/src/cdfx.rs",
+        "parse_cdfx",
+        "the reader of sandvib's own CDFX, which issue 34's CDF 2.0 reader replaces",
+    ),
+    (
+        "pipeline/src/schema.rs",
+        "check",
+        "a JSON Schema validator: one match over the keywords it knows, read as a table",
+    ),
+    (
+        "ident/src/lm.rs",
+        "next_iter",
+        "one Levenberg–Marquardt iteration, step by step in the order of the algorithm",
+    ),
+    (
+        "ingest/src/mcap_read.rs",
+        "read_bytes",
+        "the MCAP reader's one pass over records, every check before the bytes reach the mcap crate",
+    ),
+];
+
+/// Every function of the library and binary sources, outside their test modules: the file
+/// (relative to `crates/`), the name, the line and the length in lines.
+fn functions() -> Vec<(String, String, usize, usize)> {
+    let mut out = Vec::new();
+    for f in sources(&crates_dir()) {
+        let rel = f
+            .strip_prefix(crates_dir())
+            .unwrap()
+            .to_string_lossy()
+            .replace('\\', "/");
+        if !rel.contains("/src/") {
+            continue;
+        }
         let text = std::fs::read_to_string(&f).unwrap();
-        let lines: Vec<&str> = text.lines().collect();
+        let lines: Vec<&str> = before_tests(&text).lines().collect();
         for (i, l) in lines.iter().enumerate() {
             let t = l.trim_start();
-            let is_fn = ["fn ", "pub fn ", "pub(crate) fn "]
+            let Some(rest) = ["fn ", "pub fn ", "pub(crate) fn ", "pub(super) fn "]
                 .iter()
-                .any(|p| t.starts_with(p));
-            if !is_fn || t.ends_with(';') {
+                .find_map(|p| t.strip_prefix(p))
+            else {
+                continue;
+            };
+            if t.ends_with(';') {
                 continue;
             }
+            let name: String = rest
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                .collect();
             let indent = &l[..l.len() - t.len()];
             let close = format!("{indent}}}");
             let end = lines[i..]
                 .iter()
                 .position(|m| *m == close)
                 .map_or(lines.len(), |k| i + k);
-            assert!(
-                end - i < 150,
-                "{}:{}: a function of {} lines",
-                f.display(),
-                i + 1,
-                end - i + 1
-            );
+            out.push((rel.clone(), name, i + 1, end - i + 1));
         }
     }
+    out
+}
+
+#[test]
+fn the_binary_is_small_and_functions_are_short() {
+    let cli: usize = sources(&crates_dir().join("cli/src"))
+        .iter()
+        .map(|f| std::fs::read_to_string(f).unwrap().lines().count())
+        .sum();
+    assert!(cli < 1000, "crates/cli/src has {cli} lines");
+    let all = functions();
+    assert!(
+        all.len() > 500,
+        "{} functions found: is the scan broken?",
+        all.len()
+    );
+    let long: Vec<String> = all
+        .iter()
+        .filter(|(file, name, _, n)| {
+            *n > 100
+                && !LONG_FUNCTIONS
+                    .iter()
+                    .any(|(f, fun, _)| f == file && fun == name)
+        })
+        .map(|(file, name, line, n)| format!("crates/{file}:{line}: `{name}` has {n} lines"))
+        .collect();
+    assert!(
+        long.is_empty(),
+        "functions over 100 lines:\n{}",
+        long.join("\n")
+    );
+    // Every exception is still one: a function shortened leaves the list.
+    for (file, name, why) in LONG_FUNCTIONS {
+        assert!(
+            all.iter()
+                .any(|(f, n, _, len)| f == file && n == name && *len > 100),
+            "{file}: `{name}` ({why}) is no longer over 100 lines: take it off LONG_FUNCTIONS"
+        );
+    }
+}
+
+/// `fit.json`'s warnings, and the data-quality ones inside it, are typed: each an object
+/// with a `code` that is one of every `WarningCode`, by its stable name.
+#[test]
+fn fit_json_warnings_are_typed_with_every_code() {
+    let text = std::fs::read_to_string(crates_dir().join("../schemas/fit.schema.json")).unwrap();
+    let schema: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        schema["properties"]["warnings"]["items"]["$ref"],
+        "#/$defs/Warning"
+    );
+    let w = &schema["$defs"]["Warning"];
+    assert_eq!(w["properties"]["code"]["$ref"], "#/$defs/WarningCode");
+    let required: Vec<&str> = w["required"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|v| v.as_str())
+        .collect();
+    assert_eq!(required, ["code", "message"]);
+    for key in ["run", "channel", "parameters", "message"] {
+        assert!(w["properties"].get(key).is_some(), "Warning lacks `{key}`");
+    }
+    let codes: Vec<&str> = schema["$defs"]["WarningCode"]["oneOf"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|v| v["const"].as_str())
+        .collect();
+    let all: Vec<&str> = sandvib_model::WarningCode::ALL
+        .iter()
+        .map(|c| c.as_str())
+        .collect();
+    assert_eq!(codes, all);
 }
 
 /// The repository is self-contained: no test, example, benchmark, pipeline or CI script reads

@@ -291,12 +291,8 @@ fn legend<'a, DB: DrawingBackend + 'a>(
         .map_err(|e| err(fig, e))
 }
 
-fn intervals<DB: DrawingBackend>(
-    fig: &Figure,
-    p: &IntervalPanel,
-    area: &DrawingArea<DB, Shift>,
-) -> Result<(), ReportError> {
-    let n = p.names.len();
+/// The y range of an interval panel: every bound, estimate, other mark and the band.
+fn interval_range(p: &IntervalPanel) -> (f64, f64) {
     let mut all: Vec<f64> = p
         .low
         .iter()
@@ -310,7 +306,16 @@ fn intervals<DB: DrawingBackend>(
     if let Some((_, a, b)) = &p.band {
         all.extend([*a, *b]);
     }
-    let (y0, y1) = range(all.into_iter().filter(|v| v.is_finite()), 0.08);
+    range(all.into_iter().filter(|v| v.is_finite()), 0.08)
+}
+
+fn intervals<DB: DrawingBackend>(
+    fig: &Figure,
+    p: &IntervalPanel,
+    area: &DrawingArea<DB, Shift>,
+) -> Result<(), ReportError> {
+    let n = p.names.len();
+    let (y0, y1) = interval_range(p);
     let mut chart = ChartBuilder::on(area)
         .caption(&p.title, ("sans-serif", 16))
         .margin(8)

@@ -55,6 +55,9 @@ pub struct Day {
     /// Parameters whose estimate is outside the baseline's band.
     #[serde(default)]
     pub outside_baseline: Vec<String>,
+    /// fit.json's warnings by code (`not_white`, `at_bound`, …): how many of each.
+    #[serde(default)]
+    pub warnings: BTreeMap<String, usize>,
 }
 
 /// `history.json`.
@@ -133,15 +136,8 @@ fn free_parameters(h: &History) -> Vec<String> {
     names
 }
 
-/// The figures of `history.html`: the parameters with intervals (shifts in red, the baseline
-/// band shaded), f_p1, the fit percents per channel and the reductions.
-pub fn figures(h: &History) -> Vec<Figure> {
-    let labels: Vec<String> = h
-        .days
-        .iter()
-        .enumerate()
-        .map(|(i, d)| label(i, d))
-        .collect();
+/// Each free parameter's estimate and interval per day, shifts flagged, the baseline's band.
+fn parameters_figure(h: &History, labels: &[String]) -> Figure {
     let mut panels = Vec::new();
     for name in free_parameters(h) {
         let unit = h
@@ -160,7 +156,7 @@ pub fn figures(h: &History) -> Vec<Figure> {
         panels.push(Panel::Intervals(IntervalPanel {
             title: name.clone(),
             y_label: unit,
-            names: labels.clone(),
+            names: labels.to_vec(),
             estimate: h.days.iter().map(|d| value(d, 1)).collect(),
             low: h.days.iter().map(|d| value(d, 0)).collect(),
             high: h.days.iter().map(|d| value(d, 2)).collect(),
@@ -173,7 +169,7 @@ pub fn figures(h: &History) -> Vec<Figure> {
             flag_label: "no overlap with the day before".into(),
         }));
     }
-    let mut out = vec![Figure {
+    Figure {
         name: "history-parameters".into(),
         title: "Parameters per test day".into(),
         caption: "Each free parameter's estimate and 95 % interval per test day, in date order. \
@@ -183,9 +179,13 @@ pub fn figures(h: &History) -> Vec<Figure> {
         columns: 3,
         panels,
         panel_size: (400, 300),
-    }];
+    }
+}
+
+/// The controller's frequency per day.
+fn fp1_figure(h: &History, labels: &[String]) -> Figure {
     let f = h.days.iter().map(|d| d.f_p1_hz.unwrap_or(f64::NAN));
-    out.push(Figure {
+    Figure {
         name: "history-fp1".into(),
         title: "Controller frequency f_p1 per test day".into(),
         caption: "The frequency the synthesized controller is tuned to, from each day's fitted \
@@ -195,14 +195,26 @@ pub fn figures(h: &History) -> Vec<Figure> {
         panels: vec![Panel::Intervals(IntervalPanel {
             title: "f_p1".into(),
             y_label: "Hz".into(),
-            names: labels.clone(),
+            names: labels.to_vec(),
             estimate: f.clone().collect(),
             low: f.clone().collect(),
             high: f.collect(),
             ..IntervalPanel::default()
         })],
         panel_size: (600, 300),
-    });
+    }
+}
+
+/// The figures of `history.html`: the parameters with intervals (shifts in red, the baseline
+/// band shaded), f_p1, the fit percents per channel and the reductions.
+pub fn figures(h: &History) -> Vec<Figure> {
+    let labels: Vec<String> = h
+        .days
+        .iter()
+        .enumerate()
+        .map(|(i, d)| label(i, d))
+        .collect();
+    let mut out = vec![parameters_figure(h, &labels), fp1_figure(h, &labels)];
     let x: Vec<f64> = (1..=h.days.len()).map(|i| i as f64).collect();
     let trend =
         |title: String, y_label: &str, keys: Vec<String>, of: &dyn Fn(&Day, &str) -> f64| {
@@ -282,6 +294,17 @@ pub fn figures(h: &History) -> Vec<Figure> {
     out
 }
 
+/// `code ×n, …` of a day's warnings, `-` for none.
+fn warning_counts(w: &BTreeMap<String, usize>) -> String {
+    if w.is_empty() {
+        return "-".into();
+    }
+    w.iter()
+        .map(|(c, n)| format!("{c} ×{n}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// The tables of `history.html`: one row per day with every parameter, f_p1 and what was
 /// marked.
 pub fn sections(h: &History) -> Vec<Section> {
@@ -292,7 +315,7 @@ pub fn sections(h: &History) -> Vec<Section> {
         "directory".into(),
     ];
     header.extend(names.iter().map(|n| format!("{n} [95 % interval]")));
-    header.extend(["f_p1 (Hz)".to_string(), "marked".into()]);
+    header.extend(["f_p1 (Hz)".to_string(), "warnings".into(), "marked".into()]);
     let rows = h
         .days
         .iter()
@@ -318,6 +341,7 @@ pub fn sections(h: &History) -> Vec<Section> {
                 });
             }
             r.push(d.f_p1_hz.map_or("-".into(), |f| format!("{f:.4}")));
+            r.push(warning_counts(&d.warnings));
             let mut marks = Vec::new();
             if !d.shifted.is_empty() {
                 marks.push(format!("shifted: {}", d.shifted.join(", ")));
@@ -372,6 +396,7 @@ mod tests {
             reductions: BTreeMap::new(),
             shifted: Vec::new(),
             outside_baseline: Vec::new(),
+            warnings: BTreeMap::new(),
         }
     }
 

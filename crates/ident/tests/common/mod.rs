@@ -3,9 +3,9 @@
 
 #![allow(dead_code)]
 
-use sandvib_ident::fit::{FitRun, FitSettings, Loss};
 use sandvib_ident::pem::{CHANNELS, PemSettings, SurfaceModel};
-use sandvib_ingest::synth::{Recording, to_mcap};
+use sandvib_ident::{FitRun, FitSettings, Loss};
+use sandvib_ingest::generate::{Recording, to_mcap};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
 use sandvib_model::{ParamId, Params, Plant, Sand, Simulator, Surface, SurfaceSpec, Vehicle};
 use std::collections::BTreeMap;
@@ -81,7 +81,7 @@ pub fn generated_run(dir: &Path, map: &ChannelMap, run: &DayRun, surface: &Surfa
         seed: seed ^ 0x5eed,
         metadata: BTreeMap::from([("run".to_string(), name.to_string())]),
         attachments: Vec::new(),
-        start_ns: sandvib_ingest::synth::BASE_NS,
+        start_ns: sandvib_ingest::generate::BASE_NS,
     };
     let path = dir.join(format!("{name}.mcap"));
     std::fs::write(&path, to_mcap(&rec, true).unwrap()).unwrap();

@@ -3,7 +3,7 @@
 
 #![allow(dead_code)]
 
-use sandvib_ingest::synth::Recording;
+use sandvib_ingest::generate::Recording;
 use sandvib_ingest::{ChannelMap, IngestOptions};
 use sandvib_model::{Params, Plant, Sand, Simulator, Surface, SurfaceSpec, Trajectory, Vehicle};
 use std::collections::BTreeMap;
@@ -82,7 +82,7 @@ pub fn recording<'a>(truth: &'a Trajectory, request: &'a [f64], seed: u64) -> Re
             "application/json".into(),
             b"{\"k\": 1}".to_vec(),
         )],
-        start_ns: sandvib_ingest::synth::BASE_NS,
+        start_ns: sandvib_ingest::generate::BASE_NS,
     }
 }
 

@@ -5,7 +5,7 @@
 //! measured torque request through the calibration the run was recorded with (controller
 //! on, the same `f32` filters and zero-order hold as the ECU). The free run is compared with
 //! the measurement by fit percent and by the body-acceleration spectrum; the windowed fit
-//! percent comes from [`crate::fit::FitProblem`].
+//! percent comes from [`crate::output_error::FitProblem`].
 //!
 //! The sand surface under the measured run is not known. The vibration of an EV on sand is
 //! self-excited (slip in the non-linear traction region), so its frequency shows on a flat
@@ -22,7 +22,7 @@
 //! like with like.
 
 use crate::IdentError;
-use crate::fit::start_state;
+use crate::output_error::start_state;
 use sandvib_model::control::{Coefficients, Controller, closed_loop};
 use sandvib_model::rng::Gaussian;
 use sandvib_model::signal::{fit_percent, welch};

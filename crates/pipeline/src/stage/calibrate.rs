@@ -4,9 +4,9 @@
 
 use crate::config::{CalibrationConfig, Control, PipelineFile};
 use crate::error::{Context, PipelineError, Result};
-use crate::fit::FitStage;
 use crate::inputs::read_text;
 use crate::progress::{Artifact, Obs};
+use crate::stage::fit::FitStage;
 use sandvib_calib::{Calibration, Provenance, to_cdfx, to_dcm, to_json};
 use sandvib_model::control::{Checks, Design};
 use sandvib_model::{Factored, Gp, Params, Region};

@@ -12,9 +12,9 @@
 use crate::PipelineError;
 use crate::config::{Control, Role};
 use crate::data_quality::{Explained, RunQuality};
-use sandvib_ident::fit::{FitResult, FitSettings, Method};
 use sandvib_ident::pem::PemReport;
-use sandvib_model::{ParamId, Params, SurfaceSpec};
+use sandvib_ident::{FitResult, FitSettings, IntervalMethod, Method};
+use sandvib_model::{ParamId, Params, SurfaceSpec, Warning};
 use sandvib_report::Verdict;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -43,6 +43,18 @@ pub struct ParameterEstimate {
     /// The 95 % interval (for a parameter fitted in log space, computed there and
     /// transformed back); none for a fixed parameter or an undefined interval.
     pub ci95: Option<[f64; 2]>,
+    /// How `ci95` was made: `sandwich` (the likelihood's robust covariance), `loads_line`
+    /// (widened to hold the line through the loads' static sinkages), `static_split` (the
+    /// split of the static sinkage over its line, or widened to hold the refits at its
+    /// ends), `residuals` (the output-error fit's); none for a fixed parameter.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "Option<String>")]
+    pub interval: Option<IntervalMethod>,
+    /// The standard error the interval stands for where it is not `std_error` (the
+    /// loads' line's): `std_error` is the estimate's, from the likelihood, and the
+    /// interval may be wider than ±1.96 of it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interval_std_error: Option<f64>,
     pub estimate: f64,
     pub free: bool,
     pub std_error: Option<f64>,
@@ -227,7 +239,9 @@ pub struct FitReport {
     pub starts: Vec<Option<StartSummary>>,
     pub tool: String,
     pub wall_time_s: f64,
-    pub warnings: Vec<String>,
+    /// Every warning, with a stable `code` to key on: the fit's, then the fit runs' data
+    /// quality.
+    pub warnings: Vec<Warning>,
     /// Per fit run: what ingest found (masks, gaps, sorted and duplicate samples, files).
     #[serde(default)]
     pub data_quality: Vec<RunQuality>,
@@ -253,38 +267,58 @@ pub struct FitContext<'a> {
     pub data_quality: Vec<RunQuality>,
 }
 
+/// Every sand parameter: the free ones as estimated, the fixed ones at their start.
+fn parameters(ctx: &FitContext<'_>, res: &FitResult) -> BTreeMap<String, ParameterEstimate> {
+    let settings = ctx.settings;
+    let mut parameters = BTreeMap::new();
+    for (i, id) in settings.free.iter().enumerate() {
+        let info = id.info();
+        parameters.insert(
+            info.name.to_string(),
+            ParameterEstimate {
+                ci95: finite_pair(res.ci95[i]),
+                interval: res.interval.get(i).copied(),
+                interval_std_error: res
+                    .interval_std_error
+                    .get(i)
+                    .copied()
+                    .flatten()
+                    .and_then(finite),
+                estimate: res.estimate[i],
+                free: true,
+                std_error: finite(res.std_error[i]),
+                unit: info.unit.to_string(),
+            },
+        );
+    }
+    for id in ParamId::SAND {
+        if !settings.free.contains(&id) {
+            parameters.insert(
+                id.name().to_string(),
+                ParameterEstimate {
+                    ci95: None,
+                    interval: None,
+                    interval_std_error: None,
+                    estimate: ctx.start.get(id),
+                    free: false,
+                    std_error: None,
+                    unit: id.info().unit.to_string(),
+                },
+            );
+        }
+    }
+    parameters
+}
+
 impl FitReport {
     /// The report of a fit.
     pub fn new(ctx: &FitContext<'_>, res: &FitResult) -> FitReport {
         let settings = ctx.settings;
-        let mut parameters = BTreeMap::new();
-        for (i, id) in settings.free.iter().enumerate() {
-            let info = id.info();
-            parameters.insert(
-                info.name.to_string(),
-                ParameterEstimate {
-                    ci95: finite_pair(res.ci95[i]),
-                    estimate: res.estimate[i],
-                    free: true,
-                    std_error: finite(res.std_error[i]),
-                    unit: info.unit.to_string(),
-                },
-            );
-        }
-        for id in ParamId::SAND {
-            if !settings.free.contains(&id) {
-                parameters.insert(
-                    id.name().to_string(),
-                    ParameterEstimate {
-                        ci95: None,
-                        estimate: ctx.start.get(id),
-                        free: false,
-                        std_error: None,
-                        unit: id.info().unit.to_string(),
-                    },
-                );
-            }
-        }
+        let explained = res
+            .pem
+            .as_ref()
+            .map_or_else(Vec::new, |p| crate::data_quality::explained(&p.innovations));
+        let parameters = parameters(ctx, res);
         let names_to = |values: &[f64]| -> BTreeMap<String, f64> {
             settings
                 .free
@@ -345,12 +379,14 @@ impl FitReport {
                 .collect(),
             tool: crate::tool(),
             wall_time_s: ctx.wall_time_s,
-            warnings: res.warnings.clone(),
+            warnings: res
+                .warnings
+                .iter()
+                .cloned()
+                .chain(crate::data_quality::warnings(&ctx.data_quality, &explained))
+                .collect(),
             data_quality: ctx.data_quality.clone(),
-            explained: res
-                .pem
-                .as_ref()
-                .map_or_else(Vec::new, |p| crate::data_quality::explained(&p.innovations)),
+            explained,
         }
     }
 
@@ -416,8 +452,8 @@ pub struct Spectral {
     pub peak_hz: Option<f64>,
 }
 
-impl From<&sandvib_ident::validate::SpectralFigures> for Spectral {
-    fn from(f: &sandvib_ident::validate::SpectralFigures) -> Self {
+impl From<&sandvib_ident::replay::SpectralFigures> for Spectral {
+    fn from(f: &sandvib_ident::replay::SpectralFigures) -> Self {
         Spectral {
             band_rms: f.band_rms,
             peak_hz: f.peak_hz,
@@ -563,7 +599,7 @@ pub struct RunSummary {
     pub duration_s: f64,
     pub samples: usize,
     pub signals: Vec<String>,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
     /// What ingest found in the run (masks, gaps, sorted and duplicate samples, files).
     #[serde(default)]
     pub data_quality: Option<RunQuality>,

@@ -4,15 +4,14 @@
 
 use crate::config::{Control, FitConfig, PipelineFile, Role, ValidationConfig};
 use crate::data_quality::RunQuality;
-use crate::error::{PipelineError, Result, solver};
+use crate::error::{PipelineError, Result, identifying};
 use crate::inputs::sha256_file;
+use crate::outputs::{FitContext, FitReport};
 use crate::progress::{Artifact, Obs};
-use crate::reports::{FitContext, FitReport};
 use sandvib_ident::clock::{self, ClockSettings, SourceOffset};
-use sandvib_ident::fit::{
-    Compared, FitProblem, FitResult, FitRun, FitSettings, Method, fit_with_progress,
-};
+use sandvib_ident::output_error::{Compared, FitProblem, fit_with_progress};
 use sandvib_ident::pem::{PemSettings, SurfaceModel};
+use sandvib_ident::{FitResult, FitRun, FitSettings, Method};
 use sandvib_ingest::Ingested;
 use sandvib_model::{ParamId, Params};
 use std::collections::BTreeMap;
@@ -213,17 +212,16 @@ impl FitStage {
     }
 }
 
-/// Fits the pipeline's fit runs (role = "fit", control = "off"); `ingested` holds every
-/// run of the pipeline, in its order, and `vehicles` every vehicle's parameters with the
-/// pipeline's sand file ([`crate::run::vehicles`]).
-pub fn fit(
+/// The fit runs (role = "fit", control = "off") with their vehicles, their logs' SHA-256
+/// by run, and what ingest found in each.
+type FitRuns = (Vec<FitRun>, BTreeMap<String, String>, Vec<RunQuality>);
+
+fn fit_runs(
     file: &PipelineFile,
-    ingested: &mut [(String, Ingested)],
+    ingested: &[(String, Ingested)],
     vehicles: &BTreeMap<String, Params>,
-    obs: &Obs,
-) -> Result<FitStage> {
+) -> Result<FitRuns> {
     let p = &file.pipeline;
-    let origin = file.origin();
     let mut runs = Vec::new();
     let mut logs = BTreeMap::new();
     let mut quality = Vec::new();
@@ -246,10 +244,35 @@ pub fn fit(
     }
     if runs.is_empty() {
         return Err(PipelineError::invalid(
-            &origin,
+            file.origin(),
             "no run has role = \"fit\" and control = \"off\"",
         ));
     }
+    Ok((runs, logs, quality))
+}
+
+/// The output-error fit's compared samples at the estimate, per run and channel.
+fn compared(runs: &[FitRun], settings: &FitSettings, estimate: &[f64]) -> Result<Compared> {
+    let problem = FitProblem::new(runs, settings).map_err(identifying("the fit's windows"))?;
+    let mut rec = Vec::new();
+    problem
+        .evaluate(estimate, Some(&mut rec))
+        .map_err(identifying("the residuals at the estimate"))?;
+    Ok(rec)
+}
+
+/// Fits the pipeline's fit runs (role = "fit", control = "off"); `ingested` holds every
+/// run of the pipeline, in its order, and `vehicles` every vehicle's parameters with the
+/// pipeline's sand file ([`crate::run::vehicles`]).
+pub fn fit(
+    file: &PipelineFile,
+    ingested: &mut [(String, Ingested)],
+    vehicles: &BTreeMap<String, Params>,
+    obs: &Obs,
+) -> Result<FitStage> {
+    let p = &file.pipeline;
+    let origin = file.origin();
+    let (mut runs, logs, quality) = fit_runs(file, ingested, vehicles)?;
     let cfg = p.fit.clone().unwrap_or_default();
     let settings = settings(&cfg, &runs[0].params, &origin)?;
     obs.note(&format!(
@@ -259,7 +282,7 @@ pub fn fit(
     ));
     let t = std::time::Instant::now();
     let o = obs.clone();
-    let progress: sandvib_ident::fit::ProgressFn = std::sync::Arc::new(move |p| o.iteration(p));
+    let progress: sandvib_ident::ProgressFn = std::sync::Arc::new(move |p| o.iteration(p));
     let pem = match cfg.method {
         Method::OutputError => None,
         Method::PredictionError => Some(pem_settings(&cfg, p.validation.as_ref(), &origin)?),
@@ -268,7 +291,7 @@ pub fn fit(
         None => fit_with_progress(&runs, &settings, Some(progress.clone())),
         Some(pem) => sandvib_ident::pem::fit(&runs, &settings, pem, Some(progress.clone())),
     }
-    .map_err(solver("the fit failed"))?;
+    .map_err(identifying("the fit failed"))?;
     let mut offsets = Vec::new();
     if let Some(pem) = pem.as_ref().filter(|_| cfg.clock_check) {
         let clock = ClockStep {
@@ -287,14 +310,7 @@ pub fn fit(
     let wall = t.elapsed().as_secs_f64();
     let residuals = match res.method {
         Method::PredictionError => None,
-        Method::OutputError => {
-            let problem = FitProblem::new(&runs, &settings).map_err(solver("the fit's windows"))?;
-            let mut rec = Vec::new();
-            problem
-                .evaluate(&res.estimate, Some(&mut rec))
-                .map_err(solver("the residuals at the estimate"))?;
-            Some(rec)
-        }
+        Method::OutputError => Some(compared(&runs, &settings, &res.estimate)?),
     };
     let report = FitReport::new(
         &FitContext {
@@ -312,7 +328,7 @@ pub fn fit(
         &res,
     );
     for w in &res.warnings {
-        obs.warning(w);
+        obs.warning(&w.message);
     }
     Ok(FitStage {
         settings,
@@ -337,8 +353,22 @@ struct ClockStep<'a> {
     cfg: &'a FitConfig,
     settings: &'a FitSettings,
     pem: &'a PemSettings,
-    progress: sandvib_ident::fit::ProgressFn,
+    progress: sandvib_ident::ProgressFn,
     obs: &'a Obs,
+}
+
+/// Each source's offset is what was applied to it plus what remains; a source with
+/// something applied is reported as compensated.
+fn with_applied(offsets: &mut [SourceOffset], applied: &BTreeMap<(String, String), f64>) {
+    for o in offsets {
+        if let Some(a) = applied.get(&(o.run.clone(), o.source.clone())) {
+            o.offset += a;
+            o.ci95 = (o.ci95.0 + a, o.ci95.1 + a);
+            o.compensate = true;
+        } else {
+            o.compensate = false;
+        }
+    }
 }
 
 impl ClockStep<'_> {
@@ -346,28 +376,15 @@ impl ClockStep<'_> {
         &self,
         runs: &mut [FitRun],
         ingested: &mut [(String, Ingested)],
-        res: &sandvib_ident::fit::FitResult,
-    ) -> Result<Option<(Vec<SourceOffset>, sandvib_ident::fit::FitResult)>> {
+        res: &sandvib_ident::FitResult,
+    ) -> Result<Option<(Vec<SourceOffset>, sandvib_ident::FitResult)>> {
         if res.pem.is_none() {
             return Ok(None);
         }
-        let p = &self.file.pipeline;
-        let estimate = p
-            .runs
-            .iter()
-            .filter(|e| e.role == Role::Fit && e.control == Control::Off)
-            .flat_map(|e| {
-                p.channels[&e.channels]
-                    .signals
-                    .iter()
-                    .filter(|(_, spec)| spec.estimate_delay())
-                    .map(|(c, _)| (e.name.clone(), c.name().to_string()))
-            })
-            .collect();
         let mut cs = ClockSettings {
             tolerance: self.cfg.offset_tolerance,
             max_offset: self.cfg.max_offset,
-            estimate,
+            estimate: self.asked(),
         };
         let mut current = res.clone();
         let mut applied: BTreeMap<(String, String), f64> = BTreeMap::new();
@@ -384,7 +401,7 @@ impl ClockStep<'_> {
                 at.surface.wavelength_max_free = false;
             }
             let mut offsets = clock::offsets(runs, self.settings, &at, &current.estimate, &cs)
-                .map_err(solver("the clock check"))?;
+                .map_err(identifying("the clock check"))?;
             if let Some(o) = offsets.iter().find(|o| o.at_limit) {
                 return Err(PipelineError::DataFault {
                     run: o.run.clone(),
@@ -406,16 +423,7 @@ impl ClockStep<'_> {
                 .max_by(|a, b| a.nll_gain.total_cmp(&b.nll_gain))
                 .cloned();
             let Some(o) = best.filter(|_| round < MAX_CLOCK_ROUNDS) else {
-                // What was applied, plus what remains, is each source's offset.
-                for o in &mut offsets {
-                    if let Some(a) = applied.get(&(o.run.clone(), o.source.clone())) {
-                        o.offset += a;
-                        o.ci95 = (o.ci95.0 + a, o.ci95.1 + a);
-                        o.compensate = true;
-                    } else {
-                        o.compensate = false;
-                    }
-                }
+                with_applied(&mut offsets, &applied);
                 return Ok(Some((offsets, current)));
             };
             self.obs.warning(&format!(
@@ -441,9 +449,26 @@ impl ClockStep<'_> {
             let mut again = self.settings.clone();
             again.initial = current.estimate[..self.settings.free.len()].to_vec();
             current = sandvib_ident::pem::fit(runs, &again, self.pem, Some(self.progress.clone()))
-                .map_err(solver("the fit on clock-aligned data failed"))?;
+                .map_err(identifying("the fit on clock-aligned data failed"))?;
             round += 1;
         }
+    }
+
+    /// The (run, channel) pairs whose channel map asks for the delay to be estimated
+    /// (`delay = "estimate"`), over the fit runs.
+    fn asked(&self) -> Vec<(String, String)> {
+        let p = &self.file.pipeline;
+        p.runs
+            .iter()
+            .filter(|e| e.role == Role::Fit && e.control == Control::Off)
+            .flat_map(|e| {
+                p.channels[&e.channels]
+                    .signals
+                    .iter()
+                    .filter(|(_, spec)| spec.estimate_delay())
+                    .map(|(c, _)| (e.name.clone(), c.name().to_string()))
+            })
+            .collect()
     }
 
     /// Ingests run `o.run` again with the delays of every source compensated so far added

@@ -1,26 +1,19 @@
-//! The report stage: the figures a vehicle engineer would otherwise make by hand, as
-//! `plots/<name>.png` and `.svg`, and `report.html` (verdicts, parameters, figures), all
-//! assembled from the other stages' results: nothing is fitted, synthesized or read again.
+//! The report's figures, each described as panels of plain numbers from the stages' results.
 
-use crate::calibrate::CalibrationStage;
-use crate::config::{Control, PipelineFile, Role};
+use super::inputs::ReportInputs;
+use crate::config::{Control, Role};
 use crate::error::Result;
-use crate::fit::FitStage;
-use crate::progress::Artifact;
-use crate::simulate::ScenarioRun;
-use crate::validate::{RunOutcome, SPECTRA_FIGURE, Validation, run_figure};
-use sandvib_ident::fit::Compared;
+use crate::stage::calibrate::CalibrationStage;
+use crate::stage::fit::FitStage;
+use crate::stage::simulate::ScenarioRun;
+use crate::stage::validate::{RunOutcome, SPECTRA_FIGURE, run_figure};
+use sandvib_ident::output_error::Compared;
 use sandvib_ident::pem::InnovationStats;
-use sandvib_ident::validate::{FreeRun, autocorrelation};
-use sandvib_ingest::Ingested;
+use sandvib_ident::replay::{FreeRun, autocorrelation};
 use sandvib_model::control::FILTER_NAMES;
 use sandvib_model::signal::welch;
-use sandvib_model::{Gp, Params, Region};
-use sandvib_report::{
-    Figure, HeatmapPanel, IntervalPanel, LinePanel, Panel, Section, Series, html_report,
-    render_png, render_svg,
-};
-use std::collections::BTreeMap;
+use sandvib_model::{Gp, Region};
+use sandvib_report::{Figure, HeatmapPanel, IntervalPanel, LinePanel, Panel, Series};
 
 fn lines(title: &str, x_label: &str, y_label: &str, series: Vec<Series>) -> Panel {
     Panel::Lines(LinePanel {
@@ -144,84 +137,8 @@ fn unwrap_phase_deg(z: &[(f64, f64)]) -> Vec<f64> {
     out
 }
 
-/// What the report is assembled from: every stage's result.
-#[derive(Debug, Clone, Copy)]
-pub struct ReportInputs<'a> {
-    pub file: &'a PipelineFile,
-    pub ingested: &'a [(String, Ingested)],
-    /// The fitted parameters of every vehicle.
-    pub params: &'a BTreeMap<String, Params>,
-    pub fit: &'a FitStage,
-    pub calibration: &'a CalibrationStage,
-    pub validation: &'a Validation,
-    pub scenarios: &'a [ScenarioRun],
-}
-
-/// The report: `plots/<name>.png` and `.svg` of every figure and `report.html`. `dcm` is
-/// the calibration file the page tells the engineer to flash, beside it.
-pub fn report(r: &ReportInputs<'_>, dcm: &[u8]) -> Result<Vec<Artifact>> {
-    let mut figures = vec![parameters_figure(r.fit)];
-    // Residuals of the fit and their autocorrelation: the filter's innovations for a
-    // prediction-error fit, the windows' residuals for an output-error one.
-    match (&r.fit.result.pem, &r.fit.residuals) {
-        (Some(pem), _) => figures.push(innovations_figure(&pem.innovations)),
-        (None, Some(rec)) => figures.push(residuals_figure(r.fit, rec)),
-        (None, None) => {}
-    }
-    let shown = time_series_figures(r, &mut figures)?;
-    if let Some(f) = spectra_figure(r, &shown) {
-        figures.push(f);
-    }
-    figures.push(bode_plant_figure(r)?);
-    figures.push(bode_controller_figure(r.calibration));
-    if let Some(f) = ev_vs_conventional_figure(r.scenarios) {
-        figures.push(f);
-    }
-    let (mut artifacts, rendered) = render_plots(&figures)?;
-    let pairs: Vec<(&Figure, &[u8])> = figures
-        .iter()
-        .zip(&rendered)
-        .map(|(f, p)| (f, p.as_slice()))
-        .collect();
-    let flash = sandvib_report::Flash {
-        path: "calibration.dcm".into(),
-        sha256: crate::inputs::sha256_hex(dcm),
-        also: vec!["calibration.cdfx".into(), "calibration.json".into()],
-    };
-    let page = html_report(
-        "sandvib report",
-        &format!("Pipeline {}, {}.", r.file.origin(), crate::tool()),
-        Some(&flash),
-        &r.validation.report.verdicts,
-        &sections(r),
-        &pairs,
-    );
-    artifacts.push(Artifact::new("report.html", page));
-    Ok(artifacts)
-}
-
-/// Every figure as `plots/<name>.png` and `.svg`; also returns the PNGs, in order, for the
-/// page that embeds them.
-pub fn render_plots(figures: &[Figure]) -> Result<(Vec<Artifact>, Vec<Vec<u8>>)> {
-    let mut artifacts = Vec::new();
-    let mut rendered = Vec::new();
-    for fig in figures {
-        let png = render_png(fig)?;
-        artifacts.push(Artifact::new(
-            format!("plots/{}.png", fig.name),
-            png.clone(),
-        ));
-        artifacts.push(Artifact::new(
-            format!("plots/{}.svg", fig.name),
-            render_svg(fig)?,
-        ));
-        rendered.push(png);
-    }
-    Ok((artifacts, rendered))
-}
-
 /// Parameters with their intervals, and their correlations.
-fn parameters_figure(fit: &FitStage) -> Figure {
+pub(super) fn parameters_figure(fit: &FitStage) -> Figure {
     let res = &fit.result;
     let names: Vec<String> = res.names.iter().map(|s| s.to_string()).collect();
 
@@ -263,7 +180,10 @@ fn parameters_figure(fit: &FitStage) -> Figure {
 
 /// Time series: each on-run beside its off-run (paper Fig. 13/14) with its band-passed
 /// view, then any other held-out run on its own. Returns which runs got a figure.
-fn time_series_figures(r: &ReportInputs<'_>, figures: &mut Vec<Figure>) -> Result<Vec<bool>> {
+pub(super) fn time_series_figures(
+    r: &ReportInputs<'_>,
+    figures: &mut Vec<Figure>,
+) -> Result<Vec<bool>> {
     let (validation, ingested, pipeline) = (r.validation, r.ingested, &r.file.pipeline);
     let mut shown = vec![false; validation.runs.len()];
     for pair in &validation.pairs {
@@ -311,7 +231,7 @@ fn time_series_figures(r: &ReportInputs<'_>, figures: &mut Vec<Figure>) -> Resul
 /// colours, measured solid, simulated dashed), the band of the reductions shaded and the
 /// reductions in the title; every other held-out run (and any run with a time-series
 /// figure) on its own.
-fn spectra_figure(r: &ReportInputs<'_>, shown: &[bool]) -> Option<Figure> {
+pub(super) fn spectra_figure(r: &ReportInputs<'_>, shown: &[bool]) -> Option<Figure> {
     let (validation, ingested) = (r.validation, r.ingested);
     let psd_of = |r: &RunOutcome, x: &[f64]| {
         let d = &ingested[r.index].1.run;
@@ -407,7 +327,7 @@ fn spectra_figure(r: &ReportInputs<'_>, shown: &[bool]) -> Option<Figure> {
 }
 
 /// Bode plot of G_p of the calibration's vehicle (paper Fig. 9).
-fn bode_plant_figure(r: &ReportInputs<'_>) -> Result<Figure> {
+pub(super) fn bode_plant_figure(r: &ReportInputs<'_>) -> Result<Figure> {
     let (cal_vehicle, cal) = (&r.calibration.vehicle, &r.calibration.calibration);
     let p = r.params[cal_vehicle];
     let f = log_freqs(0.1, 100.0, 400);
@@ -465,7 +385,7 @@ fn bode_plant_figure(r: &ReportInputs<'_>) -> Result<Figure> {
 
 /// Bode plots of the controller filters: the continuous design against the discrete f32
 /// coefficients of the calibration.
-fn bode_controller_figure(c: &CalibrationStage) -> Figure {
+pub(super) fn bode_controller_figure(c: &CalibrationStage) -> Figure {
     let (design, cal) = (&c.design, &c.calibration);
     let nyq = 0.5 / cal.ts;
     let fz = log_freqs(0.1, 0.95 * nyq, 400);
@@ -521,7 +441,7 @@ fn bode_controller_figure(c: &CalibrationStage) -> Figure {
 }
 
 /// EV versus conventional (paper Fig. 10), when the pipeline simulates both.
-fn ev_vs_conventional_figure(scenarios: &[ScenarioRun]) -> Option<Figure> {
+pub(super) fn ev_vs_conventional_figure(scenarios: &[ScenarioRun]) -> Option<Figure> {
     if scenarios.len() >= 2 {
         let t_panel = |title: &str, label: &str, pick: fn(&ScenarioRun) -> &Vec<f64>| {
             lines(
@@ -550,173 +470,6 @@ fn ev_vs_conventional_figure(scenarios: &[ScenarioRun]) -> Option<Figure> {
     }
 }
 
-/// Why a0's and a1's intervals are wider than their standard errors say, when the fit held
-/// them to the line through the loads' static sinkages (`sandvib_ident::pem::fit`); empty
-/// otherwise.
-fn load_line_text(res: &sandvib_ident::fit::FitResult) -> String {
-    let Some(l) = res.pem.as_ref().and_then(|p| p.load_sinkages.as_ref()) else {
-        return String::new();
-    };
-    let at: Vec<String> = l
-        .loads
-        .iter()
-        .zip(&l.sum)
-        .zip(&l.sum_std)
-        .map(|((f, s), sd)| format!("{f:.0} N: {s:.4e} ± {sd:.1e} m"))
-        .collect();
-    format!(
-        " The intervals of a0 and a1 also hold the line through the static sinkages a0 F_z + a1 at the fit runs' {} loads ({}), its slope a0 in [{:.4e}, {:.4e}] and intercept a1 in [{:.4e}, {:.4e}]: the likelihood's own reading of the split from the dynamics is biased, so it is not trusted alone.",
-        l.loads.len(),
-        at.join(", "),
-        l.a0_ci95.0,
-        l.a0_ci95.1,
-        l.a1_ci95.0,
-        l.a1_ci95.1
-    )
-}
-
-/// The report's tables: parameters, fit quality, on/off reductions, calibration.
-fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
-    let (fit, validation, cal) = (r.fit, r.validation, &r.calibration.calibration);
-    let res = &fit.result;
-    let mut rows = Vec::new();
-    for (i, id) in fit.settings.free.iter().enumerate() {
-        let info = id.info();
-        rows.push(vec![
-            info.name.to_string(),
-            format!("{:.5e}", res.estimate[i]),
-            format!("{:.3e}", res.std_error[i]),
-            format!("[{:.5e}, {:.5e}]", res.ci95[i].0, res.ci95[i].1),
-            format!("{:.5e}", fit.settings.initial[i]),
-            info.unit.to_string(),
-        ]);
-    }
-    let mut fits = Vec::new();
-    for (run, per) in fit.runs.iter().zip(&res.fit_percent) {
-        let mut row = vec![run.data.name.clone()];
-        row.extend(
-            per.iter()
-                .map(|v| v.map_or("-".into(), |v| format!("{v:.2}"))),
-        );
-        fits.push(row);
-    }
-    let mut pair_rows = Vec::new();
-    for pr in &validation.pairs {
-        pair_rows.push(vec![
-            format!(
-                "{} vs {}",
-                validation.runs[pr.on].name, validation.runs[pr.off].name
-            ),
-            format!("{:.1}", pr.measured_db.0),
-            format!("{:.1}", pr.simulated_db.0),
-            format!("{:.1}", pr.simulated_noise_free_db.0),
-            format!("{:.1}", pr.predicted_db.0),
-            format!("{:.1}", pr.measured_db.1),
-            format!("{:.1}", pr.simulated_db.1),
-            format!("{:.1}", pr.simulated_noise_free_db.1),
-            format!("{:.1}", pr.predicted_db.1),
-        ]);
-    }
-    let mut header = vec!["run".to_string()];
-    header.extend(
-        fit.settings
-            .channels
-            .iter()
-            .map(|(c, _)| format!("{c} (%)")),
-    );
-    vec![
-        Section {
-            title: "Parameters".into(),
-            text: format!(
-                "Fitted to {} run(s) in {} iterations ({} simulations); cost {:.4e} → {:.4e}. {}{}",
-                fit.runs.len(),
-                res.iterations,
-                res.simulations,
-                res.cost_initial,
-                res.cost_final,
-                if res.warnings.is_empty() {
-                    "No identifiability warnings.".to_string()
-                } else {
-                    format!("Warnings: {}.", res.warnings.join("; "))
-                },
-                load_line_text(res)
-            ),
-            header: ["parameter", "estimate", "std error", "95 % interval", "start", "unit"]
-                .map(String::from)
-                .to_vec(),
-            rows,
-        },
-        data_quality_section(r),
-        Section {
-            title: "Fit quality of the fit runs".into(),
-            text: "Fit percent over the windows (SPEC §7): 100 is a perfect match, 0 no better than the mean.".into(),
-            header,
-            rows: fits,
-        },
-        Section {
-            title: "On/off reductions".into(),
-            text: "Band RMS reduction 20 log10(off/on) in [f_p1/√2, f_p1·√2], dB: measured; simulated with the recorded calibration through the virtual sensors (comparable with the measurement, whose on-run band is largely sensor noise) and noise-free; predicted with the new calibration (noise-free: the controller's physical effect).".into(),
-            header: [
-                "pair",
-                "body measured",
-                "body simulated",
-                "body sim. noise-free",
-                "body new cal.",
-                "slip measured",
-                "slip simulated",
-                "slip sim. noise-free",
-                "slip new cal.",
-            ]
-            .map(String::from)
-            .to_vec(),
-            rows: pair_rows,
-        },
-        Section {
-            title: "Calibration".into(),
-            text: format!(
-                "calibration.dcm and calibration.json: ω_p1 = {:.4} rad/s ({:.4} Hz), ζ_p1 = {:.4}, ω_z1 = {:.4} rad/s, ζ_z1 = {:.4}, M_p1 = {:.4}, k = {}, T_s = {} s.",
-                cal.omega_p1,
-                cal.omega_p1 / std::f64::consts::TAU,
-                cal.zeta_p1,
-                cal.omega_z1,
-                cal.zeta_z1,
-                cal.m_p1,
-                cal.k,
-                cal.ts
-            ),
-            ..Default::default()
-        },
-    ]
-}
-
-/// What ingest found in every run (masks, gaps, sorted and duplicate samples, files) and
-/// the clock offsets the fit estimated.
-fn data_quality_section(r: &ReportInputs<'_>) -> Section {
-    use crate::data_quality::{RunQuality, table};
-    let runs: Vec<RunQuality> = r
-        .file
-        .pipeline
-        .runs
-        .iter()
-        .zip(r.ingested)
-        .map(|(entry, (name, ing))| {
-            RunQuality::of(name, entry.log.0.len(), ing).with_offsets(&r.fit.offsets)
-        })
-        .collect();
-    let (header, rows) = table(&runs);
-    let text = if rows.is_empty() {
-        "Every sample of every run was used: no value masked, no gap, nothing sorted or dropped, every source's clock within its interval of the powertrain's.".to_string()
-    } else {
-        "Masked samples are left out of the fit and of every check (red on the time-series figures); short gaps are interpolated across; clock offsets are the likelihood's estimate of how much a source lags the powertrain clock (compensated ones were taken out before the final fit). Rows only where something was found.".to_string()
-    };
-    Section {
-        title: "Data quality".into(),
-        text,
-        header,
-        rows,
-    }
-}
-
 fn unit_of(ch: &str) -> &'static str {
     match ch {
         "motor_speed" | "wheel_speed" => "rad/s",
@@ -729,7 +482,7 @@ fn unit_of(ch: &str) -> &'static str {
 
 /// The windowed output-error fit's residuals over the compared part of every window, and
 /// their autocorrelation.
-fn residuals_figure(fit: &FitStage, rec: &Compared) -> Figure {
+pub(super) fn residuals_figure(fit: &FitStage, rec: &Compared) -> Figure {
     let rate = fit.settings.residual_rate;
     let mut panels = Vec::new();
     let mut acf_series = Vec::new();
@@ -775,7 +528,7 @@ fn residuals_figure(fit: &FitStage, rec: &Compared) -> Figure {
 /// The prediction-error fit's normalized innovations `e/√S`, per likelihood channel one
 /// panel with a line per run, and their autocorrelation per channel (lags in samples of
 /// that channel, shown in seconds at its mean sample interval).
-fn innovations_figure(stats: &[InnovationStats]) -> Figure {
+pub(super) fn innovations_figure(stats: &[InnovationStats]) -> Figure {
     let mut channels: Vec<&str> = Vec::new();
     for s in stats {
         if !channels.contains(&s.channel.as_str()) {
@@ -856,7 +609,7 @@ fn band_passed_figure(
         for (k, r) in [off, on].into_iter().enumerate() {
             let d = &ingested[r.index].1.run;
             let measured = if ch == "slip_speed" {
-                sandvib_ident::validate::measured_slip(d, &r.params)?
+                sandvib_ident::replay::measured_slip(d, &r.params)?
             } else {
                 d.signal(ch).unwrap_or(&[]).to_vec()
             };

@@ -277,7 +277,7 @@ fn gen_err(message: String) -> IngestError {
     }
 }
 
-/// A generation plan: `sandvib synth PLAN.toml`. Paths are relative to the plan file.
+/// A generation plan: `sandvib generate PLAN.toml`. Paths are relative to the plan file.
 #[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Plan {

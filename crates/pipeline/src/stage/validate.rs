@@ -4,17 +4,18 @@
 //! against the pipeline's `[validation]` thresholds.
 
 use crate::config::{Control, PipelineFile, Role, RunEntry, ValidationConfig};
-use crate::error::{Context, PipelineError, Result, solver};
-use crate::fit::FitStage;
-use crate::progress::Obs;
-use crate::reports::{
+use crate::error::{Context, PipelineError, Result, identifying};
+use crate::outputs::{
     PairReport, Reduction, RunValidation, SignalFigures, ValidationReport, finite,
 };
+use crate::progress::Obs;
+use crate::stage::fit::FitStage;
 use crate::verdict::{Check, Verdict};
 use sandvib_calib::{Calibration, from_dcm, from_json};
-use sandvib_ident::fit::{FitProblem, FitRun, WindowSurface};
+use sandvib_ident::FitRun;
+use sandvib_ident::output_error::{FitProblem, WindowSurface};
 use sandvib_ident::pem::SurfaceTrack;
-use sandvib_ident::validate::{
+use sandvib_ident::replay::{
     ClosedLoop, FREE_RUN_CHANNELS, FreeRun, SpectralFigures, SpectralSettings, free_run,
     free_run_fit, measured_slip, reduction_db, sense,
 };
@@ -226,7 +227,7 @@ fn surfaces(
                     &fit.result.estimate,
                     &report.model,
                 )
-                .map_err(solver("tracking the surface"))
+                .map_err(identifying("tracking the surface"))
                 .and_then(|t| Ok((Surface::from_profile(&t.x, &t.h, 0.01)?, t)));
                 match track {
                     Ok(s) => Some(s),
@@ -249,7 +250,6 @@ fn surfaces(
     })
 }
 
-/// One run replayed: its free run and spectral figures, measured, simulated and sensed.
 /// Fit percent of a whole-run simulation, per channel.
 type FreeRunFits = Vec<(&'static str, Option<f64>)>;
 
@@ -357,12 +357,12 @@ fn held_out_windows(
     });
     let what = || format!("windows of `{}`", entry.name);
     let problem = FitProblem::new(&one, settings)
-        .map_err(solver(what()))?
+        .map_err(identifying(what()))?
         .with_surfaces(vec![tracked]);
     let values: Vec<f64> = settings.free.iter().map(|id| par.get(*id)).collect();
     let fits = problem
         .window_fit_percent(&values)
-        .map_err(solver(what()))?;
+        .map_err(identifying(what()))?;
     Ok(settings
         .channels
         .iter()

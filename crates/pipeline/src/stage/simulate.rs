@@ -5,8 +5,8 @@
 use crate::config::PipelineFile;
 use crate::error::{Context, PipelineError, Result};
 use crate::inputs::{load_scenario, scenario_torque};
+use crate::outputs::{ScenarioSummary, finite};
 use crate::progress::{Artifact, Obs};
-use crate::reports::{ScenarioSummary, finite};
 use sandvib_calib::Calibration;
 use sandvib_model::control::{Controller, closed_loop};
 use sandvib_model::scenario::Scenario;

@@ -1,0 +1,190 @@
+//! One maximum-likelihood fit: the start checked and the surface corner's chosen, the
+//! Levenberg–Marquardt of [`crate::lm`] configured for a negative log-likelihood, and the
+//! result assembled at the estimate (intervals, warnings, innovations, fit percents).
+
+use super::covariance::{self, MAX_FREE, at_bounds, width_warning};
+use super::prepare::PemSettings;
+use super::problem::{PemProblem, SurfaceParam};
+use super::surface::{corner_start, height_rms_ratio, window_surfaces};
+use crate::error::IdentError;
+use crate::estimates::{FitResult, IntervalMethod, PemReport, StartResult, SurfaceModel};
+use crate::lm::{LevenbergMarquardt, ProgressObserver, cost_of, solve};
+use crate::output_error::FitProblem;
+use crate::settings::{FitRun, FitSettings, Method, ProgressFn};
+use argmin::core::{Jacobian, Operator};
+use std::sync::atomic::Ordering;
+
+/// One prediction-error fit; `held` names the parameters a refit holds, for its progress.
+/// A refit (`held` not empty) starts from the fit's estimate, the surface's corner included,
+/// so it does not search the corner's grid for a start.
+pub(super) fn fit_once(
+    runs: &[FitRun],
+    fit: &FitSettings,
+    pem: &PemSettings,
+    progress: Option<ProgressFn>,
+    held: Vec<(&'static str, f64)>,
+) -> Result<FitResult, IdentError> {
+    let problem = PemProblem::new(runs, fit, pem)?;
+    let names = problem.names();
+    // The start is reported with the result; the problem itself goes to the solver.
+    let mut x0 = checked_start(&problem, &names)?;
+    if held.is_empty() {
+        corner_start(&problem, &mut x0)?;
+    }
+    let z0 = problem.to_opt(&x0);
+    let r0 = problem.apply(&z0).map_err(IdentError::from_solver)?;
+    let nll_initial = cost_of(&r0);
+    let lm = solver(&problem, fit, names.len());
+    let observer = progress.map(|report| ProgressObserver {
+        start: 0,
+        starts: 1,
+        held,
+        report,
+    });
+    let solved = solve(problem, lm, z0, fit.max_iters, observer)?;
+    let (problem, z, iterations) = (solved.problem, solved.z, solved.iterations);
+    let estimate = problem.from_opt(&z);
+    // One filter run at the estimate gives the innovations and the residuals. The Jacobian
+    // is the one the solver ended with there, else differenced on those residuals: nine
+    // filter passes fewer (with the solver's first evaluation taken from `r0`, 185 → 175 on
+    // the sample fit when it landed, the result the same bit for bit).
+    let outs = problem.innovations(&estimate)?;
+    let r = problem
+        .last
+        .residuals(&z, |_| Ok(problem.residuals_of(&outs)))
+        .map_err(IdentError::from_solver)?;
+    let j = match solved.jacobian {
+        Some(j) => j,
+        None => problem.jacobian(&z).map_err(IdentError::from_solver)?,
+    };
+    let w = problem.working_residuals(&r);
+    let (unc, fisher, singular) = covariance::intervals(&problem, &outs, (&j, &w), &z, &estimate);
+    let mut warnings: Vec<_> = singular.into_iter().collect();
+    warnings.extend(unc.warnings(&names, |a, ci| width_warning(names[a], estimate[a], ci)));
+    warnings.extend(at_bounds(&problem, &z, &names, &unc.correlation));
+    let innovations = covariance::innovation_stats(&problem, &outs);
+    warnings.extend(covariance::not_white(&innovations));
+    let n_model = fit.free.len();
+    let sm = problem.surface_of(&estimate);
+    let fit_percent = tracked_fit_percent(runs, fit, pem, &estimate[..n_model], &sm)?;
+    let h_scale = height_rms_ratio(&sm);
+    let surface_rms_ci95 = problem
+        .extra
+        .iter()
+        .position(|p| *p == SurfaceParam::Rms)
+        .map(|i| {
+            let (l, h) = unc.ci95[n_model + i];
+            (l * h_scale, h * h_scale)
+        });
+    let model = |v: &[f64]| v[..n_model].to_vec();
+    let nll_final = cost_of(&r);
+    Ok(FitResult {
+        names: names[..n_model].to_vec(),
+        estimate: model(&estimate),
+        std_error: model(&unc.std_error),
+        ci95: unc.ci95[..n_model].to_vec(),
+        correlation: unc.correlation[..n_model]
+            .iter()
+            .map(|row| row[..n_model].to_vec())
+            .collect(),
+        cost_initial: nll_initial,
+        cost_final: nll_final,
+        iterations,
+        simulations: problem.evaluations.load(Ordering::Relaxed),
+        fit_percent,
+        warnings,
+        interval: vec![IntervalMethod::Sandwich; n_model],
+        interval_std_error: vec![None; n_model],
+        starts: vec![Some(StartResult {
+            initial: model(&x0),
+            estimate: model(&estimate),
+            cost_final: nll_final,
+            iterations,
+        })],
+        method: Method::PredictionError,
+        pem: Some(PemReport {
+            model: sm,
+            surface_rms: sm.rms * h_scale,
+            surface_rms_ci95,
+            torque_noise: problem.runs.first().map_or(0.0, |r| r.torque_sigma),
+            nll_initial,
+            nll_final,
+            innovations,
+            std_error_fisher: model(&fisher.std_error),
+            static_sinkage: None,
+            load_sinkages: None,
+        }),
+    })
+}
+
+/// The windowed fit percent at the estimate, as the output-error fit reports it, but with
+/// each window on the surface the filter tracked under its run: on a flat surface the
+/// windows miss the surface-driven part of the speeds, and on a sand with 20 % more slip
+/// sinkage (c0) the 220 Nm run's motor speed fitted 79.8 % flat (below the calibration's
+/// 90 % gate) although the estimate was within 1 % of the truth.
+fn tracked_fit_percent(
+    runs: &[FitRun],
+    fit: &FitSettings,
+    pem: &PemSettings,
+    estimate: &[f64],
+    surface: &SurfaceModel,
+) -> Result<Vec<Vec<Option<f64>>>, IdentError> {
+    FitProblem::new(runs, fit)?
+        .with_surfaces(window_surfaces(runs, fit, pem, estimate, surface))
+        .fit_percent(estimate)
+}
+
+/// The problem's start, every value inside its bounds, and at most [`MAX_FREE`] of them.
+fn checked_start(problem: &PemProblem, names: &[&str]) -> Result<Vec<f64>, IdentError> {
+    if names.len() > MAX_FREE {
+        return Err(IdentError::TooManyFree {
+            free: names.len(),
+            max: MAX_FREE,
+        });
+    }
+    let x0 = problem.initial.clone();
+    let (lower, upper) = (&problem.lower, &problem.upper);
+    for (i, name) in names.iter().enumerate() {
+        if !(lower[i] <= x0[i] && x0[i] <= upper[i]) {
+            return Err(IdentError::StartOutsideBounds {
+                name: name.to_string(),
+                value: x0[i],
+                lower: lower[i],
+                upper: upper[i],
+            });
+        }
+    }
+    Ok(x0)
+}
+
+/// The solver, set for a negative log-likelihood of `n` parameters.
+fn solver(problem: &PemProblem, fit: &FitSettings, n: usize) -> LevenbergMarquardt {
+    // The negative log-likelihood is of the order of the number of samples (≈ 8e4 on the
+    // open set); a relative decrease below 1e-8 is under 1e-3 of it, far below what moves
+    // a parameter within its interval, and the last iterations of a 1e-10 tolerance were
+    // a fifth of the fit's time there.
+    // And the cost is a negative log-likelihood, so how far the optimum still is has an
+    // absolute scale: when the Gauss–Newton model says at most 0.01 is left to gain, the
+    // optimum lies within √0.02 = 0.14 standard errors (Fisher metric) of the current
+    // point. On the sample set the last six iterations of 26 gained 0.09 together.
+    let mut lm = LevenbergMarquardt::new(
+        problem.to_opt(&problem.lower),
+        problem.to_opt(&problem.upper),
+    );
+    lm.ftol = 1e-8;
+    lm.decrement_tol = 1e-2;
+    // Run 01 of the open set alone (one load: a0 and a1 slide along a curved valley, a1 to
+    // its bound): 80 iterations without the acceleration (the limit, not converged), 34 with
+    // (31 since it is skipped after a useless one, `LevenbergMarquardt::geodesic`); on the
+    // sample and the open set it changes the iterations by one and costs one filter pass per
+    // iteration it is computed in.
+    lm.geodesic = 0.1;
+    // The sand parameters that may be zero (f0, c0, a0, a1) are lowered in the parameter
+    // itself (`LevenbergMarquardt::linear_decrease`): run 01 alone 29 → 9 iterations (221 →
+    // 105 passes), the sample set and the open set the same iterations and optima.
+    let n_model = fit.free.len();
+    lm.linear_decrease = (0..n)
+        .map(|i| problem.log[i] && i < n_model && !fit.free[i].info().positive)
+        .collect();
+    lm
+}

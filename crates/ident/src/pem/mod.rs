@@ -1,0 +1,81 @@
+//! Maximum likelihood by the prediction-error method with a continuous–discrete extended
+//! Kalman filter (SPEC §6, §6.1): the default estimator of `fit` and `run`.
+//!
+//! Why: the measured vibration is driven by the sand surface, which nobody measures. An
+//! output-error fit ([`crate::output_error`]) calls everything the surface does a residual
+//! (on an in-band surface that biased e0 by −69 %); here, as CTSM-R does for grey-box
+//! models, the surface is a state the filter tracks, and the parameters maximize the
+//! likelihood of the innovations `Σ ln S_k + e_k²/S_k`.
+//!
+//! The surface model: an Ornstein–Uhlenbeck height in distance (corner λ_max, RMS σ_h)
+//! through a fourth-order Butterworth low-pass at λ_c (two sections, ζ = 0.924, 0.383), less
+//! its slow part (a first-order high-pass at λ_max): a spectrum ∝ n⁻² over the band, rising
+//! below 1/λ_max, falling as n⁻¹⁰ above 1/λ_c. In time, with `dx = V dt`:
+//!
+//! ```text
+//! ḣ₁ = −α V h₁ + σ_h √(2αV) w(t)               α = 2π/λ_max
+//! ẏ₁ = V u₁,  u̇₁ = V (β² (h₁ − y₁) − 2ζ₁β u₁)    β = 2π/λ_c
+//! ẏ₂ = V u₂,  u̇₂ = V (β² (y₁ − y₂) − 2ζ₂β u₂)
+//! ṁ  =  α V (y₂ − m)                           h = y₂ − m
+//! ```
+//!
+//! λ_c is estimated (a property of the course), λ_max fixed at 6 m (longer waves stand in
+//! for the static sinkage). What decided the shape, the corner and the steps is measured in
+//! BENCHMARKS.md, "Design of the prediction-error fit".
+//!
+//! The rooms, in the order a fit goes through them:
+//! - [`prepare`]: a run's measurements in time order, each channel's noise (given, or
+//!   [`estimate_noise`] from the samples), the input and its uncertainty.
+//! - [`filter`]: the augmented right-hand side, exact Jacobians by dual numbers, one pass
+//!   over a run (every sample an update at its own instant, Joseph form, nothing allocated
+//!   per step), compiled for AVX2 where the CPU has it with the same bits.
+//! - [`problem`]: the parameter vector and the residuals whose squares sum to the negative
+//!   log-likelihood, with the Jacobian in Fisher-scoring form, for the solver.
+//! - [`surface`]: the start of the corner λ_c by the likelihood, the track under a run at
+//!   the estimate (replays and the windowed fit percent drive on it).
+//! - [`maximize`]: one fit by the Levenberg–Marquardt of [`crate::lm`].
+//! - [`covariance`]: the sandwich covariance over blocks, the innovations' whiteness, the
+//!   warnings.
+//! - [`split`] and [`refit`]: the static sinkage `a0 F_z + a1` at one load (reported as the
+//!   sum, intervals that hold refits at the split's extremes) and at loads apart (a0's and
+//!   a1's intervals hold the line through the loads' sinkages).
+
+pub mod covariance;
+pub mod filter;
+pub mod maximize;
+pub mod prepare;
+pub mod problem;
+pub mod refit;
+pub mod split;
+pub mod surface;
+
+pub use crate::estimates::{InnovationStats, LoadSinkages, PemReport, StaticSinkage, SurfaceModel};
+pub use covariance::{WHITENESS_P, WIDE_FRACTION};
+pub use filter::{BUTTERWORTH, NX, SurfaceTrack};
+pub use prepare::{CHANNELS, PemSettings, estimate_noise};
+pub use problem::PemProblem;
+pub use surface::{surface_track, window_surfaces};
+
+use crate::error::IdentError;
+use crate::estimates::FitResult;
+use crate::settings::{FitRun, FitSettings, ProgressFn};
+use split::{LoadLine, StaticSplit};
+
+/// The prediction-error fit. `fit` gives the free model parameters, their start and bounds
+/// and the iteration limit (its window settings are used only for the windowed fit percent
+/// reported beside the likelihood, so that the calibration gate reads the same figure for
+/// both methods).
+pub fn fit(
+    runs: &[FitRun],
+    fit: &FitSettings,
+    pem: &PemSettings,
+    progress: Option<ProgressFn>,
+) -> Result<FitResult, IdentError> {
+    let mut res = maximize::fit_once(runs, fit, pem, progress.clone(), Vec::new())?;
+    if let Some(split) = StaticSplit::of(runs, fit, &res) {
+        split.apply(runs, fit, pem, progress, &mut res)?;
+    } else if let Some(line) = LoadLine::of(runs, fit, &res) {
+        line.apply(&mut res);
+    }
+    Ok(res)
+}
