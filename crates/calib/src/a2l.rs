@@ -102,6 +102,7 @@ pub fn check_a2l(a2l: &A2l, c: &Calibration) -> Result<()> {
         let (want_kind, n) = match e.kind {
             EntryKind::Festwert => ("VALUE", 1),
             EntryKind::Festwerteblock => ("VAL_BLK", e.values.len()),
+            other => (a2l_kind(other), e.values.len()),
         };
         if ch.kind != want_kind {
             problems.push(format!(
@@ -138,6 +139,18 @@ pub fn check_a2l(a2l: &A2l, c: &Calibration) -> Result<()> {
             origin: a2l.origin.clone(),
             problems,
         })
+    }
+}
+
+/// The A2L `CHARACTERISTIC` type of a DCM entry kind.
+fn a2l_kind(k: EntryKind) -> &'static str {
+    match k {
+        EntryKind::Festwert => "VALUE",
+        EntryKind::Festwerteblock => "VAL_BLK",
+        EntryKind::Kennlinie | EntryKind::Festkennlinie | EntryKind::Gruppenkennlinie => "CURVE",
+        EntryKind::Kennfeld | EntryKind::Festkennfeld | EntryKind::Gruppenkennfeld => "MAP",
+        EntryKind::Stuetzstellenverteilung => "AXIS_PTS",
+        EntryKind::Textstring => "ASCII",
     }
 }
 

@@ -265,13 +265,16 @@ pub fn parse_cdfx(text: &str, origin: &str) -> Result<Dcm> {
         if dcm.get(&name).is_some() {
             return Err(err(inst, format!("`{name}` is defined twice")));
         }
+        let size = (values.len(), 1);
         dcm.entries.push(Entry {
             kind,
             name,
             values,
+            size,
             unit,
             long_name,
             line: line(inst),
+            ..Entry::default()
         });
     }
     Ok(dcm)

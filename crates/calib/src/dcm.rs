@@ -1,39 +1,165 @@
-//! A reader for DCM files (`KONSERVIERUNG_FORMAT 2.0`) as calibration tools write them.
+//! DCM files (`KONSERVIERUNG_FORMAT` 2.0, and the 1.x files still around) as INCA, CANape,
+//! ASCET and CDM write them: every entry kind of the format kept whole, so that a file read
+//! and written back ([`write_dcm`]) has the same values, axes, texts and attributes.
 //!
-//! Accepted: comment lines starting with `*` (or `!`), blank lines, several values per
-//! `WERT` line and a block's values split over several `WERT` lines, attribute lines this
-//! tool does not use (`FUNKTION`, `DISPLAYNAME`, `VAR`, …). Refused with the line number:
-//! a block whose declared length disagrees with its values, a value that is not a number,
-//! a missing `END`, a keyword outside a block, an entry kind this reader does not know.
+//! Read: `FESTWERT` (a number or a `TEXT`), `FESTWERTEBLOCK n` and `n @ m`, `KENNLINIE`,
+//! `FESTKENNLINIE`, `GRUPPENKENNLINIE`, `KENNFELD`, `FESTKENNFELD`, `GRUPPENKENNFELD`,
+//! `STUETZSTELLENVERTEILUNG`, `TEXTSTRING`; the `FUNKTIONEN` and `VARIANTENKODIERUNG`
+//! blocks; inside an entry `LANGNAME`, `DISPLAYNAME`, `FUNKTION`, `EINHEIT_W`/`_X`/`_Y`,
+//! `WERT`, `TEXT`, `ST/X`, `ST/Y`, `ST_TX/X`, `ST_TX/Y`, `SSTX`, `SSTY`, `VAR`; comment lines
+//! starting with `*`, `!` or `.` (the format's technical note). One pass over the lines and a
+//! hash set for the names: linear in the file. Refused with the line number: a count that
+//! disagrees with the entry's declared size, a value that is not a finite number, a missing
+//! `END`, a keyword outside an entry, an entry kind or keyword the format does not have.
 
 use crate::{CalibError, Provenance, Result};
+use std::collections::HashSet;
+use std::fmt::Write as _;
 
-/// The entry kinds sandvib writes and reads.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The entry kinds of the format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum EntryKind {
-    /// A scalar.
+    /// A scalar (a number, or a text with `TEXT`).
+    #[default]
     Festwert,
-    /// A one-dimensional array `FESTWERTEBLOCK name n`.
+    /// An array `FESTWERTEBLOCK name n`, or `n @ m` (m rows of n).
     Festwerteblock,
+    /// A curve with its own axis (`ST/X`).
+    Kennlinie,
+    /// A curve with a fixed (computed) axis.
+    Festkennlinie,
+    /// A curve on a shared axis (`SSTX` names the distribution).
+    Gruppenkennlinie,
+    /// A map with its own axes (`ST/X`, one `ST/Y` per row).
+    Kennfeld,
+    Festkennfeld,
+    /// A map on shared axes (`SSTX`, `SSTY`).
+    Gruppenkennfeld,
+    /// A shared axis (`ST/X` only).
+    Stuetzstellenverteilung,
+    /// A text (`TEXT`).
+    Textstring,
 }
 
-/// One entry of a DCM file.
-#[derive(Debug, Clone, PartialEq)]
+impl EntryKind {
+    /// The keyword of the kind.
+    pub fn keyword(self) -> &'static str {
+        match self {
+            EntryKind::Festwert => "FESTWERT",
+            EntryKind::Festwerteblock => "FESTWERTEBLOCK",
+            EntryKind::Kennlinie => "KENNLINIE",
+            EntryKind::Festkennlinie => "FESTKENNLINIE",
+            EntryKind::Gruppenkennlinie => "GRUPPENKENNLINIE",
+            EntryKind::Kennfeld => "KENNFELD",
+            EntryKind::Festkennfeld => "FESTKENNFELD",
+            EntryKind::Gruppenkennfeld => "GRUPPENKENNFELD",
+            EntryKind::Stuetzstellenverteilung => "STUETZSTELLENVERTEILUNG",
+            EntryKind::Textstring => "TEXTSTRING",
+        }
+    }
+
+    fn of(keyword: &str) -> Option<EntryKind> {
+        Some(match keyword {
+            "FESTWERT" => EntryKind::Festwert,
+            "FESTWERTEBLOCK" => EntryKind::Festwerteblock,
+            "KENNLINIE" => EntryKind::Kennlinie,
+            "FESTKENNLINIE" => EntryKind::Festkennlinie,
+            "GRUPPENKENNLINIE" => EntryKind::Gruppenkennlinie,
+            "KENNFELD" => EntryKind::Kennfeld,
+            "FESTKENNFELD" => EntryKind::Festkennfeld,
+            "GRUPPENKENNFELD" => EntryKind::Gruppenkennfeld,
+            "STUETZSTELLENVERTEILUNG" => EntryKind::Stuetzstellenverteilung,
+            "TEXTSTRING" => EntryKind::Textstring,
+            _ => return None,
+        })
+    }
+
+    fn is_map(self) -> bool {
+        matches!(
+            self,
+            EntryKind::Kennfeld | EntryKind::Festkennfeld | EntryKind::Gruppenkennfeld
+        )
+    }
+}
+
+/// One entry of a DCM file, with everything the file says of it.
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Entry {
     pub kind: EntryKind,
     pub name: String,
+    /// The numbers (`WERT`), row after row for a map or a two-dimensional block.
     pub values: Vec<f64>,
+    /// The texts (`TEXT`) of a text value.
+    pub texts: Vec<String>,
+    /// The size on the keyword line: `(n, m)` of a block (`m` = 1 for `name n`), `(nx, ny)`
+    /// of a curve (`ny` = 1) or a map; `(1, 1)` for a scalar or a text.
+    pub size: (usize, usize),
+    /// The axes (`ST/X`, `ST/Y`), and text axes (`ST_TX/X`, `ST_TX/Y`).
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub x_texts: Vec<String>,
+    pub y_texts: Vec<String>,
+    /// The shared axes a group curve or map uses (`SSTX`, `SSTY`).
+    pub x_distribution: Option<String>,
+    pub y_distribution: Option<String>,
     pub unit: Option<String>,
+    pub unit_x: Option<String>,
+    pub unit_y: Option<String>,
     pub long_name: Option<String>,
+    pub display_name: Option<String>,
+    /// `FUNKTION` names.
+    pub functions: Vec<String>,
+    /// `VAR` lines, as written after the keyword.
+    pub variants: Vec<String>,
     /// The line of the entry's keyword (1-based).
     pub line: usize,
+    /// The byte range of the entry in the text it was read from, keyword line to `END` line
+    /// (its line break included); empty for an entry not read from a file.
+    pub span: std::ops::Range<usize>,
 }
 
-/// A parsed DCM file: its entries in file order and its comment lines.
+impl Entry {
+    /// A scalar `FESTWERT`.
+    pub fn scalar(name: impl Into<String>, value: f64) -> Entry {
+        Entry {
+            kind: EntryKind::Festwert,
+            name: name.into(),
+            values: vec![value],
+            size: (1, 1),
+            ..Entry::default()
+        }
+    }
+
+    /// A one-dimensional `FESTWERTEBLOCK`.
+    pub fn block(name: impl Into<String>, values: Vec<f64>) -> Entry {
+        Entry {
+            kind: EntryKind::Festwerteblock,
+            name: name.into(),
+            size: (values.len(), 1),
+            values,
+            ..Entry::default()
+        }
+    }
+}
+
+/// A `FKT` line of the `FUNKTIONEN` block.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Function {
+    pub name: String,
+    pub version: String,
+    pub description: String,
+}
+
+/// A parsed DCM file: its entries in file order, its comment lines, its format version,
+/// functions, and the lines of a `VARIANTENKODIERUNG` block.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Dcm {
     pub entries: Vec<Entry>,
     pub comments: Vec<String>,
+    /// `KONSERVIERUNG_FORMAT`'s version (`2.0`).
+    pub format: String,
+    pub functions: Vec<Function>,
+    pub variant_coding: Vec<String>,
 }
 
 impl Dcm {
@@ -70,145 +196,167 @@ impl Dcm {
     }
 }
 
-/// Attribute keywords of DCM entries that carry nothing this tool uses.
-const IGNORED: [&str; 6] = [
-    "FUNKTION",
-    "DISPLAYNAME",
-    "VAR",
-    "EINHEIT_X",
-    "EINHEIT_Y",
-    "TEXT",
-];
-
-fn unquote(s: &str) -> String {
-    s.trim().trim_matches('"').to_string()
+/// The words of an attribute line: quoted strings (quotes removed, `""` inside a quote is
+/// one `"`) and bare words.
+fn words(s: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut chars = s.chars().peekable();
+    while let Some(&c) = chars.peek() {
+        if c.is_whitespace() {
+            chars.next();
+        } else if c == '"' {
+            chars.next();
+            let mut w = String::new();
+            while let Some(c) = chars.next() {
+                if c == '"' {
+                    if chars.peek() == Some(&'"') {
+                        chars.next();
+                        w.push('"');
+                    } else {
+                        break;
+                    }
+                } else {
+                    w.push(c);
+                }
+            }
+            out.push(w);
+        } else {
+            let mut w = String::new();
+            while let Some(&c) = chars.peek() {
+                if c.is_whitespace() {
+                    break;
+                }
+                w.push(c);
+                chars.next();
+            }
+            out.push(w);
+        }
+    }
+    out
 }
 
-/// Parses DCM text. `origin` names the file in errors.
-pub fn parse_dcm(text: &str, origin: &str) -> Result<Dcm> {
-    let err = |line: usize, message: String| CalibError::Syntax {
-        origin: origin.to_string(),
-        line,
-        message,
-    };
-    let mut dcm = Dcm::default();
-    let mut open: Option<(Entry, Option<usize>)> = None;
-    let mut saw_format = false;
-    for (i, raw) in text.lines().enumerate() {
-        let n = i + 1;
-        let line = raw.trim();
-        if line.is_empty() {
-            continue;
+/// The reader's state: the file, where it is, and the entry open.
+struct Reader<'a> {
+    origin: &'a str,
+    dcm: Dcm,
+    names: HashSet<String>,
+    open: Option<Entry>,
+    /// Inside `FUNKTIONEN` or `VARIANTENKODIERUNG` (until its `END`).
+    block: Option<&'static str>,
+}
+
+impl Reader<'_> {
+    fn err(&self, line: usize, message: String) -> CalibError {
+        CalibError::Syntax {
+            origin: self.origin.to_string(),
+            line,
+            message,
         }
-        if let Some(c) = line.strip_prefix('*').or_else(|| line.strip_prefix('!')) {
-            dcm.comments.push(c.to_string());
-            continue;
-        }
-        let (kw, rest) = line
-            .split_once(char::is_whitespace)
-            .map_or((line, ""), |(k, r)| (k, r.trim()));
-        match (&mut open, kw) {
-            (None, "KONSERVIERUNG_FORMAT") => {
-                if rest != "2.0" {
-                    return Err(err(
+    }
+
+    /// A line outside an entry.
+    fn top(&mut self, n: usize, kw: &str, rest: &str, start: usize) -> Result<()> {
+        match kw {
+            "KONSERVIERUNG_FORMAT" => {
+                if !(rest.starts_with("2.") || rest.starts_with("1.")) {
+                    return Err(self.err(
                         n,
-                        format!("KONSERVIERUNG_FORMAT {rest}: only 2.0 is read"),
+                        format!("KONSERVIERUNG_FORMAT {rest}: versions 1.x and 2.x are read"),
                     ));
                 }
-                saw_format = true;
+                self.dcm.format = rest.to_string();
             }
-            (None, "FESTWERT") => {
-                if rest.is_empty() {
-                    return Err(err(n, "FESTWERT without a name".into()));
-                }
-                open = Some((
-                    Entry {
-                        kind: EntryKind::Festwert,
-                        name: rest.to_string(),
-                        values: vec![],
-                        unit: None,
-                        long_name: None,
-                        line: n,
-                    },
-                    Some(1),
-                ));
-            }
-            (None, "FESTWERTEBLOCK") => {
-                let mut parts = rest.split_whitespace();
-                let name = parts
-                    .next()
-                    .ok_or_else(|| err(n, "FESTWERTEBLOCK without a name".into()))?;
-                let len = parts
-                    .next()
-                    .ok_or_else(|| err(n, format!("FESTWERTEBLOCK {name} without a length")))?;
-                let len: usize = len.parse().map_err(|_| {
-                    err(
+            "FUNKTIONEN" => self.block = Some("FUNKTIONEN"),
+            "VARIANTENKODIERUNG" => self.block = Some("VARIANTENKODIERUNG"),
+            // 1.x headers: the module's name and attributes, kept as comments.
+            "MODULKOPF" => self.dcm.comments.push(format!("MODULKOPF {rest}")),
+            _ => {
+                let Some(kind) = EntryKind::of(kw) else {
+                    return Err(self.err(
                         n,
-                        format!("FESTWERTEBLOCK {name}: length {len:?} is not a number"),
-                    )
+                        format!("`{kw}` outside an entry (not an entry kind of the DCM format)"),
+                    ));
+                };
+                self.open = Some(self.header(n, kind, rest, start)?);
+            }
+        }
+        Ok(())
+    }
+
+    /// The keyword line of an entry: its name and declared size.
+    fn header(&self, n: usize, kind: EntryKind, rest: &str, start: usize) -> Result<Entry> {
+        let kw = kind.keyword();
+        let parts: Vec<&str> = rest.split_whitespace().collect();
+        let name = parts
+            .first()
+            .ok_or_else(|| self.err(n, format!("{kw} without a name")))?
+            .to_string();
+        let num = |i: usize| -> Result<usize> {
+            let s = parts
+                .get(i)
+                .ok_or_else(|| self.err(n, format!("{kw} {name} without its size")))?;
+            s.parse()
+                .map_err(|_| self.err(n, format!("{kw} {name}: size {s:?} is not a number")))
+        };
+        let size = match kind {
+            EntryKind::Festwert | EntryKind::Textstring => (1, 1),
+            EntryKind::Festwerteblock if parts.get(2) == Some(&"@") => (num(1)?, num(3)?),
+            EntryKind::Festwerteblock
+            | EntryKind::Kennlinie
+            | EntryKind::Festkennlinie
+            | EntryKind::Gruppenkennlinie
+            | EntryKind::Stuetzstellenverteilung => (num(1)?, 1),
+            EntryKind::Kennfeld | EntryKind::Festkennfeld | EntryKind::Gruppenkennfeld => {
+                (num(1)?, num(2)?)
+            }
+        };
+        Ok(Entry {
+            kind,
+            name,
+            size,
+            line: n,
+            span: start..start,
+            ..Entry::default()
+        })
+    }
+
+    /// The numbers of a `WERT`, `ST/X` or `ST/Y` line.
+    fn numbers(&self, n: usize, e: &Entry, kw: &str, rest: &str) -> Result<Vec<f64>> {
+        rest.split_whitespace()
+            .map(|tok| {
+                let v: f64 = tok.parse().map_err(|_| {
+                    self.err(n, format!("{}: {kw} {tok:?} is not a number", e.name))
                 })?;
-                if parts.next().is_some() {
-                    return Err(err(
-                        n,
-                        format!(
-                            "FESTWERTEBLOCK {name}: only one-dimensional blocks (`name n`) are read"
-                        ),
-                    ));
+                if v.is_finite() {
+                    Ok(v)
+                } else {
+                    Err(self.err(n, format!("{}: {kw} {tok} is not finite", e.name)))
                 }
-                open = Some((
-                    Entry {
-                        kind: EntryKind::Festwerteblock,
-                        name: name.to_string(),
-                        values: vec![],
-                        unit: None,
-                        long_name: None,
-                        line: n,
-                    },
-                    Some(len),
-                ));
-            }
-            (None, other) => {
-                return Err(err(
-                    n,
-                    format!("`{other}` outside an entry (known entries: FESTWERT, FESTWERTEBLOCK)"),
-                ));
-            }
-            (Some((e, _)), "LANGNAME") => e.long_name = Some(unquote(rest)),
-            (Some((e, _)), "EINHEIT_W") => e.unit = Some(unquote(rest)),
-            (Some((e, _)), "WERT") => {
-                for tok in rest.split_whitespace() {
-                    let v: f64 = tok
-                        .parse()
-                        .map_err(|_| err(n, format!("{}: WERT {tok:?} is not a number", e.name)))?;
-                    if !v.is_finite() {
-                        return Err(err(n, format!("{}: WERT {tok} is not finite", e.name)));
-                    }
-                    e.values.push(v);
-                }
-            }
-            (Some(_), "END") => {
-                let (e, expected) = open.take().expect("matched Some");
-                if let Some(len) = expected
-                    && e.values.len() != len
-                {
-                    let what = if e.kind == EntryKind::Festwert {
-                        "FESTWERT".to_string()
-                    } else {
-                        format!("FESTWERTEBLOCK {} {len}", e.name)
-                    };
-                    return Err(err(
-                        e.line,
-                        format!("{what} declares {len} value(s) but has {}", e.values.len()),
-                    ));
-                }
-                if dcm.get(&e.name).is_some() {
-                    return Err(err(e.line, format!("entry `{}` appears twice", e.name)));
-                }
-                dcm.entries.push(e);
-            }
-            (Some(_), kw) if IGNORED.contains(&kw) => {}
-            (Some((e, _)), "FESTWERT" | "FESTWERTEBLOCK") => {
-                return Err(err(
+            })
+            .collect()
+    }
+
+    /// A line inside the open entry `e`.
+    fn attribute(&self, n: usize, e: &mut Entry, kw: &str, rest: &str) -> Result<()> {
+        let first = || words(rest).into_iter().next();
+        match kw {
+            "LANGNAME" => e.long_name = first(),
+            "DISPLAYNAME" => e.display_name = first(),
+            "FUNKTION" => e.functions.extend(words(rest)),
+            "EINHEIT_W" => e.unit = first(),
+            "EINHEIT_X" => e.unit_x = first(),
+            "EINHEIT_Y" => e.unit_y = first(),
+            "WERT" => e.values.extend(self.numbers(n, e, kw, rest)?),
+            "TEXT" => e.texts.extend(words(rest)),
+            "ST/X" => e.x.extend(self.numbers(n, e, kw, rest)?),
+            "ST/Y" => e.y.extend(self.numbers(n, e, kw, rest)?),
+            "ST_TX/X" => e.x_texts.extend(words(rest)),
+            "ST_TX/Y" => e.y_texts.extend(words(rest)),
+            "SSTX" => e.x_distribution = first(),
+            "SSTY" => e.y_distribution = first(),
+            "VAR" => e.variants.push(rest.to_string()),
+            _ if EntryKind::of(kw).is_some() => {
+                return Err(self.err(
                     n,
                     format!(
                         "`{kw}` inside `{}` (opened at line {}): missing END",
@@ -216,19 +364,266 @@ pub fn parse_dcm(text: &str, origin: &str) -> Result<Dcm> {
                     ),
                 ));
             }
-            (Some((e, _)), other) => {
-                return Err(err(n, format!("{}: unknown keyword `{other}`", e.name)));
+            other => return Err(self.err(n, format!("{}: unknown keyword `{other}`", e.name))),
+        }
+        Ok(())
+    }
+
+    /// An entry's `END`: its counts against its declared size.
+    fn close(&mut self, mut e: Entry, end: usize) -> Result<()> {
+        let (nx, ny) = e.size;
+        let head = header_line(&e);
+        let count = |what: &str, want: usize, got: usize| {
+            (want != got).then(|| {
+                self.err(
+                    e.line,
+                    format!("{head} declares {want} {what} but has {got}"),
+                )
+            })
+        };
+        let text = !e.texts.is_empty();
+        let problem = match e.kind {
+            EntryKind::Festwert if text => count("text(s)", 1, e.texts.len()),
+            EntryKind::Festwert => count("value(s)", 1, e.values.len()),
+            EntryKind::Textstring => count("text(s)", 1, e.texts.len()),
+            EntryKind::Festwerteblock if text => count("text(s)", nx * ny, e.texts.len()),
+            EntryKind::Festwerteblock => count("value(s)", nx * ny, e.values.len()),
+            EntryKind::Stuetzstellenverteilung => count("axis point(s)", nx, e.x.len()),
+            _ => {
+                let values = if text { e.texts.len() } else { e.values.len() };
+                count("value(s)", nx * ny, values).or_else(|| {
+                    let fixed_x = e.kind == EntryKind::Festkennlinie
+                        || e.kind == EntryKind::Festkennfeld
+                        || e.x_distribution.is_some();
+                    let xs = e.x.len().max(e.x_texts.len());
+                    let ys = e.y.len().max(e.y_texts.len());
+                    (!fixed_x || xs > 0)
+                        .then(|| count("x axis point(s)", nx, xs))
+                        .flatten()
+                        .or_else(|| {
+                            (e.kind.is_map() && (ys > 0 || e.y_distribution.is_none()))
+                                .then(|| count("y axis point(s)", ny, ys))
+                                .flatten()
+                        })
+                })
+            }
+        };
+        if let Some(p) = problem {
+            return Err(p);
+        }
+        if !self.names.insert(e.name.clone()) {
+            return Err(self.err(e.line, format!("entry `{}` appears twice", e.name)));
+        }
+        e.span.end = end;
+        self.dcm.entries.push(e);
+        Ok(())
+    }
+}
+
+/// Parses DCM text. `origin` names the file in errors.
+pub fn parse_dcm(text: &str, origin: &str) -> Result<Dcm> {
+    let mut r = Reader {
+        origin,
+        dcm: Dcm::default(),
+        names: HashSet::new(),
+        open: None,
+        block: None,
+    };
+    let mut at = 0;
+    for (i, raw) in text.split_inclusive('\n').enumerate() {
+        let (n, start) = (i + 1, at);
+        at += raw.len();
+        let line = raw.trim();
+        if line.is_empty() {
+            continue;
+        }
+        if let Some(c) = ['*', '!', '.'].iter().find_map(|p| line.strip_prefix(*p)) {
+            r.dcm.comments.push(c.to_string());
+            continue;
+        }
+        let (kw, rest) = line
+            .split_once(char::is_whitespace)
+            .map_or((line, ""), |(k, rest)| (k, rest.trim()));
+        if let Some(block) = r.block {
+            if kw == "END" {
+                r.block = None;
+            } else if block == "FUNKTIONEN" && kw == "FKT" {
+                let w = words(rest);
+                let get = |k: usize| w.get(k).cloned().unwrap_or_default();
+                r.dcm.functions.push(Function {
+                    name: get(0),
+                    version: get(1),
+                    description: get(2),
+                });
+            } else if block == "FUNKTIONEN" {
+                return Err(r.err(n, format!("FUNKTIONEN: `{kw}` is not an FKT line")));
+            } else {
+                r.dcm.variant_coding.push(line.to_string());
+            }
+            continue;
+        }
+        match r.open.take() {
+            None => r.top(n, kw, rest, start)?,
+            Some(e) if kw == "END" => r.close(e, at)?,
+            Some(mut e) => {
+                r.attribute(n, &mut e, kw, rest)?;
+                r.open = Some(e);
             }
         }
     }
-    if let Some((e, _)) = open {
-        return Err(err(e.line, format!("`{}` has no END", e.name)));
+    if let Some(e) = &r.open {
+        return Err(r.err(e.line, format!("`{}` has no END", e.name)));
     }
-    if !saw_format {
-        return Err(err(
-            1,
-            "no `KONSERVIERUNG_FORMAT 2.0` line: not a DCM file".into(),
-        ));
+    if let Some(b) = r.block {
+        return Err(r.err(1, format!("the {b} block has no END")));
     }
-    Ok(dcm)
+    if r.dcm.format.is_empty() {
+        return Err(r.err(1, "no `KONSERVIERUNG_FORMAT` line: not a DCM file".into()));
+    }
+    Ok(r.dcm)
+}
+
+/// A text quoted for DCM (`"` doubled).
+fn quote(s: &str) -> String {
+    format!("\"{}\"", s.replace('"', "\"\""))
+}
+
+/// Numbers on lines of at most `per` each, after `kw` padded as the tools write it.
+fn number_lines(out: &mut String, kw: &str, v: &[f64], per: usize) {
+    for chunk in v.chunks(per.max(1)) {
+        let line: Vec<String> = chunk.iter().map(|x| format!("{x:?}")).collect();
+        let _ = writeln!(out, "   {kw:<14}{}", line.join(" "));
+    }
+}
+
+fn text_line(out: &mut String, kw: &str, v: &[String]) {
+    if !v.is_empty() {
+        let line: Vec<String> = v.iter().map(|s| quote(s)).collect();
+        let _ = writeln!(out, "   {kw:<14}{}", line.join(" "));
+    }
+}
+
+/// The keyword line of an entry.
+fn header_line(e: &Entry) -> String {
+    let (nx, ny) = e.size;
+    let kw = e.kind.keyword();
+    match e.kind {
+        EntryKind::Festwert | EntryKind::Textstring => format!("{kw} {}", e.name),
+        EntryKind::Festwerteblock if ny > 1 => format!("{kw} {} {nx} @ {ny}", e.name),
+        k if k.is_map() => format!("{kw} {} {nx} {ny}", e.name),
+        _ => format!("{kw} {} {nx}", e.name),
+    }
+}
+
+/// One entry as DCM text, `END` line included.
+pub fn write_entry(e: &Entry) -> String {
+    let mut out = header_line(e) + "\n";
+    let opt = |out: &mut String, kw: &str, v: &Option<String>| {
+        if let Some(v) = v {
+            let _ = writeln!(out, "   {kw:<14}{}", quote(v));
+        }
+    };
+    opt(&mut out, "LANGNAME", &e.long_name);
+    if let Some(d) = &e.display_name {
+        let _ = writeln!(out, "   {:<14}{d}", "DISPLAYNAME");
+    }
+    text_line(&mut out, "FUNKTION", &e.functions);
+    opt(&mut out, "EINHEIT_X", &e.unit_x);
+    opt(&mut out, "EINHEIT_Y", &e.unit_y);
+    opt(&mut out, "EINHEIT_W", &e.unit);
+    for (kw, v) in [("SSTX", &e.x_distribution), ("SSTY", &e.y_distribution)] {
+        if let Some(v) = v {
+            let _ = writeln!(out, "   {kw:<14}{v}");
+        }
+    }
+    number_lines(&mut out, "ST/X", &e.x, 6);
+    text_line(&mut out, "ST_TX/X", &e.x_texts);
+    let (nx, _) = e.size;
+    if e.kind.is_map() && (!e.y.is_empty() || !e.y_texts.is_empty()) {
+        // A map is written row by row: each row's y axis point, then its values.
+        for row in 0..e.size.1 {
+            if let Some(y) = e.y.get(row) {
+                let _ = writeln!(out, "   {:<14}{y:?}", "ST/Y");
+            }
+            if let Some(t) = e.y_texts.get(row) {
+                let _ = writeln!(out, "   {:<14}{}", "ST_TX/Y", quote(t));
+            }
+            let from = (row * nx).min(e.values.len());
+            let to = ((row + 1) * nx).min(e.values.len());
+            number_lines(&mut out, "WERT", &e.values[from..to], 6);
+            let (from, to) = (
+                (row * nx).min(e.texts.len()),
+                ((row + 1) * nx).min(e.texts.len()),
+            );
+            text_line(&mut out, "TEXT", &e.texts[from..to]);
+        }
+    } else {
+        let per = if e.kind == EntryKind::Festwerteblock {
+            nx
+        } else {
+            6
+        };
+        number_lines(&mut out, "WERT", &e.values, per);
+        text_line(&mut out, "TEXT", &e.texts);
+    }
+    for v in &e.variants {
+        let _ = writeln!(out, "   {:<14}{v}", "VAR");
+    }
+    out + "END\n"
+}
+
+/// A whole file as DCM text: the comments, the format line, the functions, the variant
+/// coding and every entry, so that [`parse_dcm`] of it gives the same entries (but their
+/// lines and spans).
+pub fn write_dcm(dcm: &Dcm) -> String {
+    let mut out = String::new();
+    for c in &dcm.comments {
+        let _ = writeln!(out, "*{c}");
+    }
+    let format = if dcm.format.is_empty() {
+        "2.0"
+    } else {
+        &dcm.format
+    };
+    let _ = writeln!(out, "\nKONSERVIERUNG_FORMAT {format}\n");
+    if !dcm.functions.is_empty() {
+        out += "FUNKTIONEN\n";
+        for f in &dcm.functions {
+            let _ = writeln!(
+                out,
+                "   FKT {} {} {}",
+                f.name,
+                quote(&f.version),
+                quote(&f.description)
+            );
+        }
+        out += "END\n\n";
+    }
+    if !dcm.variant_coding.is_empty() {
+        out += "VARIANTENKODIERUNG\n";
+        for l in &dcm.variant_coding {
+            let _ = writeln!(out, "   {l}");
+        }
+        out += "END\n\n";
+    }
+    for e in &dcm.entries {
+        out += &write_entry(e);
+        out += "\n";
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Quoted words keep their spaces and a doubled quote; bare words split at spaces.
+    #[test]
+    fn words_of_an_attribute_line() {
+        assert_eq!(
+            words(r#""a b" c "say ""hi""" d"#),
+            ["a b", "c", r#"say "hi""#, "d"]
+        );
+        assert_eq!(words(""), Vec::<String>::new());
+    }
 }

@@ -14,7 +14,7 @@ mod dcm;
 
 pub use a2l::{A2l, Characteristic, check_a2l, own_labels, parse_a2l};
 pub use cdfx::{from_cdfx, parse_cdfx, to_cdfx};
-pub use dcm::{Dcm, Entry, EntryKind, parse_dcm};
+pub use dcm::{Dcm, Entry, EntryKind, Function, parse_dcm, write_dcm, write_entry};
 
 use sandvib_model::control::{BiquadF32, Coefficients, Design};
 use std::collections::BTreeMap;
@@ -382,14 +382,7 @@ pub fn from_json(text: &str, origin: &str) -> Result<Calibration> {
         let x = v["scalars"][name]["value"]
             .as_f64()
             .ok_or_else(|| err(format!("no scalar `{name}`")))?;
-        dcm.entries.push(Entry {
-            kind: EntryKind::Festwert,
-            name: name.into(),
-            values: vec![x],
-            unit: None,
-            long_name: None,
-            line: 0,
-        });
+        dcm.entries.push(Entry::scalar(name, x));
     }
     for (stem, _, _, _) in FILTERS {
         for (key, suffix) in [("b", "_B"), ("a", "_A")] {
@@ -403,14 +396,8 @@ pub fn from_json(text: &str, origin: &str) -> Result<Calibration> {
                         .ok_or_else(|| err(format!("`{stem}.{key}` has a non-number")))
                 })
                 .collect::<Result<Vec<_>>>()?;
-            dcm.entries.push(Entry {
-                kind: EntryKind::Festwerteblock,
-                name: format!("{stem}{suffix}"),
-                values,
-                unit: None,
-                long_name: None,
-                line: 0,
-            });
+            dcm.entries
+                .push(Entry::block(format!("{stem}{suffix}"), values));
         }
     }
     let mut c = from_entries(&dcm, origin)?;

@@ -82,10 +82,22 @@ fn malformed_dcm_files_give_line_numbers() {
     );
     check_malformed(&format!("{head}FESTWERT X\n WERT 1\n"), 2, "no END");
     check_malformed(&format!("{head}WERT 1\n"), 2, "outside an entry");
+    check_malformed(&format!("{head}KENNBAUM X 3\nEND\n"), 2, "outside an entry");
+    // The kinds of the whole format are read, and their counts checked.
     check_malformed(
         &format!("{head}KENNLINIE X 3\nEND\n"),
         2,
-        "outside an entry",
+        "KENNLINIE X 3 declares 3 value(s) but has 0",
+    );
+    check_malformed(
+        &format!("{head}KENNLINIE X 2\n ST/X 1 2 3\n WERT 5 6\nEND\n"),
+        2,
+        "declares 2 x axis point(s) but has 3",
+    );
+    check_malformed(
+        &format!("{head}FESTWERTEBLOCK X 2 @ 2\n WERT 1 2 3\nEND\n"),
+        2,
+        "FESTWERTEBLOCK X 2 @ 2 declares 4 value(s) but has 3",
     );
     check_malformed(
         &format!("{head}FESTWERT X\n WERT 1\nFESTWERT Y\n"),

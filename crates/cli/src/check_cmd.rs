@@ -7,7 +7,7 @@
 use crate::files::write_atomic;
 use anyhow::{Context, Result, bail};
 use sandvib_pipeline::check::{Baseline, Reached, baseline_from, compare, junit, reached, table};
-use sandvib_pipeline::history::read_reports;
+use sandvib_pipeline::days::read_reports;
 use sandvib_pipeline::inputs::read_text;
 use std::path::Path;
 

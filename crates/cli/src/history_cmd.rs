@@ -7,7 +7,7 @@
 use crate::check_cmd::load_baseline;
 use crate::files::{prepare_out_dir, write_atomic};
 use anyhow::{Context, Result, bail};
-use sandvib_pipeline::history::{bands, day};
+use sandvib_pipeline::days::{bands, day};
 use sandvib_report::history::{self, History};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -13,9 +13,9 @@
 pub mod check;
 pub mod config;
 pub mod data_quality;
+pub mod days;
 pub mod error;
 pub mod generate;
-pub mod history;
 pub mod inputs;
 pub mod logs;
 pub mod outputs;

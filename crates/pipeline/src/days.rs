@@ -1,5 +1,6 @@
-//! Test days compared over time (`sandvib history`): what one `run` output directory
-//! reached, as `report::history` orders and marks it, and the baseline's bands.
+//! The test days `sandvib history` compares: what one `run` output directory reached (its
+//! reports read back typed, its warnings counted by code), as `sandvib_report::history`
+//! orders, marks and draws it, and a baseline's bands.
 
 use crate::check::{Baseline, reached};
 use crate::error::{PipelineError, Result};

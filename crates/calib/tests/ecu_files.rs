@@ -1,0 +1,171 @@
+//! DCM files other tools wrote (and sandvib's own files of the constructs they lack), in
+//! `data-samples/ecu-files/dcm/`: every file is read; read → written → read gives the same
+//! entries; where an independent reader's values are beside a file (`FILE.values.json`, PyPI
+//! `dcmReader`, `expected.py`), every entry's values, axes and texts equal them. A new file
+//! is a new case.
+
+use sandvib_calib::{Dcm, EntryKind, parse_dcm, write_dcm};
+use std::path::PathBuf;
+
+fn dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data-samples/ecu-files/dcm")
+}
+
+fn files() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "dcm"))
+        .collect();
+    v.sort();
+    v
+}
+
+/// The entries without where they were read from (line, span), which a write moves.
+fn placeless(d: &Dcm) -> Vec<sandvib_calib::Entry> {
+    d.entries
+        .iter()
+        .map(|e| sandvib_calib::Entry {
+            line: 0,
+            span: 0..0,
+            ..e.clone()
+        })
+        .collect()
+}
+
+#[test]
+fn every_dcm_reads_and_round_trips() {
+    let files = files();
+    assert!(
+        files.len() >= 2,
+        "{} DCM files in {}",
+        files.len(),
+        dir().display()
+    );
+    for f in &files {
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        let text = std::fs::read_to_string(f).unwrap();
+        let a = parse_dcm(&text, &name).unwrap_or_else(|e| panic!("{e}"));
+        assert!(!a.entries.is_empty(), "{name}: no entry");
+        let written = write_dcm(&a);
+        let b = parse_dcm(&written, "written").unwrap_or_else(|e| panic!("{name}: {e}\n{written}"));
+        assert_eq!(
+            placeless(&a),
+            placeless(&b),
+            "{name}: written back:\n{written}"
+        );
+        assert_eq!(
+            (&a.functions, &a.variant_coding),
+            (&b.functions, &b.variant_coding),
+            "{name}"
+        );
+        // Each entry's span is its own text: from its keyword to its END.
+        for e in &a.entries {
+            let s = &text[e.span.clone()];
+            assert!(
+                s.trim_start().starts_with(e.kind.keyword()) && s.trim_end().ends_with("END"),
+                "{name}: `{}` spans {s:?}",
+                e.name
+            );
+        }
+    }
+}
+
+#[test]
+fn values_equal_an_independent_readers() {
+    let mut compared = 0;
+    for f in files() {
+        let json = f.with_file_name(format!(
+            "{}.values.json",
+            f.file_name().unwrap().to_string_lossy()
+        ));
+        let Ok(expected) = std::fs::read_to_string(&json) else {
+            continue;
+        };
+        let expected: serde_json::Value = serde_json::from_str(&expected).unwrap();
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        let d = parse_dcm(&std::fs::read_to_string(&f).unwrap(), &name).unwrap();
+        let want = expected.as_object().unwrap();
+        assert_eq!(want.len(), d.entries.len(), "{name}: entry count");
+        for (label, w) in want {
+            let e = d
+                .get(label)
+                .unwrap_or_else(|| panic!("{name}: no `{label}`"));
+            let nums = |key: &str| -> Vec<f64> {
+                w.get(key)
+                    .and_then(|v| v.as_array())
+                    .map(|a| a.iter().map(|x| x.as_f64().unwrap()).collect())
+                    .unwrap_or_default()
+            };
+            let texts: Vec<String> = w
+                .get("texts")
+                .and_then(|v| v.as_array())
+                .map(|a| a.iter().map(|x| x.as_str().unwrap().to_string()).collect())
+                .unwrap_or_default();
+            // A distribution's points are its axis; everything else has values.
+            if e.kind == EntryKind::Stuetzstellenverteilung {
+                assert_eq!(e.x, nums("x"), "{name}: {label} axis");
+            } else {
+                assert_eq!(e.values, nums("values"), "{name}: {label} values");
+                assert_eq!(e.texts, texts, "{name}: {label} texts");
+                if w.get("x").is_some() && !e.x.is_empty() {
+                    assert_eq!(e.x, nums("x"), "{name}: {label} x axis");
+                }
+                if w.get("y").is_some() && !e.y.is_empty() {
+                    assert_eq!(e.y, nums("y"), "{name}: {label} y axis");
+                }
+            }
+            compared += 1;
+        }
+    }
+    assert!(compared >= 11, "{compared} entries compared");
+}
+
+/// The constructs of sandvib's own file, read as the format's note means them.
+#[test]
+fn the_constructs_other_files_lack() {
+    let text = std::fs::read_to_string(dir().join("own-constructs.dcm")).unwrap();
+    let d = parse_dcm(&text, "own-constructs.dcm").unwrap();
+    let e = |n: &str| d.get(n).unwrap_or_else(|| panic!("no {n}"));
+    assert_eq!(e("VIBCTL_VARIANT").kind, EntryKind::Textstring);
+    assert_eq!(e("VIBCTL_VARIANT").texts, ["sand, dry"]);
+    assert_eq!(e("VIBCTL_MODE").texts, ["ACTIVE"]);
+    assert!(e("VIBCTL_MODE").values.is_empty());
+    assert_eq!(e("VIBCTL_SPEED_AXIS").x, [0.0, 10.0, 20.0, 40.0]);
+    assert_eq!(
+        e("VIBCTL_GAIN_BY_SPEED").x_distribution.as_deref(),
+        Some("VIBCTL_SPEED_AXIS")
+    );
+    assert_eq!(e("VIBCTL_STATE_NAMES").x_texts, ["off", "ramp", "on"]);
+    let map = e("VIBCTL_GAIN_MAP");
+    assert_eq!(
+        (map.size, map.y.as_slice()),
+        ((3, 2), [100.0, 200.0].as_slice())
+    );
+    assert_eq!(map.values, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]);
+    assert_eq!(map.variants, ["Gearbox=Automatic"]);
+    assert_eq!(e("VIBCTL_LIMITS").size, (2, 3));
+    assert_eq!(d.functions[0].description, "Vibration controller \"sand\"");
+    assert_eq!(d.variant_coding, ["KRITERIUM Gearbox Manual Automatic"]);
+    assert!(
+        d.comments
+            .iter()
+            .any(|c| c.contains("comment starting with a dot"))
+    );
+}
+
+/// Linear in the file: 20 000 scalars read in well under a second even in the dev profile
+/// (the reader before took 6.1 s for as many: a linear search for duplicate names).
+#[test]
+fn many_labels_read_in_linear_time() {
+    let mut text = String::from("KONSERVIERUNG_FORMAT 2.0\n");
+    for i in 0..20_000 {
+        text += &format!("FESTWERT L{i}\n   WERT {i}.5\nEND\n");
+    }
+    let t = std::time::Instant::now();
+    let d = parse_dcm(&text, "many.dcm").unwrap();
+    let s = t.elapsed().as_secs_f64();
+    assert_eq!(d.entries.len(), 20_000);
+    assert_eq!(d.get("L19999").unwrap().values, [19999.5]);
+    assert!(s < 2.0, "20 000 labels took {s:.2} s");
+}
