@@ -10,11 +10,17 @@ fn main() {
     let mut text = String::from("KONSERVIERUNG_FORMAT 2.0\n\n");
     for i in 0..50_000 {
         let _ = match i % 3 {
-            0 => writeln!(text, "FESTWERT S{i}\n   LANGNAME \"scalar {i}\"\n   WERT {i}.25\nEND\n"),
+            0 => writeln!(
+                text,
+                "FESTWERT S{i}\n   LANGNAME \"scalar {i}\"\n   WERT {i}.25\nEND\n"
+            ),
             1 => writeln!(
                 text,
                 "FESTWERTEBLOCK B{i} 16\n   WERT {}\nEND\n",
-                (0..16).map(|k| format!("{k}.5")).collect::<Vec<_>>().join(" ")
+                (0..16)
+                    .map(|k| format!("{k}.5"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
             ),
             _ => writeln!(
                 text,

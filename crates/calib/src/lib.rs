@@ -4,13 +4,15 @@
 //!
 //! [`Calibration`] is what sandvib ships: the eq (13) plant values, the band-pass gain, the
 //! control period and the four `f32` biquads. [`to_dcm`] and [`from_dcm`] write and read it;
-//! [`parse_dcm`] reads the usual variants of the format (comments with `*`, several values
-//! per `WERT` line, blocks split over lines) into generic entries with line numbers, and
-//! [`diff`] lists what changed between two files. This crate does no IO: text in, text out.
+//! [`parse_dcm`] reads any DCM file of other tools (every entry kind, axes, texts,
+//! attributes) into entries with line numbers and byte spans, [`write_dcm`] writes one back,
+//! [`text::decode`] reads the encodings the tools write, and [`diff`] lists what changed
+//! between two files. This crate does no IO: bytes or text in, text out.
 
 mod a2l;
 mod cdfx;
 mod dcm;
+pub mod text;
 
 pub use a2l::{A2l, Characteristic, check_a2l, own_labels, parse_a2l};
 pub use cdfx::{from_cdfx, parse_cdfx, to_cdfx};

@@ -116,3 +116,16 @@ fn an_unreadable_a2l_is_refused_with_its_name() {
         "{msg}"
     );
 }
+
+/// An A2L that starts with a UTF-8 byte-order mark (as some tools write it) reads once the
+/// mark is dropped by `text::decode`; without it the parser refuses the first token.
+#[test]
+fn an_a2l_with_a_byte_order_mark_reads() {
+    let text = std::fs::read_to_string(dir("../../data-samples/ecu/ev-vibctl.a2l")).unwrap();
+    let mut bytes = vec![0xEF, 0xBB, 0xBF];
+    bytes.extend(text.as_bytes());
+    let d = sandvib_calib::text::decode(&bytes);
+    let a2l = parse_a2l(&d.text, "bom.a2l").unwrap();
+    assert!(!a2l.characteristics.is_empty());
+    assert!(parse_a2l(&String::from_utf8(bytes).unwrap(), "raw.a2l").is_err());
+}

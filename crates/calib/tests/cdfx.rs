@@ -102,3 +102,27 @@ fn malformed_cdfx_files_are_refused_with_their_line() {
         "{msg}"
     );
 }
+
+/// A CDFX that declares ISO-8859-1 (as the ASAM CDF 2.0 demo does) and has Latin-1 bytes
+/// (a ° in a long name) reads through `text::decode` to the same values as the UTF-8 file.
+#[test]
+fn a_latin1_cdfx_reads_like_the_utf8_one() {
+    let utf8 = to_cdfx(&shipped()).replace(
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>",
+        "<?xml version=\"1.0\" encoding=\"ISO-8859-1\"?>",
+    );
+    assert!(
+        utf8.contains("encoding=\"ISO-8859-1\""),
+        "the declaration is replaced"
+    );
+    let with_degree = utf8.replacen("<LONG-NAME>", "<LONG-NAME>° ", 1);
+    let latin1: Vec<u8> = with_degree
+        .chars()
+        .map(|c| u8::try_from(u32::from(c)).unwrap())
+        .collect();
+    let d = sandvib_calib::text::decode(&latin1);
+    assert!(!d.assumed && d.text.contains("° "), "{:?}", d.encoding);
+    let a = parse_cdfx(&d.text, "latin1.cdfx").unwrap();
+    let b = parse_cdfx(&to_cdfx(&shipped()), "utf8.cdfx").unwrap();
+    assert!(diff(&a, &b).is_empty());
+}

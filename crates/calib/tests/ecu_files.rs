@@ -11,6 +11,11 @@ fn dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data-samples/ecu-files/dcm")
 }
 
+/// A file's text as the tools wrote it (any encoding, `sandvib_calib::text`).
+fn text_of(f: &std::path::Path) -> String {
+    sandvib_calib::text::decode(&std::fs::read(f).unwrap()).text
+}
+
 fn files() -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir())
         .unwrap()
@@ -44,7 +49,7 @@ fn every_dcm_reads_and_round_trips() {
     );
     for f in &files {
         let name = f.file_name().unwrap().to_string_lossy().into_owned();
-        let text = std::fs::read_to_string(f).unwrap();
+        let text = text_of(f);
         let a = parse_dcm(&text, &name).unwrap_or_else(|e| panic!("{e}"));
         assert!(!a.entries.is_empty(), "{name}: no entry");
         let written = write_dcm(&a);
@@ -84,7 +89,7 @@ fn values_equal_an_independent_readers() {
         };
         let expected: serde_json::Value = serde_json::from_str(&expected).unwrap();
         let name = f.file_name().unwrap().to_string_lossy().into_owned();
-        let d = parse_dcm(&std::fs::read_to_string(&f).unwrap(), &name).unwrap();
+        let d = parse_dcm(&text_of(&f), &name).unwrap();
         let want = expected.as_object().unwrap();
         assert_eq!(want.len(), d.entries.len(), "{name}: entry count");
         for (label, w) in want {
@@ -168,4 +173,35 @@ fn many_labels_read_in_linear_time() {
     assert_eq!(d.entries.len(), 20_000);
     assert_eq!(d.get("L19999").unwrap().values, [19999.5]);
     assert!(s < 2.0, "20 000 labels took {s:.2} s");
+}
+
+/// The same file in ISO-8859-1 and in UTF-16 with a byte-order mark reads to the same
+/// text values (°, µ, umlauts), and says how it was read.
+#[test]
+fn latin1_and_utf16_files_read_alike() {
+    let mut read = Vec::new();
+    for f in ["own-latin1.dcm", "own-utf16.dcm"] {
+        let d = sandvib_calib::text::decode(&std::fs::read(dir().join(f)).unwrap());
+        assert!(d.note().is_some() && !d.replaced, "{f}: {d:?}");
+        let dcm = parse_dcm(&d.text, f).unwrap();
+        let t = dcm.get("VIBCTL_T_OIL").unwrap();
+        assert_eq!(t.unit.as_deref(), Some("°C"), "{f}");
+        assert_eq!(
+            t.long_name.as_deref(),
+            Some("Öltemperatur für die Übersetzung"),
+            "{f}"
+        );
+        assert_eq!(
+            dcm.get("VIBCTL_DELAYS").unwrap().unit.as_deref(),
+            Some("µs"),
+            "{f}"
+        );
+        read.push(
+            dcm.entries
+                .iter()
+                .map(|e| (e.name.clone(), e.values.clone()))
+                .collect::<Vec<_>>(),
+        );
+    }
+    assert_eq!(read[0], read[1]);
 }

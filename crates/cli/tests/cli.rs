@@ -849,3 +849,43 @@ fn inspect_json_snapshots() {
         insta::assert_snapshot!(name, text);
     }
 }
+
+/// Every DCM file other tools wrote (`data-samples/ecu-files/dcm/`), in whatever encoding:
+/// `diff-cal F F` finds nothing different; a Latin-1 file that does not parse is named
+/// with how it was read.
+#[test]
+fn diff_cal_reads_other_tools_dcm_files() {
+    let dir = std::path::Path::new("data-samples/ecu-files/dcm");
+    let mut n = 0;
+    for e in std::fs::read_dir(root().join(dir)).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "dcm") {
+            continue;
+        }
+        let f = dir.join(p.file_name().unwrap());
+        let d = sandvib(&["diff-cal", f.to_str().unwrap(), f.to_str().unwrap()]);
+        assert!(
+            d.status.success() && String::from_utf8_lossy(&d.stdout).contains("no values differ"),
+            "{}: {}{}",
+            f.display(),
+            String::from_utf8_lossy(&d.stdout),
+            String::from_utf8_lossy(&d.stderr)
+        );
+        n += 1;
+    }
+    assert!(n >= 4, "{n} files");
+    let bad = tempdir("latin1-bad").join("bad.dcm");
+    std::fs::write(
+        &bad,
+        b"KONSERVIERUNG_FORMAT 2.0\nFESTWERT X\n   EINHEIT_W \"\xB0C\"\n   WERT zwei\nEND\n",
+    )
+    .unwrap();
+    let d = sandvib(&["diff-cal", bad.to_str().unwrap(), bad.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&d.stderr);
+    assert!(
+        !d.status.success()
+            && err.contains("read as windows-1252")
+            && err.contains(":4: X: WERT \"zwei\" is not a number"),
+        "{err}"
+    );
+}

@@ -17,6 +17,22 @@ pub fn read_text(path: &Path) -> Result<String> {
     })
 }
 
+/// A file written by an ECU tool (DCM, CDFX, A2L), in whatever encoding the tool wrote it
+/// (`sandvib_calib::text`), and its name for messages: the path, with how it was read where
+/// that was not plain UTF-8.
+pub fn read_tool_text(path: &Path) -> Result<(String, String)> {
+    let bytes = std::fs::read(path).map_err(|source| PipelineError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let d = sandvib_calib::text::decode(&bytes);
+    let origin = match d.note() {
+        Some(note) => format!("{} ({note})", path.display()),
+        None => path.display().to_string(),
+    };
+    Ok((d.text, origin))
+}
+
 /// Loads and cross-validates a vehicle file and a sand file.
 pub fn load_params(vehicle: &Path, sand: &Path) -> Result<Params> {
     let (v, _) = Vehicle::from_toml(&read_text(vehicle)?, &vehicle.display().to_string())?;
@@ -44,8 +60,7 @@ pub fn extension(path: &Path) -> Option<String> {
 /// Reads a calibration from a `.dcm`, `.cdfx` or `.json` file, by its extension (DCM when
 /// it has none we know).
 pub fn load_calibration(path: &Path) -> Result<Calibration> {
-    let text = read_text(path)?;
-    let origin = path.display().to_string();
+    let (text, origin) = read_tool_text(path)?;
     Ok(match extension(path).as_deref() {
         Some("json") => sandvib_calib::from_json(&text, &origin)?,
         Some("cdfx") => sandvib_calib::from_cdfx(&text, &origin)?,

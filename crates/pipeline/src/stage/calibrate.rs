@@ -4,7 +4,7 @@
 
 use crate::config::{CalibrationConfig, Control, PipelineFile};
 use crate::error::{Context, PipelineError, Result};
-use crate::inputs::read_text;
+use crate::inputs::read_tool_text;
 use crate::progress::{Artifact, Obs};
 use crate::stage::fit::FitStage;
 use sandvib_calib::{Calibration, Provenance, to_cdfx, to_dcm, to_json};
@@ -178,7 +178,8 @@ pub fn synthesize(
 
 /// Checks a calibration against the ECU's A2L file.
 pub fn check_a2l(path: &Path, c: &Calibration) -> Result<()> {
-    let desc = sandvib_calib::parse_a2l(&read_text(path)?, &path.display().to_string())?;
+    let (text, origin) = read_tool_text(path)?;
+    let desc = sandvib_calib::parse_a2l(&text, &origin)?;
     sandvib_calib::check_a2l(&desc, c).context_of(|| "no calibration is written")
 }
 
@@ -186,8 +187,7 @@ pub fn check_a2l(path: &Path, c: &Calibration) -> Result<()> {
 /// are (labels of other tools included), JSON through the calibration it holds.
 pub fn read_labels(path: &Path) -> Result<sandvib_calib::Dcm> {
     use sandvib_calib::{from_json, parse_cdfx, parse_dcm};
-    let text = read_text(path)?;
-    let origin = path.display().to_string();
+    let (text, origin) = read_tool_text(path)?;
     Ok(match crate::inputs::extension(path).as_deref() {
         Some("json") => parse_dcm(&to_dcm(&from_json(&text, &origin)?), &origin)?,
         Some("cdfx") => parse_cdfx(&text, &origin)?,
