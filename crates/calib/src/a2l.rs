@@ -57,6 +57,12 @@ pub fn parse_a2l(text: &str, origin: &str) -> Result<A2l> {
             origin: origin.to_string(),
             message: format!("not a readable A2L file: {e}"),
         })?;
+    Ok(from_a2l_file(&file, origin))
+}
+
+/// The characteristics of a loaded A2L (`a2lfile::load` reads a file with its `/include`s,
+/// relative to the including file, in the encoding it was written in).
+pub fn from_a2l_file(file: &a2lfile::A2lFile, origin: &str) -> A2l {
     let mut characteristics = BTreeMap::new();
     for module in file.project.module.iter() {
         for c in module.characteristic.iter() {
@@ -80,10 +86,10 @@ pub fn parse_a2l(text: &str, origin: &str) -> Result<A2l> {
             );
         }
     }
-    Ok(A2l {
+    A2l {
         origin: origin.to_string(),
         characteristics,
-    })
+    }
 }
 
 /// Checks every label the calibration writes against the A2L. All problems are listed in

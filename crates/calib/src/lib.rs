@@ -14,7 +14,9 @@ mod cdfx;
 mod dcm;
 pub mod text;
 
-pub use a2l::{A2l, Characteristic, check_a2l, own_labels, parse_a2l};
+pub use a2l::{A2l, Characteristic, check_a2l, from_a2l_file, own_labels, parse_a2l};
+/// The A2L parser, for callers that read an A2L with its includes (`a2lfile::load`).
+pub use a2lfile;
 pub use cdfx::{from_cdfx, parse_cdfx, to_cdfx};
 pub use dcm::{Dcm, Entry, EntryKind, Function, parse_dcm, write_dcm, write_entry};
 

@@ -889,3 +889,28 @@ fn diff_cal_reads_other_tools_dcm_files() {
         "{err}"
     );
 }
+
+/// An A2L split as suppliers ship it (`data-samples/ecu/split/`): the characteristics in a
+/// file of their own in ISO-8859-1, included by a path relative to the including file.
+/// `synthesize --a2l` run from another directory reads it and accepts the calibration.
+#[test]
+fn an_a2l_with_a_relative_include_is_read_from_its_own_folder() {
+    let dir = tempdir("a2l-include");
+    let a2l = root().join("data-samples/ecu/split/ev-vibctl.a2l");
+    let out = common::sandvib_in(
+        &dir,
+        &[
+            "synthesize",
+            "--vehicle",
+            root().join(EV).to_str().unwrap(),
+            "--sand",
+            root().join(SAND).to_str().unwrap(),
+            "--a2l",
+            a2l.to_str().unwrap(),
+            "--out",
+            dir.join("out").to_str().unwrap(),
+        ],
+    );
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("every label is a characteristic"));
+}

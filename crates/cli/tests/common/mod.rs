@@ -20,6 +20,17 @@ pub fn sandvib_on(args: &[&str], threads: Option<&str>) -> Output {
     c.output().expect("run sandvib")
 }
 
+/// `sandvib ARGS` from directory `dir` (for paths that must not depend on the working
+/// directory).
+#[allow(dead_code)]
+pub fn sandvib_in(dir: &std::path::Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sandvib"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("run sandvib")
+}
+
 /// A fresh directory for one test's files under cargo's scratch directory for integration
 /// tests (`target/tmp`), named by the test binary and the tag, emptied when a test asks
 /// for it again: one per tag and not per process, so runs no longer pile up under /tmp

@@ -178,8 +178,16 @@ pub fn synthesize(
 
 /// Checks a calibration against the ECU's A2L file.
 pub fn check_a2l(path: &Path, c: &Calibration) -> Result<()> {
-    let (text, origin) = read_tool_text(path)?;
-    let desc = sandvib_calib::parse_a2l(&text, &origin)?;
+    // a2lfile reads the file itself: its `/include`s relative to the including file, and
+    // the encodings tools write (a byte-order mark, UTF-16, Latin-1).
+    let origin = path.display().to_string();
+    let (file, _) = sandvib_calib::a2lfile::load(path, None, false).map_err(|e| {
+        sandvib_calib::CalibError::Content {
+            origin: origin.clone(),
+            message: format!("not a readable A2L file: {e}"),
+        }
+    })?;
+    let desc = sandvib_calib::from_a2l_file(&file, &origin);
     sandvib_calib::check_a2l(&desc, c).context_of(|| "no calibration is written")
 }
 
