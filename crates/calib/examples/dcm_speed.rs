@@ -1,6 +1,6 @@
 //! How long the DCM reader takes on an ECU-sized file: 50 000 labels (a third scalars, a
 //! third 16-value blocks, a third 8-point curves), generated in memory, read five times;
-//! the fastest and the median are printed. A benchmark, not a test (BENCHMARKS.md):
+//! the fastest and the median are printed, and the time `diff` takes on it against itself. A benchmark, not a test (BENCHMARKS.md):
 //!
 //!     cargo run --release -p sandvib-calib --example dcm_speed
 
@@ -36,6 +36,12 @@ fn main() {
         assert_eq!(d.entries.len(), 50_000);
     }
     times.sort_by(f64::total_cmp);
+    let d = sandvib_calib::parse_dcm(&text, "generated.dcm").expect("reads");
+    let t = std::time::Instant::now();
+    let changes = sandvib_calib::diff(&d, &d);
+    let diff_s = t.elapsed().as_secs_f64();
+    assert!(changes.is_empty());
+    println!("diff of the file with itself: {diff_s:.3} s");
     println!(
         "50 000 labels, {:.1} MB: fastest {:.3} s, median {:.3} s",
         text.len() as f64 / 1e6,

@@ -419,32 +419,39 @@ pub struct Change {
     pub new: Option<f64>,
 }
 
-/// Every value that differs between two parsed DCM files, in name order.
+/// The numbers of one part of an entry (its values, or an axis).
+type Part = fn(&Entry) -> &[f64];
+
+/// Every value that differs between two parsed DCM files, in name order: the values, and
+/// the axis points of curves, maps and distributions (named `NAME/x`, `NAME/y`). Each file's
+/// entries are indexed once, so two files of tens of thousands of labels compare in
+/// linear time.
 pub fn diff(a: &Dcm, b: &Dcm) -> Vec<Change> {
-    let names: std::collections::BTreeSet<&str> = a
-        .entries
-        .iter()
-        .chain(&b.entries)
-        .map(|e| e.name.as_str())
-        .collect();
+    fn index(d: &Dcm) -> BTreeMap<&str, &Entry> {
+        d.entries.iter().map(|e| (e.name.as_str(), e)).collect()
+    }
+    let (ia, ib) = (index(a), index(b));
+    let names: std::collections::BTreeSet<&str> = ia.keys().chain(ib.keys()).copied().collect();
     let mut out = Vec::new();
     for name in names {
-        let (ea, eb) = (a.get(name), b.get(name));
-        let (va, vb) = (
-            ea.map(|e| e.values.as_slice()).unwrap_or(&[]),
-            eb.map(|e| e.values.as_slice()).unwrap_or(&[]),
-        );
-        let n = va.len().max(vb.len());
-        for i in 0..n {
-            let (x, y) = (va.get(i).copied(), vb.get(i).copied());
-            if x != y {
-                let block = n > 1 || ea.is_some_and(|e| e.kind == EntryKind::Festwerteblock);
-                out.push(Change {
-                    name: name.to_string(),
-                    index: block.then_some(i),
-                    old: x,
-                    new: y,
-                });
+        let (ea, eb) = (ia.get(name).copied(), ib.get(name).copied());
+        let parts: [(&str, Part); 3] = [("", |e| &e.values), ("/x", |e| &e.x), ("/y", |e| &e.y)];
+        for (suffix, of) in parts {
+            let (va, vb) = (ea.map_or(&[][..], of), eb.map_or(&[][..], of));
+            let n = va.len().max(vb.len());
+            for i in 0..n {
+                let (x, y) = (va.get(i).copied(), vb.get(i).copied());
+                if x != y {
+                    let block = n > 1
+                        || !suffix.is_empty()
+                        || ea.is_some_and(|e| e.kind == EntryKind::Festwerteblock);
+                    out.push(Change {
+                        name: format!("{name}{suffix}"),
+                        index: block.then_some(i),
+                        old: x,
+                        new: y,
+                    });
+                }
             }
         }
     }

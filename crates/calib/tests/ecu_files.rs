@@ -205,3 +205,35 @@ fn latin1_and_utf16_files_read_alike() {
     }
     assert_eq!(read[0], read[1]);
 }
+
+/// `diff` sees a changed value, a changed axis point and a label only one file has, and
+/// nothing between a file and itself.
+#[test]
+fn diff_names_values_and_axis_points() {
+    let text = text_of(&dir().join("dcmreader-sample.dcm"));
+    let a = parse_dcm(&text, "a").unwrap();
+    assert!(sandvib_calib::diff(&a, &a).is_empty());
+    let mut b = a.clone();
+    let line = b
+        .entries
+        .iter_mut()
+        .find(|e| e.name == "characteristicLine")
+        .unwrap();
+    line.values[2] = 121.0;
+    line.x[7] = 7.5;
+    b.entries.retain(|e| e.name != "distrib");
+    let changes: Vec<(String, Option<usize>)> = sandvib_calib::diff(&a, &b)
+        .into_iter()
+        .map(|c| (c.name, c.index))
+        .collect();
+    assert_eq!(
+        changes,
+        [
+            ("characteristicLine".to_string(), Some(2)),
+            ("characteristicLine/x".to_string(), Some(7)),
+            ("distrib/x".to_string(), Some(0)),
+            ("distrib/x".to_string(), Some(1)),
+            ("distrib/x".to_string(), Some(2)),
+        ]
+    );
+}
