@@ -1,8 +1,10 @@
 //! ASAM CDF 2.0 (`.cdfx`), the XML calibration exchange format INCA and MATLAB read and write.
 //!
-//! Written: one `MSRSW` with the provenance in `ADMIN-DATA`/`SDGS`, one `SW-SYSTEM` whose
-//! `SW-INSTANCE-TREE` holds one `SW-INSTANCE` per label, `VALUE` for scalars and `VAL_BLK` for
-//! the coefficient arrays, physical values with their units. Read: any CDF 2.0 file with
+//! Written: one `MSRSW` with one `SW-SYSTEM` and the provenance in the `MSRSW`'s own `SDGS`
+//! (valid against the `cdf_v2.0.0.sl.dtd` it declares, `.ci/cdfx-valid.py`; files with it in
+//! `ADMIN-DATA`, as sandvib wrote them before, still read), the `SW-SYSTEM`'s
+//! `SW-INSTANCE-TREE` holding one `SW-INSTANCE` per label, `VALUE` for scalars and `VAL_BLK`
+//! for the coefficient arrays, physical values with their units. Read: any CDF 2.0 file with
 //! `VALUE`, `BOOLEAN` and `VAL_BLK` instances (others are skipped, so a file with more labels
 //! than ours reads), into the same [`Dcm`] entries as a DCM file, so that `diff` and
 //! [`crate::from_entries`] work across formats. XML comments are ignored. A malformed file
@@ -74,11 +76,10 @@ fn instance(
 /// shortest decimal that reads back to the same f64, coefficients to the same f32.
 pub fn to_cdfx(c: &Calibration) -> String {
     let p = &c.provenance;
-    let mut s = format!(
-        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n{DOCTYPE}\n<MSRSW>\n  <SHORT-NAME>VIBCTL</SHORT-NAME>\n  <CATEGORY>CDF20</CATEGORY>\n  <ADMIN-DATA>\n    <LANGUAGE>en</LANGUAGE>\n    <SDGS>\n      <SDG GID=\"{PROVENANCE_GID}\">\n"
-    );
+    // The provenance goes last, in the MSRSW's own SDGS (CDF 2.0 allows no ADMIN-DATA there).
+    let mut sdgs = format!("  <SDGS>\n    <SDG GID=\"{PROVENANCE_GID}\">\n");
     let mut sd = |gid: &str, v: &str| {
-        let _ = writeln!(s, "        <SD GID=\"{}\">{}</SD>", xml(gid), xml(v));
+        let _ = writeln!(sdgs, "      <SD GID=\"{}\">{}</SD>", xml(gid), xml(v));
     };
     sd("tool", &p.tool);
     sd("source", &p.source);
@@ -91,8 +92,9 @@ pub fn to_cdfx(c: &Calibration) -> String {
     for (name, ecu) in &p.labels {
         sd(&format!("label:{name}"), ecu);
     }
-    s.push_str(
-        "      </SDG>\n    </SDGS>\n  </ADMIN-DATA>\n  <SW-SYSTEMS>\n    <SW-SYSTEM>\n      <SHORT-NAME>VIBCTL</SHORT-NAME>\n      <SW-INSTANCE-SPEC>\n        <SW-INSTANCE-TREE>\n          <SHORT-NAME>VIBCTL</SHORT-NAME>\n          <CATEGORY>NO_VCD</CATEGORY>\n",
+    sdgs.push_str("    </SDG>\n  </SDGS>\n");
+    let mut s = format!(
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n{DOCTYPE}\n<MSRSW>\n  <SHORT-NAME>VIBCTL</SHORT-NAME>\n  <CATEGORY>CDF20</CATEGORY>\n  <SW-SYSTEMS>\n    <SW-SYSTEM>\n      <SHORT-NAME>VIBCTL</SHORT-NAME>\n      <SW-INSTANCE-SPEC>\n        <SW-INSTANCE-TREE>\n          <SHORT-NAME>VIBCTL</SHORT-NAME>\n          <CATEGORY>NO_VCD</CATEGORY>\n"
     );
     for (name, unit, long, get, _) in SCALARS {
         instance(
@@ -125,7 +127,9 @@ pub fn to_cdfx(c: &Calibration) -> String {
             &a,
         );
     }
-    s.push_str("        </SW-INSTANCE-TREE>\n      </SW-INSTANCE-SPEC>\n    </SW-SYSTEM>\n  </SW-SYSTEMS>\n</MSRSW>\n");
+    s.push_str("        </SW-INSTANCE-TREE>\n      </SW-INSTANCE-SPEC>\n    </SW-SYSTEM>\n  </SW-SYSTEMS>\n");
+    s.push_str(&sdgs);
+    s.push_str("</MSRSW>\n");
     s
 }
 

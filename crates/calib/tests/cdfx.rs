@@ -126,3 +126,26 @@ fn a_latin1_cdfx_reads_like_the_utf8_one() {
     let b = parse_cdfx(&to_cdfx(&shipped()), "utf8.cdfx").unwrap();
     assert!(diff(&a, &b).is_empty());
 }
+
+/// A CDFX as sandvib wrote it before its provenance moved out of `ADMIN-DATA` (which CDF 2.0
+/// does not allow under `MSRSW`) still reads, provenance included.
+#[test]
+fn a_cdfx_with_the_provenance_in_admin_data_still_reads() {
+    let text = read("tests/fixtures/cdfx-admin-data.cdfx");
+    assert!(text.contains("<ADMIN-DATA>"));
+    let c = from_cdfx(&text, "cdfx-admin-data.cdfx").unwrap();
+    assert_eq!(c.provenance.tool, "sandvib 0.1.0");
+    assert!(!c.provenance.logs.is_empty());
+    // What is written now has it in the MSRSW's own SDGS, after SW-SYSTEMS.
+    let now = to_cdfx(&c);
+    assert!(!now.contains("ADMIN-DATA"));
+    let (systems, sdgs) = (
+        now.find("</SW-SYSTEMS>").unwrap(),
+        now.find("<SDGS>").unwrap(),
+    );
+    assert!(systems < sdgs);
+    assert_eq!(
+        from_cdfx(&now, "now.cdfx").unwrap().provenance,
+        c.provenance
+    );
+}
