@@ -150,14 +150,3 @@ pub enum IntervalMethod {
     /// The output-error fit's `σ² (JᵀJ)⁻¹`, inflated for the residuals' autocorrelation.
     Residuals,
 }
-
-impl IntervalMethod {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            IntervalMethod::Sandwich => "sandwich",
-            IntervalMethod::LoadsLine => "loads_line",
-            IntervalMethod::StaticSplit => "static_split",
-            IntervalMethod::Residuals => "residuals",
-        }
-    }
-}

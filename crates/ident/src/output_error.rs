@@ -415,13 +415,9 @@ fn run_starts(
     settings: &FitSettings,
     points: &[Vec<f64>],
     progress: Option<&ProgressFn>,
+    (lo, hi): (&[f64], &[f64]),
 ) -> Result<Vec<Outcome>, IdentError> {
     use rayon::prelude::*;
-    let problem = FitProblem::new(runs, settings)?;
-    let (lo, hi) = (
-        problem.to_opt(&settings.lower),
-        problem.to_opt(&settings.upper),
-    );
     let n_starts = points.len();
     let outcomes: Vec<Outcome> = points
         .par_iter()
@@ -435,7 +431,7 @@ fn run_starts(
                 held: Vec::new(),
                 report: report.clone(),
             });
-            let lm = LevenbergMarquardt::new(lo.clone(), hi.clone());
+            let lm = LevenbergMarquardt::new(lo.to_vec(), hi.to_vec());
             let Solution {
                 z,
                 cost,
@@ -470,7 +466,12 @@ pub fn fit_with_progress(
             .iter()
             .map(|r| r * r)
             .sum::<f64>();
-    let outcomes = run_starts(runs, settings, &points, progress.as_ref())?;
+    // The bounds in the optimizer's coordinates, the same for every start.
+    let (lo, hi) = (
+        problem.to_opt(&settings.lower),
+        problem.to_opt(&settings.upper),
+    );
+    let outcomes = run_starts(runs, settings, &points, progress.as_ref(), (&lo, &hi))?;
     let mut starts = Vec::new();
     let mut jacobians = Vec::new();
     let mut best: Option<(usize, f64)> = None;

@@ -133,11 +133,6 @@ impl Warning {
         self.parameters = names.into_iter().map(Into::into).collect();
         self
     }
-
-    /// Whether it concerns parameter `name`.
-    pub fn names(&self, name: &str) -> bool {
-        self.parameters.iter().any(|p| p == name)
-    }
 }
 
 impl std::fmt::Display for Warning {

@@ -315,6 +315,7 @@ pub fn warnings(quality: &[RunQuality], explained: &[Explained]) -> Vec<Warning>
         out.extend(q.warnings.iter().map(|w| w.clone().run(q.run.clone())));
         for c in q.channels.iter().filter(|c| !c.masks.is_empty()) {
             let mut reasons: Vec<&str> = c.masks.iter().map(|m| m.reason.as_str()).collect();
+            reasons.sort_unstable();
             reasons.dedup();
             out.push(
                 Warning::new(
