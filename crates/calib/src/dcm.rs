@@ -74,7 +74,8 @@ impl EntryKind {
         })
     }
 
-    fn is_map(self) -> bool {
+    /// A map (two axes): `KENNFELD`, `FESTKENNFELD`, `GRUPPENKENNFELD`.
+    pub fn is_map(self) -> bool {
         matches!(
             self,
             EntryKind::Kennfeld | EntryKind::Festkennfeld | EntryKind::Gruppenkennfeld
@@ -109,8 +110,19 @@ pub struct Entry {
     pub display_name: Option<String>,
     /// `FUNKTION` names.
     pub functions: Vec<String>,
-    /// `VAR` lines, as written after the keyword.
+    /// `VAR` lines, as written after the keyword (`CRITERION=VALUE`); an entry of a
+    /// variant-coded label appears once per variant, each with its own.
     pub variants: Vec<String>,
+    /// The CDF 2.0 `CATEGORY` of an entry read from a CDFX (`VALUE`, `VALUE_ARRAY`,
+    /// `CURVE_AXIS`, …), and of its axes (`STD_AXIS`, `FIX_AXIS`, `COM_AXIS`, …), written
+    /// back as read; `None` for an entry of a DCM, whose kind says it.
+    pub category: Option<String>,
+    pub x_category: Option<String>,
+    pub y_category: Option<String>,
+    /// The CDFX `SW-INSTANCE-TREE` the entry is in (`None` in a DCM).
+    pub group: Option<String>,
+    /// The axes after the second of a CDFX `CUBOID`, `CUBE_4`, `CUBE_5` (a DCM has none).
+    pub more_axes: Vec<Axis>,
     /// The line of the entry's keyword (1-based).
     pub line: usize,
     /// The byte range of the entry in the text it was read from, keyword line to `END` line
@@ -119,6 +131,16 @@ pub struct Entry {
 }
 
 impl Entry {
+    /// What tells the entry from every other of its file: its name, and for one variant of
+    /// a variant-coded label, its variant (`NAME [VAR C=V, …]`).
+    pub fn key(&self) -> String {
+        if self.variants.is_empty() {
+            self.name.clone()
+        } else {
+            format!("{} [VAR {}]", self.name, self.variants.join(", "))
+        }
+    }
+
     /// A scalar `FESTWERT`.
     pub fn scalar(name: impl Into<String>, value: f64) -> Entry {
         Entry {
@@ -140,6 +162,17 @@ impl Entry {
             ..Entry::default()
         }
     }
+}
+
+/// An axis of a CDFX value beyond its second (z, …), as read.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Axis {
+    pub category: Option<String>,
+    pub unit: Option<String>,
+    /// The shared axis it is (`SW-INSTANCE-REF`).
+    pub reference: Option<String>,
+    pub points: Vec<f64>,
+    pub texts: Vec<String>,
 }
 
 /// A `FKT` line of the `FUNKTIONEN` block.
@@ -411,8 +444,8 @@ impl Reader<'_> {
         if let Some(p) = problem {
             return Err(p);
         }
-        if !self.names.insert(e.name.clone()) {
-            return Err(self.err(e.line, format!("entry `{}` appears twice", e.name)));
+        if !self.names.insert(e.key()) {
+            return Err(self.err(e.line, format!("entry `{}` appears twice", e.key())));
         }
         e.span.end = end;
         self.dcm.entries.push(e);

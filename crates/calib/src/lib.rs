@@ -17,8 +17,8 @@ pub mod text;
 pub use a2l::{A2l, Characteristic, check_a2l, from_a2l_file, own_labels, parse_a2l};
 /// The A2L parser, for callers that read an A2L with its includes (`a2lfile::load`).
 pub use a2lfile;
-pub use cdfx::{from_cdfx, parse_cdfx, to_cdfx};
-pub use dcm::{Dcm, Entry, EntryKind, Function, parse_dcm, write_dcm, write_entry};
+pub use cdfx::{from_cdfx, parse_cdfx, to_cdfx, write_cdfx};
+pub use dcm::{Axis, Dcm, Entry, EntryKind, Function, parse_dcm, write_dcm, write_entry};
 
 use sandvib_model::control::{BiquadF32, Coefficients, Design};
 use std::collections::BTreeMap;
@@ -297,6 +297,16 @@ pub(crate) fn from_entries(dcm: &Dcm, origin: &str) -> Result<Calibration> {
     for (name, _, _, _, set) in SCALARS {
         let name = labels.label(name);
         let e = dcm.get(name).ok_or_else(|| missing(name))?;
+        if !e.texts.is_empty() {
+            return Err(CalibError::Syntax {
+                origin: origin.into(),
+                line: e.line,
+                message: format!(
+                    "`{name}` is a text value (VT or TEXT `{}`) where a number is expected",
+                    e.texts[0]
+                ),
+            });
+        }
         if e.kind != EntryKind::Festwert || e.values.len() != 1 {
             return Err(CalibError::Content {
                 origin: origin.into(),
@@ -410,43 +420,72 @@ pub fn from_json(text: &str, origin: &str) -> Result<Calibration> {
     Ok(c)
 }
 
-/// One changed value between two DCM files.
+/// A value of an entry: a number, or a text (`TEXT`, `VT`).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Change {
-    pub name: String,
-    pub index: Option<usize>,
-    pub old: Option<f64>,
-    pub new: Option<f64>,
+pub enum Value {
+    Number(f64),
+    Text(String),
 }
 
-/// The numbers of one part of an entry (its values, or an axis).
-type Part = fn(&Entry) -> &[f64];
+impl std::fmt::Display for Value {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Value::Number(x) => write!(f, "{x:e}"),
+            Value::Text(t) => write!(f, "{t:?}"),
+        }
+    }
+}
 
-/// Every value that differs between two parsed DCM files, in name order: the values, and
-/// the axis points of curves, maps and distributions (named `NAME/x`, `NAME/y`). Each file's
-/// entries are indexed once, so two files of tens of thousands of labels compare in
+/// One changed value between two calibration files.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Change {
+    /// The entry's key ([`Entry::key`]: its name, and its variant for a variant-coded
+    /// label), with `/x`, `/y` for an axis.
+    pub name: String,
+    pub index: Option<usize>,
+    pub old: Option<Value>,
+    pub new: Option<Value>,
+}
+
+/// The values of one part of an entry (its values, or an axis), numbers then texts.
+fn part(e: Option<&Entry>, which: usize) -> Vec<Value> {
+    let Some(e) = e else { return Vec::new() };
+    let (numbers, texts) = match which {
+        0 => (&e.values, &e.texts),
+        1 => (&e.x, &e.x_texts),
+        _ => (&e.y, &e.y_texts),
+    };
+    let numbers = numbers.iter().map(|&x| Value::Number(x));
+    numbers
+        .chain(texts.iter().cloned().map(Value::Text))
+        .collect()
+}
+
+/// Every value that differs between two parsed files (DCM or CDFX), in key order: the
+/// values and texts, and the axis points of curves, maps and distributions (named
+/// `NAME/x`, `NAME/y`); the variants of a variant-coded label compare one by one. Each
+/// file's entries are indexed once, so two files of tens of thousands of labels compare in
 /// linear time.
 pub fn diff(a: &Dcm, b: &Dcm) -> Vec<Change> {
-    fn index(d: &Dcm) -> BTreeMap<&str, &Entry> {
-        d.entries.iter().map(|e| (e.name.as_str(), e)).collect()
+    fn index(d: &Dcm) -> BTreeMap<String, &Entry> {
+        d.entries.iter().map(|e| (e.key(), e)).collect()
     }
     let (ia, ib) = (index(a), index(b));
-    let names: std::collections::BTreeSet<&str> = ia.keys().chain(ib.keys()).copied().collect();
+    let keys: std::collections::BTreeSet<&String> = ia.keys().chain(ib.keys()).collect();
     let mut out = Vec::new();
-    for name in names {
-        let (ea, eb) = (ia.get(name).copied(), ib.get(name).copied());
-        let parts: [(&str, Part); 3] = [("", |e| &e.values), ("/x", |e| &e.x), ("/y", |e| &e.y)];
-        for (suffix, of) in parts {
-            let (va, vb) = (ea.map_or(&[][..], of), eb.map_or(&[][..], of));
+    for key in keys {
+        let (ea, eb) = (ia.get(key).copied(), ib.get(key).copied());
+        for (which, suffix) in ["", "/x", "/y"].into_iter().enumerate() {
+            let (va, vb) = (part(ea, which), part(eb, which));
             let n = va.len().max(vb.len());
             for i in 0..n {
-                let (x, y) = (va.get(i).copied(), vb.get(i).copied());
+                let (x, y) = (va.get(i).cloned(), vb.get(i).cloned());
                 if x != y {
                     let block = n > 1
                         || !suffix.is_empty()
                         || ea.is_some_and(|e| e.kind == EntryKind::Festwerteblock);
                     out.push(Change {
-                        name: format!("{name}{suffix}"),
+                        name: format!("{key}{suffix}"),
                         index: block.then_some(i),
                         old: x,
                         new: y,

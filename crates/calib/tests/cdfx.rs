@@ -7,7 +7,8 @@ mod common;
 
 use common::{dir, read};
 use sandvib_calib::{
-    Calibration, Provenance, diff, from_cdfx, from_dcm, parse_cdfx, parse_dcm, to_cdfx, to_dcm,
+    Calibration, EntryKind, Provenance, diff, from_cdfx, from_dcm, parse_cdfx, parse_dcm, to_cdfx,
+    to_dcm,
 };
 use std::collections::BTreeMap;
 
@@ -57,7 +58,17 @@ fn hand_written_cdfx_reads_beside_other_labels() {
     let labels = parse_cdfx(&text, "hand-written.cdfx").unwrap();
     // The boolean of another function is a label too; its curve and text value are skipped.
     assert!(labels.get("VIBCTL_ENABLE").is_some());
-    assert!(labels.get("TQ_LIMIT_CUR").is_none() && labels.get("ECU_VARIANT").is_none());
+    // Another function's labels are read too: a curve with its axis, a text.
+    let curve = labels.get("TQ_LIMIT_CUR").unwrap();
+    assert_eq!(
+        (curve.kind, &curve.x[..], &curve.values[..]),
+        (EntryKind::Kennlinie, &[0.0, 100.0][..], &[250.0, 180.0][..])
+    );
+    let text = labels.get("ECU_VARIANT").unwrap();
+    assert_eq!(
+        (text.kind, &text.texts[..]),
+        (EntryKind::Textstring, &["EV-CSUV".to_string()][..])
+    );
     let k = labels.get("VIBCTL_K").unwrap();
     assert_eq!(k.unit.as_deref(), Some("-"));
     assert_eq!(k.values, [1.0]);

@@ -4,7 +4,7 @@
 use crate::files::{DirSink, ModelFiles, prepare_out_dir, write_atomic};
 use crate::terminal::{Terminal, print_fit};
 use anyhow::{Context, Result, bail};
-use sandvib_calib::{Provenance, diff};
+use sandvib_calib::{Provenance, Value, diff};
 use sandvib_model::control::FILTER_NAMES;
 use sandvib_pipeline::inputs::load_calibration;
 use sandvib_pipeline::inputs::{load_scenario, read_text};
@@ -281,9 +281,11 @@ pub fn diff_cal(a: &Path, b: &Path) -> Result<bool> {
         "change"
     );
     for c in &changes {
-        let fmt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:e}"));
-        let rel = match (c.old, c.new) {
-            (Some(x), Some(y)) if x != 0.0 => format!("{:+.3} %", 100.0 * (y - x) / x.abs()),
+        let fmt = |v: &Option<Value>| v.as_ref().map_or("-".to_string(), Value::to_string);
+        let rel = match (&c.old, &c.new) {
+            (Some(Value::Number(x)), Some(Value::Number(y))) if *x != 0.0 => {
+                format!("{:+.3} %", 100.0 * (y - x) / x.abs())
+            }
             _ => "-".into(),
         };
         let idx = c.index.map_or(String::new(), |i| i.to_string());
@@ -291,8 +293,8 @@ pub fn diff_cal(a: &Path, b: &Path) -> Result<bool> {
             "{:<20} {:>5} {:>24} {:>24} {:>10}",
             c.name,
             idx,
-            fmt(c.old),
-            fmt(c.new),
+            fmt(&c.old),
+            fmt(&c.new),
             rel
         );
     }

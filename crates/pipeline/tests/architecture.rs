@@ -321,12 +321,7 @@ fn polars_only_in_ingest_and_anyhow_only_in_the_binary() {
 }
 
 /// The functions that may be longer than 100 lines, and why (at most five).
-const LONG_FUNCTIONS: [(&str, &str, &str); 4] = [
-    (
-        "calib/src/cdfx.rs",
-        "parse_cdfx",
-        "the reader of sandvib's own CDFX, which issue 34's CDF 2.0 reader replaces",
-    ),
+const LONG_FUNCTIONS: [(&str, &str, &str); 3] = [
     (
         "pipeline/src/schema.rs",
         "check",
