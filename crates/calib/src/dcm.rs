@@ -196,6 +196,19 @@ pub struct Dcm {
 }
 
 impl Dcm {
+    /// The entries without where they were read from (line, span), which a write moves:
+    /// what a file read, written and read again must give back.
+    pub fn placeless(&self) -> Vec<Entry> {
+        self.entries
+            .iter()
+            .map(|e| Entry {
+                line: 0,
+                span: 0..0,
+                ..e.clone()
+            })
+            .collect()
+    }
+
     pub fn get(&self, name: &str) -> Option<&Entry> {
         self.entries.iter().find(|e| e.name == name)
     }

@@ -6,12 +6,14 @@
 //! control period and the four `f32` biquads. [`to_dcm`] and [`from_dcm`] write and read it;
 //! [`parse_dcm`] reads any DCM file of other tools (every entry kind, axes, texts,
 //! attributes) into entries with line numbers and byte spans, [`write_dcm`] writes one back,
-//! [`text::decode`] reads the encodings the tools write, and [`diff`] lists what changed
-//! between two files. This crate does no IO: bytes or text in, text out.
+//! [`text::decode`] reads the encodings the tools write, [`diff`] lists what changed
+//! between two files, and [`merge::merge`] puts the controller into the ECU's own
+//! calibration. This crate does no IO: bytes or text in, text out.
 
 mod a2l;
 mod cdfx;
 mod dcm;
+pub mod merge;
 pub mod text;
 
 pub use a2l::{A2l, Characteristic, check_a2l, from_a2l_file, own_labels, parse_a2l};

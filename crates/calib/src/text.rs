@@ -17,6 +17,8 @@ pub struct Decoded {
     pub assumed: bool,
     /// Whether some bytes were not valid in it (replaced by U+FFFD).
     pub replaced: bool,
+    /// Whether the file began with a byte-order mark.
+    pub bom: bool,
 }
 
 impl Decoded {
@@ -50,7 +52,8 @@ fn xml_declared(bytes: &[u8]) -> Option<&'static Encoding> {
 
 /// A file's bytes as text (see the module docs for how the encoding is chosen).
 pub fn decode(bytes: &[u8]) -> Decoded {
-    let (encoding, body, assumed) = if let Some((enc, bom)) = Encoding::for_bom(bytes) {
+    let mark = Encoding::for_bom(bytes);
+    let (encoding, body, assumed) = if let Some((enc, bom)) = mark {
         (enc, &bytes[bom..], false)
     } else if std::str::from_utf8(bytes).is_ok() {
         (UTF_8, bytes, false)
@@ -65,7 +68,54 @@ pub fn decode(bytes: &[u8]) -> Decoded {
         encoding: encoding.name(),
         assumed,
         replaced,
+        bom: mark.is_some(),
     }
+}
+
+/// Text in the encoding a file was read in ([`decode`]), its byte-order mark included, so
+/// that a file read and written back is the same bytes where its text is the same. `Err`
+/// names the first character the encoding cannot hold.
+pub fn encode(text: &str, like: &Decoded) -> Result<Vec<u8>, char> {
+    let mut out = Vec::with_capacity(text.len() + 3);
+    let encoding = Encoding::for_label(like.encoding.as_bytes()).unwrap_or(UTF_8);
+    // encoding_rs encodes UTF-16 as UTF-8 (the WHATWG standard has no UTF-16 encoder).
+    let utf16 = |big: bool| {
+        let mut v = Vec::with_capacity(2 * text.len() + 2);
+        let units = like
+            .bom
+            .then_some(0xFEFF)
+            .into_iter()
+            .chain(text.encode_utf16());
+        for u in units {
+            v.extend(if big {
+                u.to_be_bytes()
+            } else {
+                u.to_le_bytes()
+            });
+        }
+        v
+    };
+    match encoding.name() {
+        "UTF-16LE" => return Ok(utf16(false)),
+        "UTF-16BE" => return Ok(utf16(true)),
+        "UTF-8" => {
+            if like.bom {
+                out.extend([0xEF, 0xBB, 0xBF]);
+            }
+            out.extend(text.as_bytes());
+            return Ok(out);
+        }
+        _ => {}
+    }
+    if let Some(c) = text.chars().find(|&c| {
+        let mut buf = [0u8; 4];
+        let (_, _, unmappable) = encoding.encode(c.encode_utf8(&mut buf));
+        unmappable
+    }) {
+        return Err(c);
+    }
+    out.extend(encoding.encode(text).0.iter());
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -90,5 +140,25 @@ mod tests {
         // An XML file that declares its encoding is read in it, not assumed.
         let d = decode(b"<?xml version=\"1.0\" encoding=\"ISO-8859-1\"?><a>\xB0</a>");
         assert_eq!((d.text.ends_with("<a>°</a>"), d.assumed), (true, false));
+    }
+
+    /// Decoded and encoded again, every way a tool writes text is the same bytes; a
+    /// character the encoding lacks is named.
+    #[test]
+    fn encode_gives_back_the_bytes() {
+        let utf8 = "EINHEIT_W \"°C\"\n".as_bytes().to_vec();
+        let mut bom = vec![0xEF, 0xBB, 0xBF];
+        bom.extend(&utf8);
+        let mut le: Vec<u8> = vec![0xFF, 0xFE];
+        le.extend("µs °C\n".encode_utf16().flat_map(u16::to_le_bytes));
+        let mut be: Vec<u8> = vec![0xFE, 0xFF];
+        be.extend("µs °C\n".encode_utf16().flat_map(u16::to_be_bytes));
+        let latin1 = b"EINHEIT_W \"\xB0C\" \"\xB5s\" \x81\n".to_vec();
+        for bytes in [utf8, bom, le, be, latin1] {
+            let d = decode(&bytes);
+            assert_eq!(encode(&d.text, &d).unwrap(), bytes, "{}", d.encoding);
+        }
+        let d = decode(b"\xB0C");
+        assert_eq!(encode("€ and Ω", &d), Err('Ω'));
     }
 }

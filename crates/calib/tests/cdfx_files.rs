@@ -16,18 +16,6 @@ fn read(name: &str) -> Dcm {
     parse_cdfx(&sandvib_calib::text::decode(&bytes).text, name).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// The entries without where they were read from (line, span), which a write moves.
-fn placeless(d: &Dcm) -> Vec<Entry> {
-    d.entries
-        .iter()
-        .map(|e| Entry {
-            line: 0,
-            span: 0..0,
-            ..e.clone()
-        })
-        .collect()
-}
-
 #[test]
 fn every_cdfx_reads_and_round_trips() {
     let mut files: Vec<String> = std::fs::read_dir(dir())
@@ -45,8 +33,8 @@ fn every_cdfx_reads_and_round_trips() {
         let b =
             parse_cdfx(&written, "written").unwrap_or_else(|e| panic!("{name}: {e}\n{written}"));
         assert_eq!(
-            placeless(&a),
-            placeless(&b),
+            a.placeless(),
+            b.placeless(),
             "{name}: written back:\n{written}"
         );
         assert_eq!(a.functions, b.functions, "{name}");

@@ -4,7 +4,7 @@
 //! `dcmReader`, `expected.py`), every entry's values, axes and texts equal them. A new file
 //! is a new case.
 
-use sandvib_calib::{Dcm, EntryKind, parse_dcm, write_dcm};
+use sandvib_calib::{EntryKind, parse_dcm, write_dcm};
 use std::path::PathBuf;
 
 fn dir() -> PathBuf {
@@ -26,18 +26,6 @@ fn files() -> Vec<PathBuf> {
     v
 }
 
-/// The entries without where they were read from (line, span), which a write moves.
-fn placeless(d: &Dcm) -> Vec<sandvib_calib::Entry> {
-    d.entries
-        .iter()
-        .map(|e| sandvib_calib::Entry {
-            line: 0,
-            span: 0..0,
-            ..e.clone()
-        })
-        .collect()
-}
-
 #[test]
 fn every_dcm_reads_and_round_trips() {
     let files = files();
@@ -55,8 +43,8 @@ fn every_dcm_reads_and_round_trips() {
         let written = write_dcm(&a);
         let b = parse_dcm(&written, "written").unwrap_or_else(|e| panic!("{name}: {e}\n{written}"));
         assert_eq!(
-            placeless(&a),
-            placeless(&b),
+            a.placeless(),
+            b.placeless(),
             "{name}: written back:\n{written}"
         );
         assert_eq!(
@@ -235,5 +223,47 @@ fn diff_names_values_and_axis_points() {
             ("distrib/x".to_string(), Some(1)),
             ("distrib/x".to_string(), Some(2)),
         ]
+    );
+}
+
+/// The A2L files of other tools (`data-samples/ecu-files/a2l/`, XCPlite's, with their
+/// `/include "XCP_104.aml"`): each read by `a2lfile::load` from its own folder, with as many
+/// characteristics as the file has `/begin CHARACTERISTIC` lines (A2L 1.7's
+/// `TYPEDEF_CHARACTERISTIC` instances are not characteristics the check reads).
+#[test]
+fn every_a2l_of_other_tools_reads() {
+    let dir = dir().join("../a2l");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("a2l")))
+        .collect();
+    files.sort();
+    assert!(
+        files.len() >= 6,
+        "{} A2L files in {}",
+        files.len(),
+        dir.display()
+    );
+    let mut characteristics = 0;
+    for f in &files {
+        let (file, _) = sandvib_calib::a2lfile::load(f, None, false)
+            .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        let a2l = sandvib_calib::from_a2l_file(&file, &f.display().to_string());
+        let text = sandvib_calib::text::decode(&std::fs::read(f).unwrap()).text;
+        let declared = text.matches("/begin CHARACTERISTIC").count();
+        assert_eq!(a2l.characteristics.len(), declared, "{}", f.display());
+        for (name, c) in &a2l.characteristics {
+            assert!(
+                c.line > 0 && c.lower <= c.upper,
+                "{}: {name}: {c:?}",
+                f.display()
+            );
+        }
+        characteristics += a2l.characteristics.len();
+    }
+    assert!(
+        characteristics >= 20,
+        "{characteristics} characteristics in all"
     );
 }

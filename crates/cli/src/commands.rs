@@ -4,13 +4,14 @@
 use crate::files::{DirSink, ModelFiles, prepare_out_dir, write_atomic};
 use crate::terminal::{Terminal, print_fit};
 use anyhow::{Context, Result, bail};
-use sandvib_calib::{Provenance, Value, diff};
+use sandvib_calib::{Provenance, diff};
 use sandvib_model::control::FILTER_NAMES;
 use sandvib_pipeline::inputs::load_calibration;
 use sandvib_pipeline::inputs::{load_scenario, read_text};
 use sandvib_pipeline::run::Sink;
 use sandvib_pipeline::stage::calibrate::{
-    analyse, calibration_artifacts, check_a2l, read_labels, region_of, synthesize,
+    analyse, calibration_artifacts, check_a2l, diff_table, merge_files, read_labels, region_of,
+    synthesize,
 };
 use sandvib_pipeline::stage::simulate::{simulate_with, to_csv};
 use sandvib_pipeline::{FitReport, Obs, PipelineFile};
@@ -265,38 +266,37 @@ pub fn synthesize_cmd(args: &SynthArgs) -> Result<()> {
     Ok(())
 }
 
+/// `sandvib merge-cal`: the controller into the ECU's own calibration file.
+pub fn merge_cal(
+    ecu: &Path,
+    controller: &Path,
+    out: &Path,
+    a2l: Option<&Path>,
+    force: bool,
+) -> Result<()> {
+    if out.exists() && !force {
+        bail!("{} exists (--force replaces it)", out.display());
+    }
+    let merged = merge_files(ecu, controller, out, a2l)?;
+    write_atomic(out, &merged.bytes)?;
+    eprintln!(
+        "wrote {}: {}",
+        out.display(),
+        merged.summary(&ecu.display().to_string())
+    );
+    Ok(())
+}
+
 /// `sandvib diff-cal`; returns whether any value differs.
 pub fn diff_cal(a: &Path, b: &Path) -> Result<bool> {
     let changes = diff(&read_labels(a)?, &read_labels(b)?);
     if changes.is_empty() {
         println!("no values differ");
-        return Ok(false);
-    }
-    println!(
-        "{:<20} {:>5} {:>24} {:>24} {:>10}",
-        "entry",
-        "index",
-        a.display(),
-        b.display(),
-        "change"
-    );
-    for c in &changes {
-        let fmt = |v: &Option<Value>| v.as_ref().map_or("-".to_string(), Value::to_string);
-        let rel = match (&c.old, &c.new) {
-            (Some(Value::Number(x)), Some(Value::Number(y))) if *x != 0.0 => {
-                format!("{:+.3} %", 100.0 * (y - x) / x.abs())
-            }
-            _ => "-".into(),
-        };
-        let idx = c.index.map_or(String::new(), |i| i.to_string());
-        println!(
-            "{:<20} {:>5} {:>24} {:>24} {:>10}",
-            c.name,
-            idx,
-            fmt(&c.old),
-            fmt(&c.new),
-            rel
+    } else {
+        print!(
+            "{}",
+            diff_table(&a.display().to_string(), &b.display().to_string(), &changes)
         );
     }
-    Ok(true)
+    Ok(!changes.is_empty())
 }

@@ -75,6 +75,24 @@ enum Command {
         /// The second calibration file.
         b: PathBuf,
     },
+    /// Put the controller into the ECU's own calibration: ECU_CAL (a DCM or CDFX of any tool)
+    /// with the controller's labels replaced, or added where the A2L has them, every other
+    /// entry exactly as it was; checked against the A2L before anything is written.
+    MergeCal {
+        /// The ECU's calibration file (DCM or CDFX).
+        ecu_cal: PathBuf,
+        /// The controller's calibration (sandvib's DCM, CDFX or JSON).
+        controller_cal: PathBuf,
+        /// The merged file (same format and encoding as ECU_CAL).
+        #[arg(long)]
+        out: PathBuf,
+        /// The ECU's A2L: every label checked (kind, size, limits); labels ECU_CAL lacks are added.
+        #[arg(long)]
+        a2l: Option<PathBuf>,
+        /// Replace an existing output file.
+        #[arg(long)]
+        force: bool,
+    },
     /// Fit the sand and traction parameters to the pipeline's fit runs; writes fit.json and sand-fitted.toml.
     Fit {
         /// The pipeline file (TOML).
@@ -168,6 +186,13 @@ fn main() -> ExitCode {
             Ok(true) => return ExitCode::FAILURE,
             other => other.map(|_| ()),
         },
+        Command::MergeCal {
+            ecu_cal,
+            controller_cal,
+            out,
+            a2l,
+            force,
+        } => commands::merge_cal(&ecu_cal, &controller_cal, &out, a2l.as_deref(), force),
         Command::Run {
             pipeline,
             out,

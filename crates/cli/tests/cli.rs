@@ -789,6 +789,9 @@ fn run_on_mf4_runs_gives_the_fit_of_the_same_runs_as_mcap() {
     for (_, v) in twin["vehicles"].as_table_mut().unwrap().iter_mut() {
         *v = abs(v.as_str().unwrap()).into();
     }
+    for (_, v) in twin["calibration"].as_table_mut().unwrap().iter_mut() {
+        *v = abs(v.as_str().unwrap()).into();
+    }
     for r in twin["runs"].as_array_mut().unwrap() {
         let r = r.as_table_mut().unwrap();
         let name = r["name"].as_str().unwrap().to_string();
@@ -913,4 +916,99 @@ fn an_a2l_with_a_relative_include_is_read_from_its_own_folder() {
     );
     ok(&out);
     assert!(String::from_utf8_lossy(&out.stderr).contains("every label is a characteristic"));
+}
+
+/// `merge-cal` into another tool's DCM and into a CDFX: with the ECU's A2L the controller's
+/// labels are added, `diff-cal ECU NEW` lists only them, and merged again they are replaced
+/// in place (the same bytes); a value beyond an A2L limit is refused with the label, the A2L
+/// line and the limit, and nothing is written.
+#[test]
+fn merge_cal_puts_the_controller_into_an_ecu_calibration() {
+    let out = tempdir("merge-cal");
+    let a2l = "data-samples/ecu/ev-vibctl.a2l";
+    for ecu in [
+        "data-samples/ecu-files/dcm/dcmreader-sample.dcm",
+        "data-samples/ecu-files/cdfx/own-cdf20-layout.cdfx",
+    ] {
+        let ext = ecu.rsplit('.').next().unwrap();
+        let new = out.join(format!("merged.{ext}"));
+        let new = new.to_str().unwrap();
+        let m = sandvib(&[
+            "merge-cal",
+            ecu,
+            "pipelines/outputs/sample/calibration.json",
+            "--out",
+            new,
+            "--a2l",
+            a2l,
+        ]);
+        ok(&m);
+        assert!(
+            String::from_utf8_lossy(&m.stderr).contains("15 added"),
+            "{}",
+            String::from_utf8_lossy(&m.stderr)
+        );
+        let d = sandvib(&["diff-cal", ecu, new]);
+        let listed: std::collections::BTreeSet<String> = String::from_utf8_lossy(&d.stdout)
+            .lines()
+            .skip(1)
+            .map(|l| l.split_whitespace().next().unwrap().to_string())
+            .collect();
+        assert_eq!(listed.len(), 15, "{ecu}: {listed:?}");
+        assert!(
+            listed.iter().all(|n| n.starts_with("VIBCTL_")),
+            "{ecu}: {listed:?}"
+        );
+        // Merged into the merged file, the labels are replaced and nothing else moves.
+        let again = out.join(format!("again.{ext}"));
+        let again = again.to_str().unwrap();
+        ok(&sandvib(&[
+            "merge-cal",
+            new,
+            "pipelines/outputs/sample/calibration.dcm",
+            "--out",
+            again,
+        ]));
+        assert_eq!(
+            std::fs::read(new).unwrap(),
+            std::fs::read(again).unwrap(),
+            "{ecu}"
+        );
+        // An existing output is kept unless --force.
+        let kept = sandvib(&[
+            "merge-cal",
+            ecu,
+            "pipelines/outputs/sample/calibration.dcm",
+            "--out",
+            again,
+            "--a2l",
+            a2l,
+        ]);
+        assert!(
+            !kept.status.success() && String::from_utf8_lossy(&kept.stderr).contains("--force")
+        );
+        let refused = out.join(format!("refused.{ext}"));
+        let r = sandvib(&[
+            "merge-cal",
+            ecu,
+            "pipelines/outputs/sample/calibration.dcm",
+            "--out",
+            refused.to_str().unwrap(),
+            "--a2l",
+            "crates/calib/tests/fixtures/a2l/out-of-limit.a2l",
+        ]);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(
+            !r.status.success()
+                && err.contains("nothing is merged")
+                && err.contains("label `VIBCTL_OMEGA_P1` = 1.786383042178313e1 is outside LOWER_LIMIT 6.2832e0 … UPPER_LIMIT 1.5e1")
+                && err.contains("out-of-limit.a2l line 19"),
+            "{err}"
+        );
+        assert!(
+            !refused.exists(),
+            "a refused merge wrote {}",
+            refused.display()
+        );
+    }
 }

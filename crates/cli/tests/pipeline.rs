@@ -561,12 +561,12 @@ fn another_day(tag: &str, start: &str, scale: &[(&str, f64)], seed: u64) -> Path
     for (_, v) in pipeline["vehicles"].as_table_mut().unwrap().iter_mut() {
         *v = toml::Value::String(pipes.join(v.as_str().unwrap()).display().to_string());
     }
-    if let Some(a2l) = pipeline["calibration"].get("a2l").and_then(|v| v.as_str()) {
-        let abs = pipes.join(a2l).display().to_string();
-        pipeline["calibration"]
-            .as_table_mut()
-            .unwrap()
-            .insert("a2l".into(), toml::Value::String(abs));
+    // The calibration's files (the A2L, the ECU's calibration) are named relative to the
+    // pipeline file, which moves.
+    for (_, v) in pipeline["calibration"].as_table_mut().unwrap().iter_mut() {
+        if let Some(rel) = v.as_str().filter(|s| s.starts_with("..")) {
+            *v = toml::Value::String(pipes.join(rel).display().to_string());
+        }
     }
     let sand_start = pipes.join(pipeline["sand"].as_str().unwrap());
     pipeline.insert(

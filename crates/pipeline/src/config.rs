@@ -420,6 +420,11 @@ pub struct CalibrationConfig {
     /// it before anything is written.
     #[serde(default)]
     pub a2l: Option<String>,
+    /// The ECU's own calibration (a DCM or CDFX, relative to the pipeline file): the
+    /// controller's labels are merged into it and written beside sandvib's own files as
+    /// `calibration-merged.dcm` / `.cdfx`, every other entry exactly as it was.
+    #[serde(default)]
+    pub base: Option<String>,
     /// sandvib's label → the ECU's label; the files are written with the ECU's names.
     #[serde(default)]
     pub labels: BTreeMap<String, String>,

@@ -261,8 +261,9 @@ pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Output
 
     st.begin(4, "synthesize", "the vibration controller");
     let calibration = calibrate(file, &fit, &params, obs)?;
-    let cal_files = calibration_artifacts(&calibration.calibration);
+    let mut cal_files = calibration_artifacts(&calibration.calibration);
     let dcm = cal_files[0].bytes.clone();
+    cal_files.extend(calibration.merged.clone());
     put_all(sink, cal_files)?;
     st.end("synthesize");
 

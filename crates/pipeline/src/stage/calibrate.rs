@@ -176,8 +176,8 @@ pub fn synthesize(
     Ok((Calibration::from_design(&d, provenance), d, checks))
 }
 
-/// Checks a calibration against the ECU's A2L file.
-pub fn check_a2l(path: &Path, c: &Calibration) -> Result<()> {
+/// The characteristics of an ECU's A2L file.
+pub fn load_a2l(path: &Path) -> Result<sandvib_calib::A2l> {
     // a2lfile reads the file itself: its `/include`s relative to the including file, and
     // the encodings tools write (a byte-order mark, UTF-16, Latin-1).
     let origin = path.display().to_string();
@@ -187,8 +187,99 @@ pub fn check_a2l(path: &Path, c: &Calibration) -> Result<()> {
             message: format!("not a readable A2L file: {e}"),
         }
     })?;
-    let desc = sandvib_calib::from_a2l_file(&file, &origin);
+    Ok(sandvib_calib::from_a2l_file(&file, &origin))
+}
+
+/// Checks a calibration against the ECU's A2L file.
+pub fn check_a2l(path: &Path, c: &Calibration) -> Result<()> {
+    let desc = load_a2l(path)?;
     sandvib_calib::check_a2l(&desc, c).context_of(|| "no calibration is written")
+}
+
+/// The controller's calibration merged into the ECU's own calibration file `base` (a DCM
+/// or CDFX, by its extension), checked against the A2L when one is given
+/// ([`sandvib_calib::merge`]); nothing is written by it.
+pub fn merge_into(
+    base: &Path,
+    c: &Calibration,
+    a2l: Option<&Path>,
+) -> Result<sandvib_calib::merge::Merged> {
+    use sandvib_calib::merge::{Base, Format, merge};
+    let format = match crate::inputs::extension(base).as_deref() {
+        Some("dcm") => Format::Dcm,
+        Some("cdfx") => Format::Cdfx,
+        other => {
+            return Err(sandvib_calib::CalibError::Content {
+                origin: base.display().to_string(),
+                message: format!(
+                    "an ECU calibration to merge into is a .dcm or a .cdfx, not `.{}`",
+                    other.unwrap_or("")
+                ),
+            }
+            .into());
+        }
+    };
+    let bytes = std::fs::read(base).map_err(|source| PipelineError::Read {
+        path: base.to_path_buf(),
+        source,
+    })?;
+    let a2l = a2l.map(load_a2l).transpose()?;
+    let origin = base.display().to_string();
+    let merged = merge(
+        &Base {
+            bytes: &bytes,
+            origin: &origin,
+            format,
+        },
+        c,
+        a2l.as_ref(),
+    );
+    merged.context_of(|| "nothing is merged")
+}
+
+/// `merge-cal`: the controller's calibration file (DCM, CDFX or JSON) merged into the ECU's
+/// `ecu` for writing to `out`, which must not be `ecu` itself.
+pub fn merge_files(
+    ecu: &Path,
+    controller: &Path,
+    out: &Path,
+    a2l: Option<&Path>,
+) -> Result<sandvib_calib::merge::Merged> {
+    if let (Ok(a), Ok(b)) = (ecu.canonicalize(), out.canonicalize())
+        && a == b
+    {
+        return Err(sandvib_calib::CalibError::Content {
+            origin: ecu.display().to_string(),
+            message: format!(
+                "the merged file {} would replace the ECU's calibration itself; write it beside it",
+                out.display()
+            ),
+        }
+        .into());
+    }
+    merge_into(ecu, &crate::inputs::load_calibration(controller)?, a2l)
+}
+
+/// The table `diff-cal` prints: one line per changed value, with its relative change.
+pub fn diff_table(a: &str, b: &str, changes: &[sandvib_calib::Change]) -> String {
+    use sandvib_calib::Value;
+    let mut s = format!(
+        "{:<20} {:>5} {a:>24} {b:>24} {:>10}\n",
+        "entry", "index", "change"
+    );
+    for c in changes {
+        let fmt = |v: &Option<Value>| v.as_ref().map_or("-".to_string(), Value::to_string);
+        let rel = match (&c.old, &c.new) {
+            (Some(Value::Number(x)), Some(Value::Number(y))) if *x != 0.0 => {
+                format!("{:+.3} %", 100.0 * (y - x) / x.abs())
+            }
+            _ => "-".into(),
+        };
+        let idx = c.index.map_or(String::new(), |i| i.to_string());
+        let (old, new) = (fmt(&c.old), fmt(&c.new));
+        s += &format!("{:<20} {idx:>5} {old:>24} {new:>24} {rel:>10}\n", c.name);
+    }
+    s
 }
 
 /// Every label of a calibration file of any format, for `diff-cal`: DCM and CDFX as they
@@ -221,6 +312,8 @@ pub struct CalibrationStage {
     /// The design the calibration was made from (the report draws its continuous filters).
     pub design: Design,
     pub checks: Checks,
+    /// `[calibration] base` with the controller merged in: the file to write and its bytes.
+    pub merged: Option<Artifact>,
 }
 
 impl CalibrationStage {
@@ -308,10 +401,28 @@ pub fn calibrate(
             path.display()
         ));
     }
+    let merged = match &cfg.base {
+        Some(base) => {
+            let path = file.resolve(base);
+            let a2l = cfg.a2l.as_ref().map(|a| file.resolve(a));
+            let m = merge_into(&path, &calibration, a2l.as_deref())?;
+            obs.note(&format!(
+                "merged into {}: {} label(s) replaced, {} added, every other entry as it was ({})",
+                path.display(),
+                m.replaced.len(),
+                m.added.len(),
+                m.encoding
+            ));
+            let ext = crate::inputs::extension(&path).unwrap_or_default();
+            Some(Artifact::new(format!("calibration-merged.{ext}"), m.bytes))
+        }
+        None => None,
+    };
     Ok(CalibrationStage {
         vehicle,
         calibration,
         design,
         checks,
+        merged,
     })
 }
