@@ -14,7 +14,8 @@ mod a2l;
 mod cdfx;
 mod dcm;
 pub mod merge;
-pub mod text;
+/// Text as ECU tools write it (shared with the CSV reader, so it lives in `sandvib-model`).
+pub use sandvib_model::text;
 
 pub use a2l::{A2l, Characteristic, check_a2l, from_a2l_file, own_labels, parse_a2l};
 /// The A2L parser, for callers that read an A2L with its includes (`a2lfile::load`).

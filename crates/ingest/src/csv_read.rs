@@ -35,14 +35,19 @@ pub fn frame(path: &Path, map: &ChannelMap) -> Result<DataFrame> {
         .first()
         .copied()
         .unwrap_or(b',');
-    check_ragged(
-        &file,
-        &std::fs::read(path).map_err(|source| IngestError::Io {
-            file: file.clone(),
-            source,
-        })?,
-        sep,
-    )?;
+    let bytes = std::fs::read(path).map_err(|source| IngestError::Io {
+        file: file.clone(),
+        source,
+    })?;
+    // A CSV that is not UTF-8 (a German-locale export in Windows-1252: `°C`, `µs` in its
+    // header) or that has a byte-order mark is read as its text says, as UTF-8 for polars.
+    let decoded = sandvib_model::text::decode(&bytes);
+    let bytes = if decoded.encoding == "UTF-8" && !decoded.bom {
+        bytes
+    } else {
+        decoded.text.into_bytes()
+    };
+    check_ragged(&file, &bytes, sep)?;
     CsvReadOptions::default()
         .with_has_header(true)
         .with_infer_schema_length(None)
@@ -50,8 +55,8 @@ pub fn frame(path: &Path, map: &ChannelMap) -> Result<DataFrame> {
             p.with_separator(sep)
                 .with_decimal_comma(map.csv.decimal_comma)
         })
-        .try_into_reader_with_file_path(Some(path.to_path_buf()))
-        .and_then(|r| r.finish())
+        .into_reader_with_file_handle(std::io::Cursor::new(bytes))
+        .finish()
         .map_err(|e| polars_err(&file, e))
 }
 

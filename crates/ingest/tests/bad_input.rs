@@ -426,3 +426,46 @@ fn csv_ragged_rows_text_and_decimal_commas() {
     let ing = ingest("c", &commas, "test", &semi, &common::opts()).unwrap();
     assert_eq!(ing.run.signal("motor_torque").unwrap()[0], 100.5);
 }
+
+/// A CSV as a German-locale tool exports it, in Windows-1252 with `°` and `µ` in its header,
+/// and the same in UTF-16 with a byte-order mark and in UTF-8 with one: the columns are
+/// found by their names as written, and the values are the same as the UTF-8 file's.
+#[test]
+fn csv_in_the_encodings_tools_write() {
+    let dir = common::tempdir("csv-encodings");
+    let mut map = csv_simple_map();
+    for (c, spec) in map.signals.iter_mut() {
+        if c.name() == "motor_speed" {
+            spec.column = Some("wm °/s µ".into());
+        }
+    }
+    let mut text = String::from("time,tq,wm °/s µ,ww,v\n");
+    for k in 0..400 {
+        text += &format!("{},100,{},8.8,3\n", k as f64 * 0.01, 80 + k % 7);
+    }
+    let latin1: Vec<u8> = text
+        .chars()
+        .map(|c| u8::try_from(u32::from(c)).unwrap())
+        .collect();
+    let mut utf16 = vec![0xFF, 0xFE];
+    utf16.extend(text.encode_utf16().flat_map(u16::to_le_bytes));
+    let mut bom = vec![0xEF, 0xBB, 0xBF];
+    bom.extend(text.as_bytes());
+    let mut read = Vec::new();
+    for (name, bytes) in [
+        ("utf8.csv", text.as_bytes().to_vec()),
+        ("latin1.csv", latin1),
+        ("utf16.csv", utf16),
+        ("bom.csv", bom),
+    ] {
+        let f = dir.join(name);
+        std::fs::write(&f, bytes).unwrap();
+        let ing = ingest("s", &f, "test", &map, &common::opts())
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        read.push(format!("{:?}", ing.frame));
+    }
+    assert!(
+        read.iter().all(|r| *r == read[0]),
+        "the four files read alike"
+    );
+}

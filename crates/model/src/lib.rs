@@ -21,6 +21,7 @@ pub mod signal;
 pub mod sim;
 pub mod state;
 pub mod surface;
+pub mod text;
 pub mod warning;
 
 pub use data::{Mask, MaskReason, RunData, Samples};

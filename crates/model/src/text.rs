@@ -1,6 +1,7 @@
-//! Text as ECU tools write it. Real DCM, CDFX and A2L files are often not UTF-8: INCA, CDM
-//! and ASCET write Windows-1252 or ISO-8859-1 (°, µ, umlauts), some tools UTF-16 with a
-//! byte-order mark, others UTF-8 with one. [`decode`] reads any of them: a byte-order mark
+//! Text as ECU and measurement tools write it. Real DCM, CDFX, A2L and CSV files are often
+//! not UTF-8: INCA, CDM and ASCET write Windows-1252 or ISO-8859-1 (°, µ, umlauts), a
+//! German-locale CSV export Windows-1252, some tools UTF-16 with a byte-order mark, others
+//! UTF-8 with one. [`decode`] reads any of them: a byte-order mark
 //! decides; else valid UTF-8 is UTF-8; else the encoding an XML declaration names; else
 //! Windows-1252 is assumed (a superset of ISO-8859-1's printable characters), and the result
 //! says that it was assumed.
