@@ -58,6 +58,43 @@ fn group_of<'a>(file: &'a Mf4File, ch: &Channel) -> &'a ChannelGroup {
     &file.data_groups()[ch.data_group_index].channel_groups[ch.channel_group_index]
 }
 
+/// The name a channel has in the file. falcon_mdf names a structure's member `PARENT.member`
+/// unless the member's name already starts with `PARENT.`; a writer that names a member
+/// after another structure (a CANedge's `LIN_TransmissionError` holds members named
+/// `LIN_ReceiveError.BusChannel`) gets `LIN_TransmissionError.LIN_ReceiveError.BusChannel`,
+/// a name neither the file, the writer nor asammdf uses. The member's own name is given back
+/// where the part after the parent's name is itself qualified by a structure that is not a
+/// channel of the group.
+pub fn file_name<'a>(cg: &ChannelGroup, c: &'a Channel) -> &'a str {
+    for p in &cg.channels {
+        let Some(rest) = c
+            .name
+            .strip_prefix(p.name.as_str())
+            .and_then(|r| r.strip_prefix('.'))
+        else {
+            continue;
+        };
+        let Some((head, _)) = rest.split_once('.') else {
+            continue;
+        };
+        let nested = format!("{}.{head}", p.name);
+        if head != p.name && !cg.channels.iter().any(|o| o.name == nested) {
+            return rest;
+        }
+    }
+    &c.name
+}
+
+/// Whether a channel holds numbers (integers or floats; a value-to-text conversion on top
+/// still has numbers underneath).
+fn numeric(c: &Channel) -> bool {
+    use falcon_mdf::blocks::channel::DataType as T;
+    matches!(
+        c.data_type,
+        T::UIntLe | T::UIntBe | T::IntLe | T::IntBe | T::FloatLe | T::FloatBe
+    )
+}
+
 /// Opens an MDF 4 file; a file that is not one, or is damaged, is an error naming it.
 pub fn open(path: &Path) -> Result<Mf4File> {
     let file = path.display().to_string();
@@ -75,11 +112,21 @@ fn find<'a>(
     name: &str,
     group: Option<&str>,
 ) -> Result<&'a Channel> {
-    let all: Vec<&Channel> = mdf
+    // By the name falcon_mdf gives, or by the name in the file (`file_name`).
+    let mut all: Vec<&Channel> = mdf
         .find_channels(name)
         .into_iter()
         .filter(|c| !c.is_master())
         .collect();
+    if all.is_empty() {
+        all = mdf
+            .data_groups()
+            .iter()
+            .flat_map(|dg| &dg.channel_groups)
+            .flat_map(|cg| cg.channels.iter().filter(move |c| file_name(cg, c) == name))
+            .filter(|c| !c.is_master())
+            .collect();
+    }
     let hits: Vec<&Channel> = match group {
         None => all.clone(),
         Some(g) => all
@@ -139,6 +186,18 @@ fn check_channels(
 ) -> Result<()> {
     let first = chans[0];
     for c in chans {
+        if !numeric(c) {
+            return Err(channel_err(
+                file,
+                signal,
+                format!(
+                    "channel `{}` ({}) is not numeric: it holds {:?} values; map a channel of numbers",
+                    file_name(group_of(mdf, c), c),
+                    group_label(mdf, c),
+                    c.data_type
+                ),
+            ));
+        }
         if c.data_group_index != first.data_group_index
             || c.channel_group_index != first.channel_group_index
         {
@@ -302,6 +361,9 @@ pub struct MdfInfo {
     /// The recording's start, ns since the Unix epoch.
     pub start_ns: i64,
     pub groups: Vec<GroupInfo>,
+    /// Channel groups without channels of their own: variable-length signal data (VLSD),
+    /// the bytes of another group's text or byte-array channels. Not listed in `groups`.
+    pub vlsd_groups: usize,
 }
 
 /// [`inspect`]'s findings as text, one group after another with a line per channel.
@@ -316,6 +378,13 @@ pub fn inspect_text(path: &Path, info: &MdfInfo) -> String {
         crate::utc::format(info.start_ns),
         info.groups.len()
     );
+    if info.vlsd_groups > 0 {
+        let _ = writeln!(
+            out,
+            "  (and {} variable-length signal-data group(s): the bytes of other groups' text and byte-array channels, no channels of their own)",
+            info.vlsd_groups
+        );
+    }
     for g in &info.groups {
         let _ = writeln!(
             out,
@@ -354,9 +423,13 @@ pub fn inspect_text(path: &Path, info: &MdfInfo) -> String {
 pub fn inspect(path: &Path) -> Result<MdfInfo> {
     let file = path.display().to_string();
     let mdf = open(path)?;
-    let mut groups = Vec::new();
+    let (mut groups, mut vlsd_groups) = (Vec::new(), 0);
     for dg in mdf.data_groups() {
         for cg in &dg.channel_groups {
+            if cg.channels.is_empty() {
+                vlsd_groups += 1;
+                continue;
+            }
             let span = match cg.master_channel() {
                 Some(m) if cg.sample_count > 0 => {
                     let t = mdf.signal(m).and_then(|s| s.values_f64()).map_err(|e| {
@@ -384,7 +457,7 @@ pub fn inspect(path: &Path) -> Result<MdfInfo> {
                     .channels
                     .iter()
                     .map(|c| ChannelInfo {
-                        name: c.name.clone(),
+                        name: file_name(cg, c).to_string(),
                         unit: c.unit.clone(),
                         samples: cg.sample_count,
                         rate_hz: rate,
@@ -399,5 +472,6 @@ pub fn inspect(path: &Path) -> Result<MdfInfo> {
         version: format!("{}", mdf.version()),
         start_ns: mdf.start_time().timestamp_ns,
         groups,
+        vlsd_groups,
     })
 }
