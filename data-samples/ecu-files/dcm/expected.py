@@ -2,7 +2,8 @@
 """Every DCM file here read by an independent reader, PyPI `dcmReader` (0.5.1), its values
 written to FILE.values.json: per entry name its `values` (row after row for a map or a
 two-dimensional block), its axes `x` and `y`, and its `texts`. crates/calib/tests/ecu_files.rs
-compares sandvib's reading of each file with these.
+compares sandvib's reading of each file with these. It also writes `dcmreader-written*.dcm`:
+the sample as dcmReader's writer writes it.
 
 
     pip install dcmReader==0.5.1 && python3 expected.py
@@ -13,11 +14,18 @@ import pathlib
 from dcmReader.dcm_reader import DcmReader
 
 here = pathlib.Path(__file__).parent
+# A second writer: dcmReader's own, from its sample, in UTF-8 and in ISO-8859-1 (as the
+# Windows tools write), so that the reader meets another writer's layout and encoding.
+for name, encoding in (("dcmreader-written.dcm", "utf-8"), ("dcmreader-written-latin1.dcm", "latin-1")):
+    w = DcmReader()
+    w.read(str(here / "dcmreader-sample.dcm"))
+    w.write(str(here / name[: -len(".dcm")]), file_encoding=encoding)
 # `own-*.dcm` are sandvib's own, with constructs dcmReader does not read (text axes, text
 # strings): their tests check them by hand.
 for path in sorted(p for p in here.glob("*.dcm") if not p.name.startswith("own-")):
     d = DcmReader()
-    d.read(str(path))
+    # dcmReader reads UTF-8 unless told; the Latin-1 file is read as what it is.
+    d.read(str(path), file_encoding="latin-1" if "latin1" in path.name else "utf-8")
     out = {}
     for p in d.get_parameters():
         out[p.name] = {"values": [] if p.value is None else [p.value],
