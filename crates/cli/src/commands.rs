@@ -290,13 +290,7 @@ pub fn merge_cal(
 /// `sandvib diff-cal`; returns whether any value differs.
 pub fn diff_cal(a: &Path, b: &Path) -> Result<bool> {
     let changes = diff(&read_labels(a)?, &read_labels(b)?);
-    if changes.is_empty() {
-        println!("no values differ");
-    } else {
-        print!(
-            "{}",
-            diff_table(&a.display().to_string(), &b.display().to_string(), &changes)
-        );
-    }
+    let (a, b) = (a.display().to_string(), b.display().to_string());
+    crate::terminal::out(&diff_table(&a, &b, &changes))?;
     Ok(!changes.is_empty())
 }

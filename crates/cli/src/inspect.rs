@@ -102,7 +102,7 @@ pub fn inspect(log: &Path, json_out: bool, separator: &str, decimal_comma: bool)
                     },
                 )?;
             } else {
-                print!("{}", mcap_read::inspect_text(log, &topics, &meta));
+                crate::terminal::out(&mcap_read::inspect_text(log, &topics, &meta))?;
             }
         }
         Format::Mdf => {
@@ -117,7 +117,7 @@ pub fn inspect(log: &Path, json_out: bool, separator: &str, decimal_comma: bool)
                     },
                 )?;
             } else {
-                print!("{}", sandvib_ingest::mdf_read::inspect_text(log, &info));
+                crate::terminal::out(&sandvib_ingest::mdf_read::inspect_text(log, &info))?;
             }
         }
         Format::Csv => {

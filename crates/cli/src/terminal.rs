@@ -4,6 +4,16 @@ use sandvib_ident::Progress;
 use sandvib_pipeline::Observer;
 use sandvib_pipeline::stage::fit::FitStage;
 
+/// Writes `text` to stdout; a reader that went away (`| head`) ends the output quietly
+/// instead of panicking in `print!`.
+pub fn out(text: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => r,
+    }
+}
+
 /// Prints the pipeline's progress to stderr, as `sandvib run` always has.
 #[derive(Debug, Default)]
 pub struct Terminal;

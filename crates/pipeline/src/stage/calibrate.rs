@@ -260,9 +260,13 @@ pub fn merge_files(
     merge_into(ecu, &crate::inputs::load_calibration(controller)?, a2l)
 }
 
-/// The table `diff-cal` prints: one line per changed value, with its relative change.
+/// The table `diff-cal` prints: one line per changed value, with its relative change, or
+/// that no values differ.
 pub fn diff_table(a: &str, b: &str, changes: &[sandvib_calib::Change]) -> String {
     use sandvib_calib::Value;
+    if changes.is_empty() {
+        return "no values differ\n".into();
+    }
     let mut s = format!(
         "{:<20} {:>5} {a:>24} {b:>24} {:>10}\n",
         "entry", "index", "change"
