@@ -228,3 +228,43 @@ fn a_file_that_cannot_be_written_back_as_it_was_is_refused() {
         "{msg}"
     );
 }
+
+/// The same ECU calibration of thousands of labels as a CDFX (its DCM written by
+/// `write_cdfx`): the controller's 15 labels replaced in place, nothing else differs, and
+/// outside their elements the file is as it was.
+#[test]
+fn into_an_ecu_cdfx_of_thousands_of_labels() {
+    let dcm = text::decode(&ecu_dcm(300)).text;
+    let dcm = parse_dcm(&dcm, "ecu.dcm").unwrap();
+    let cdfx = sandvib_calib::write_cdfx(&dcm, "ECU");
+    let base = Base {
+        bytes: cdfx.as_bytes(),
+        origin: "ecu.cdfx",
+        format: Format::Cdfx,
+    };
+    let m = merge(&base, &shipped(), None).unwrap();
+    assert_eq!(
+        (m.replaced.len(), m.added.len(), m.encoding),
+        (15, 0, "UTF-8")
+    );
+    let (a, b) = (parse_cdfx(&cdfx, "a").unwrap(), {
+        let t = String::from_utf8(m.bytes.clone()).unwrap();
+        parse_cdfx(&t, "b").unwrap()
+    });
+    assert!(a.entries.len() > 3_000, "{} labels", a.entries.len());
+    let changed: std::collections::BTreeSet<String> =
+        diff(&a, &b).into_iter().map(|c| c.name).collect();
+    assert_eq!(changed, m.replaced.iter().cloned().collect());
+    let text_b = String::from_utf8(m.bytes).unwrap();
+    let spans = |d: &Dcm| {
+        d.entries
+            .iter()
+            .filter(|e| changed.contains(&e.name))
+            .map(|e| e.span.clone())
+            .collect()
+    };
+    assert!(
+        without(&cdfx, spans(&a)) == without(&text_b, spans(&b)),
+        "outside the replaced elements the file changed"
+    );
+}
