@@ -139,3 +139,42 @@ fn the_defects_found_on_real_files_stay_fixed() {
         "{msg}"
     );
 }
+
+/// The values of every numeric channel without a unit that asammdf names uniquely
+/// (`FILE.channels.json` `values`: count, first, last, sum) read through a channel map as
+/// `sandvib run` reads them (`mdf_read::read`, before the SI conversion).
+#[test]
+fn values_equal_asammdfs() {
+    let mut compared = 0;
+    for f in files() {
+        let name = f.file_name().unwrap().to_string_lossy().into_owned();
+        let json = dir().join(format!("{name}.channels.json"));
+        let want: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        for (channel, w) in want["values"].as_object().unwrap() {
+            let map = every_signal_on(channel, w["group"].as_str());
+            let read = sandvib_ingest::mdf_read::read(&f, &map)
+                .unwrap_or_else(|e| panic!("{name}: {channel}: {e}"));
+            let v = &read.values().next().unwrap().values;
+            let num = |k: &str| w[k].as_f64().unwrap();
+            let sum: f64 = v.iter().sum();
+            assert_eq!(
+                v.len() as u64,
+                w["n"].as_u64().unwrap(),
+                "{name}: {channel}: count"
+            );
+            assert_eq!(
+                (v[0], v[v.len() - 1]),
+                (num("first"), num("last")),
+                "{name}: {channel}"
+            );
+            assert!(
+                (sum - num("sum")).abs() <= 1e-9 * num("sum").abs().max(1.0),
+                "{name}: {channel}: sum {sum} against {}",
+                num("sum")
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared >= 30, "{compared} channels compared");
+}
