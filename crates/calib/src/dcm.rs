@@ -604,6 +604,10 @@ pub fn write_entry(e: &Entry) -> String {
             text_line(&mut out, "TEXT", &e.texts[from..to]);
         }
     } else {
+        // An axis a non-map entry carries anyway (a distribution with `ST/Y`, found by the
+        // `dcm_read` fuzz target) is written back as read.
+        number_lines(&mut out, "ST/Y", &e.y, 6);
+        text_line(&mut out, "ST_TX/Y", &e.y_texts);
         let per = if e.kind == EntryKind::Festwerteblock {
             nx
         } else {

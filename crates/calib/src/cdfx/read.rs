@@ -182,9 +182,13 @@ impl Reader<'_> {
             .collect();
         for (i, axis) in axes.into_iter().enumerate() {
             let v = self.values(child(axis, "SW-VALUES-PHYS"), &e.name)?;
-            let category = child(axis, "CATEGORY").map(text_of);
-            let unit = child(axis, "UNIT-DISPLAY-NAME").map(text_of);
             let reference = child(axis, "SW-INSTANCE-REF").map(text_of);
+            // An axis of its own without a category is a standard axis, as the writer
+            // writes it (found by the `cdfx_read` fuzz target); a referenced one keeps none.
+            let category = child(axis, "CATEGORY")
+                .map(text_of)
+                .or_else(|| reference.is_none().then(|| "STD_AXIS".to_string()));
+            let unit = child(axis, "UNIT-DISPLAY-NAME").map(text_of);
             if i == 0 {
                 (e.x, e.x_texts, e.x_category, e.unit_x) = (v.numbers, v.texts, category, unit);
                 e.x_distribution = reference;
@@ -206,7 +210,7 @@ impl Reader<'_> {
 
     /// The kind the category and axes make, and the axis counts checked against the values.
     fn kind(&self, at: Node, e: &mut Entry) -> Result<()> {
-        let category = e.category.as_deref().unwrap_or("");
+        let category = e.category.clone().unwrap_or_default();
         let fixed = [&e.x_category, &e.y_category]
             .iter()
             .any(|c| c.as_deref() == Some("FIX_AXIS"));
@@ -217,7 +221,7 @@ impl Reader<'_> {
             || e.y_distribution.is_some()
             || shared(&e.x_category)
             || shared(&e.y_category);
-        e.kind = match category {
+        e.kind = match category.as_str() {
             "VALUE" | "BOOLEAN" | "DEPENDENT_VALUE" | "DEPEDNDENT_VALUE" => EntryKind::Festwert,
             "ASCII" => EntryKind::Textstring,
             "CURVE" | "CURVE_AXIS" if grouped => EntryKind::Gruppenkennlinie,
@@ -229,6 +233,11 @@ impl Reader<'_> {
             "COM_AXIS" | "RES_AXIS" => EntryKind::Stuetzstellenverteilung,
             _ => EntryKind::Festwerteblock,
         };
+        // An instance without a category has the one its kind implies, as it is written
+        // back (found by the `cdfx_read` fuzz target).
+        if e.category.is_none() {
+            e.category = Some(super::write::category(e).to_string());
+        }
         let count = e.values.len() + e.texts.len();
         match e.kind {
             EntryKind::Festwert | EntryKind::Textstring if count != 1 => {

@@ -34,7 +34,7 @@ pub(crate) fn xml(s: &str) -> String {
 }
 
 /// The category an entry is written with: as read, else its kind's.
-fn category(e: &Entry) -> &str {
+pub(crate) fn category(e: &Entry) -> &str {
     if let Some(c) = &e.category {
         return c;
     }
