@@ -529,6 +529,16 @@ pub fn parse_dcm(text: &str, origin: &str) -> Result<Dcm> {
     Ok(r.dcm)
 }
 
+/// A name as a bare word where it is one, else quoted: a name read from a quote with
+/// spaces in it keeps them (found by the `dcm_read` fuzz target).
+fn word(s: &str) -> String {
+    if s.is_empty() || s.contains(|c: char| c.is_whitespace() || c == '"') {
+        quote(s)
+    } else {
+        s.to_string()
+    }
+}
+
 /// A text quoted for DCM (`"` doubled).
 fn quote(s: &str) -> String {
     format!("\"{}\"", s.replace('"', "\"\""))
@@ -571,7 +581,7 @@ pub fn write_entry(e: &Entry) -> String {
     };
     opt(&mut out, "LANGNAME", &e.long_name);
     if let Some(d) = &e.display_name {
-        let _ = writeln!(out, "   {:<14}{d}", "DISPLAYNAME");
+        let _ = writeln!(out, "   {:<14}{}", "DISPLAYNAME", word(d));
     }
     text_line(&mut out, "FUNKTION", &e.functions);
     opt(&mut out, "EINHEIT_X", &e.unit_x);
@@ -579,7 +589,7 @@ pub fn write_entry(e: &Entry) -> String {
     opt(&mut out, "EINHEIT_W", &e.unit);
     for (kw, v) in [("SSTX", &e.x_distribution), ("SSTY", &e.y_distribution)] {
         if let Some(v) = v {
-            let _ = writeln!(out, "   {kw:<14}{v}");
+            let _ = writeln!(out, "   {kw:<14}{}", word(v));
         }
     }
     number_lines(&mut out, "ST/X", &e.x, 6);

@@ -183,11 +183,7 @@ impl Reader<'_> {
         for (i, axis) in axes.into_iter().enumerate() {
             let v = self.values(child(axis, "SW-VALUES-PHYS"), &e.name)?;
             let reference = child(axis, "SW-INSTANCE-REF").map(text_of);
-            // An axis of its own without a category is a standard axis, as the writer
-            // writes it (found by the `cdfx_read` fuzz target); a referenced one keeps none.
-            let category = child(axis, "CATEGORY")
-                .map(text_of)
-                .or_else(|| reference.is_none().then(|| "STD_AXIS".to_string()));
+            let category = child(axis, "CATEGORY").map(text_of);
             let unit = child(axis, "UNIT-DISPLAY-NAME").map(text_of);
             if i == 0 {
                 (e.x, e.x_texts, e.x_category, e.unit_x) = (v.numbers, v.texts, category, unit);

@@ -118,18 +118,27 @@ fn conts(s: &mut String, pad: &str, e: &Entry) {
     let _ = writeln!(s, "{pad}  <SW-VALUES-PHYS>");
     leaves(s, &format!("{pad}    "), values, texts, nx, ny);
     let _ = write!(s, "{pad}  </SW-VALUES-PHYS>\n{pad}</SW-VALUE-CONT>\n");
-    let has_axes = !(e.x.is_empty()
-        && e.x_texts.is_empty()
-        && e.x_distribution.is_none()
-        && e.y.is_empty()
-        && e.y_texts.is_empty()
-        && e.y_distribution.is_none()
-        && e.more_axes.is_empty());
-    let scalar_like = matches!(
-        e.kind,
-        EntryKind::Festwert | EntryKind::Festwerteblock | EntryKind::Textstring
+    // An axis is written where the entry has one: points, texts, a reference, a category or
+    // a unit (a curve read without SW-AXIS-CONTS gets none back: the `cdfx_read` fuzz target).
+    let present =
+        |p: &[f64], t: &[String], r: &Option<String>, c: &Option<String>, u: &Option<String>| {
+            !p.is_empty() || !t.is_empty() || r.is_some() || c.is_some() || u.is_some()
+        };
+    let x = present(
+        &e.x,
+        &e.x_texts,
+        &e.x_distribution,
+        &e.x_category,
+        &e.unit_x,
     );
-    if axis_only || (scalar_like && !has_axes) {
+    let y = present(
+        &e.y,
+        &e.y_texts,
+        &e.y_distribution,
+        &e.y_category,
+        &e.unit_y,
+    );
+    if axis_only || !(x || y || !e.more_axes.is_empty()) {
         return;
     }
     let _ = writeln!(s, "{pad}<SW-AXIS-CONTS>");
@@ -139,8 +148,8 @@ fn conts(s: &mut String, pad: &str, e: &Entry) {
                     x: &[f64],
                     t: &[String]| {
         let _ = writeln!(s, "{pad}  <SW-AXIS-CONT>");
-        // A shared axis read without a category keeps none (the reference says what it is).
-        if cat.is_some() || shared.is_none() || e.category.is_none() {
+        // An axis read without a category keeps none; one of a DCM's entry gets its kind's.
+        if cat.is_some() || e.category.is_none() {
             let _ = writeln!(
                 s,
                 "{pad}    <CATEGORY>{}</CATEGORY>",
@@ -171,7 +180,7 @@ fn conts(s: &mut String, pad: &str, e: &Entry) {
         &e.x,
         &e.x_texts,
     );
-    if e.kind.is_map() || !e.more_axes.is_empty() || !e.y.is_empty() || e.y_distribution.is_some() {
+    if e.kind.is_map() || !e.more_axes.is_empty() || y {
         axis(
             &e.y_category,
             &e.unit_y,
