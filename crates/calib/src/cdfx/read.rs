@@ -244,8 +244,27 @@ impl Reader<'_> {
                 ));
             }
             EntryKind::Festwert | EntryKind::Textstring => e.size = (1, 1),
-            // A shared axis's points are its values.
+            // A shared axis's points are its values; axes of its own (a file may give it
+            // some: found by the `cdfx_read` fuzz target) are kept after them.
             EntryKind::Stuetzstellenverteilung => {
+                let own = [
+                    Axis {
+                        category: e.x_category.take(),
+                        unit: e.unit_x.take(),
+                        reference: e.x_distribution.take(),
+                        points: std::mem::take(&mut e.x),
+                        texts: std::mem::take(&mut e.x_texts),
+                    },
+                    Axis {
+                        category: e.y_category.take(),
+                        unit: e.unit_y.take(),
+                        reference: e.y_distribution.take(),
+                        points: std::mem::take(&mut e.y),
+                        texts: std::mem::take(&mut e.y_texts),
+                    },
+                ];
+                let kept: Vec<Axis> = own.into_iter().filter(|a| *a != Axis::default()).collect();
+                e.more_axes.splice(0..0, kept);
                 e.x = std::mem::take(&mut e.values);
                 e.x_texts = std::mem::take(&mut e.texts);
                 e.size = (count, 1);

@@ -138,7 +138,7 @@ fn conts(s: &mut String, pad: &str, e: &Entry) {
         &e.y_category,
         &e.unit_y,
     );
-    if axis_only || !(x || y || !e.more_axes.is_empty()) {
+    if !(x || y || !e.more_axes.is_empty()) || (axis_only && e.more_axes.is_empty()) {
         return;
     }
     let _ = writeln!(s, "{pad}<SW-AXIS-CONTS>");
@@ -173,14 +173,17 @@ fn conts(s: &mut String, pad: &str, e: &Entry) {
         }
         let _ = writeln!(s, "{pad}  </SW-AXIS-CONT>");
     };
-    axis(
-        &e.x_category,
-        &e.unit_x,
-        &e.x_distribution,
-        &e.x,
-        &e.x_texts,
-    );
-    if e.kind.is_map() || !e.more_axes.is_empty() || y {
+    // A shared axis's own points are its values: only its further axes go here.
+    if !axis_only {
+        axis(
+            &e.x_category,
+            &e.unit_x,
+            &e.x_distribution,
+            &e.x,
+            &e.x_texts,
+        );
+    }
+    if !axis_only && (e.kind.is_map() || !e.more_axes.is_empty() || y) {
         axis(
             &e.y_category,
             &e.unit_y,
