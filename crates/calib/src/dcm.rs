@@ -74,6 +74,19 @@ impl EntryKind {
         })
     }
 
+    /// The CDF 2.0 `CATEGORY` of the kind, for an entry that names none (a DCM's, or a
+    /// CDFX instance without one).
+    pub fn cdf_category(self) -> &'static str {
+        match self {
+            EntryKind::Festwert => "VALUE",
+            EntryKind::Festwerteblock => "VAL_BLK",
+            EntryKind::Textstring => "ASCII",
+            EntryKind::Stuetzstellenverteilung => "COM_AXIS",
+            k if k.is_map() => "MAP",
+            _ => "CURVE",
+        }
+    }
+
     /// A map (two axes): `KENNFELD`, `FESTKENNFELD`, `GRUPPENKENNFELD`.
     pub fn is_map(self) -> bool {
         matches!(

@@ -232,7 +232,7 @@ impl Reader<'_> {
         // An instance without a category has the one its kind implies, as it is written
         // back (found by the `cdfx_read` fuzz target).
         if e.category.is_none() {
-            e.category = Some(super::write::category(e).to_string());
+            e.category = Some(e.kind.cdf_category().to_string());
         }
         let count = e.values.len() + e.texts.len();
         match e.kind {

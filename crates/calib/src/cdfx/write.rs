@@ -34,18 +34,8 @@ pub(crate) fn xml(s: &str) -> String {
 }
 
 /// The category an entry is written with: as read, else its kind's.
-pub(crate) fn category(e: &Entry) -> &str {
-    if let Some(c) = &e.category {
-        return c;
-    }
-    match e.kind {
-        EntryKind::Festwert => "VALUE",
-        EntryKind::Festwerteblock => "VAL_BLK",
-        EntryKind::Textstring => "ASCII",
-        EntryKind::Stuetzstellenverteilung => "COM_AXIS",
-        k if k.is_map() => "MAP",
-        _ => "CURVE",
-    }
+fn category(e: &Entry) -> &str {
+    e.category.as_deref().unwrap_or(e.kind.cdf_category())
 }
 
 /// An axis's category: as read, else what the entry's kind says of it.
@@ -118,6 +108,12 @@ fn conts(s: &mut String, pad: &str, e: &Entry) {
     let _ = writeln!(s, "{pad}  <SW-VALUES-PHYS>");
     leaves(s, &format!("{pad}    "), values, texts, nx, ny);
     let _ = write!(s, "{pad}  </SW-VALUES-PHYS>\n{pad}</SW-VALUE-CONT>\n");
+    axis_conts(s, pad, e);
+}
+
+/// An entry's `SW-AXIS-CONTS` at `pad`, where it has axes.
+fn axis_conts(s: &mut String, pad: &str, e: &Entry) {
+    let axis_only = e.kind == EntryKind::Stuetzstellenverteilung;
     // An axis is written where the entry has one: points, texts, a reference, a category or
     // a unit (a curve read without SW-AXIS-CONTS gets none back: the `cdfx_read` fuzz target).
     let present =
