@@ -247,13 +247,14 @@ fn the_gate_passes_on_the_committed_baseline_and_catches_regressions() {
         "{junit}"
     );
 
-    // A warning code the baseline fails on: the sample fit has the f0–c0 correlation.
+    // A warning code the baseline fails on: the sample fit says a0 and a1 are hardly
+    // determined (the rolling coefficient's tolerance, issue 33).
     let mut b: toml::Table = committed.parse().unwrap();
-    b["warnings"]["fail_on"] = toml::Value::Array(vec!["correlated".into()]);
+    b["warnings"]["fail_on"] = toml::Value::Array(vec!["wide_interval".into()]);
     let (ok, junit) = gate("gate-warning", &toml::to_string(&b).unwrap());
     assert!(!ok);
     assert!(
-        junit.contains("<testcase classname=\"warnings\" name=\"correlated\"><failure"),
+        junit.contains("<testcase classname=\"warnings\" name=\"wide_interval\"><failure"),
         "{junit}"
     );
     assert!(junit.contains("failures=\"1\""), "{junit}");

@@ -133,11 +133,11 @@ impl IdentError {
 }
 
 /// `name = value, …` of a parameter vector, as errors name the point they failed at.
-pub(crate) fn named_values(names: &[&str], values: &[f64]) -> String {
+pub(crate) fn named_values<S: AsRef<str>>(names: &[S], values: &[f64]) -> String {
     names
         .iter()
         .zip(values)
-        .map(|(n, v)| format!("{n} = {v:e}"))
+        .map(|(n, v)| format!("{} = {v:e}", n.as_ref()))
         .collect::<Vec<_>>()
         .join(", ")
 }

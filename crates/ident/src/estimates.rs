@@ -124,6 +124,50 @@ pub struct FitResult {
     pub method: crate::settings::Method,
     /// What the prediction-error method adds (surface, noise, innovations).
     pub pem: Option<PemReport>,
+    /// Every vehicle value with a tolerance: estimated where the data determine it, else
+    /// held at its file's value (the prediction-error fit; empty for the output-error one).
+    pub vehicle: Vec<VehicleEstimate>,
+    /// Where each model parameter's uncertainty comes from (with `vehicle`).
+    pub uncertainty_parts: Option<UncertaintyParts>,
+}
+
+/// A vehicle value with a tolerance, as the fit used it ([`crate::pem::vehicle`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleEstimate {
+    /// The parameter's name (SPEC §2).
+    pub name: &'static str,
+    /// The fit runs whose vehicle files have this value (one value of the car where the
+    /// files agree, one per file where they differ).
+    pub runs: Vec<String>,
+    /// The file's value and its tolerance (1σ, absolute), and where the tolerance came from.
+    pub prior: f64,
+    pub tolerance: f64,
+    pub tolerance_from_file: bool,
+    /// The value the fit used: the estimate (maximum a posteriori) where determined, else
+    /// the file's; its standard error and 95 % interval.
+    pub estimate: f64,
+    pub std_error: f64,
+    pub ci95: (f64, f64),
+    /// Whether the data determine it (estimated) or its tolerance holds it (kept at the
+    /// file's value, its tolerance carried into the model parameters' intervals).
+    pub determined: bool,
+    /// The data's information about it (the seven and the surface profiled out) over its
+    /// tolerance's, at the fit with every vehicle value held: 1 means the data know it as
+    /// well as its tolerance does.
+    pub information_ratio: f64,
+}
+
+/// Per model parameter (in [`FitResult::names`] order), its standard error split into
+/// the part from the measurement noise and the surface, and the part from each vehicle
+/// value's tolerance (named in `labels`), in the parameter's unit. The variances add up to
+/// the sandwich's (before any widening for the static sinkage).
+#[derive(Debug, Clone, PartialEq)]
+pub struct UncertaintyParts {
+    pub from_data: Vec<f64>,
+    /// The vehicle values, by name.
+    pub labels: Vec<String>,
+    /// `[vehicle value][model parameter]`.
+    pub from_vehicle: Vec<Vec<f64>>,
 }
 
 /// How one start of a multi-start fit ended.

@@ -546,6 +546,8 @@ pub fn fit_with_progress(
         starts,
         method: Method::OutputError,
         pem: None,
+        vehicle: Vec::new(),
+        uncertainty_parts: None,
     })
 }
 

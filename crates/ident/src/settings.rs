@@ -3,7 +3,7 @@
 
 use crate::error::IdentError;
 use sandvib_model::sim::Sampled;
-use sandvib_model::{ParamId, Params, RunData};
+use sandvib_model::{ParamId, Params, RunData, Tolerances};
 use std::sync::Arc;
 
 /// One measured run with the parameters of the vehicle that drove it.
@@ -12,6 +12,8 @@ pub struct FitRun {
     pub data: RunData,
     /// The vehicle's parameters; the sand part is the starting point and is replaced by the fit.
     pub params: Params,
+    /// How well each vehicle value is known (`Tolerances::exact()` takes the file as exact).
+    pub tolerances: Tolerances,
 }
 
 impl FitRun {

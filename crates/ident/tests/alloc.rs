@@ -33,6 +33,7 @@ fn run01() -> FitRun {
     FitRun {
         data: ing.run,
         params: Params::new(v, sand),
+        tolerances: sandvib_model::Tolerances::exact(),
     }
 }
 
@@ -64,6 +65,7 @@ fn cut(run: &FitRun, t_end: f64) -> FitRun {
     FitRun {
         data,
         params: run.params,
+        tolerances: sandvib_model::Tolerances::exact(),
     }
 }
 

@@ -46,6 +46,7 @@ fn runs(which: &[(&str, &str)]) -> Vec<FitRun> {
             FitRun {
                 data: ing.run,
                 params: Params::new(v, sand),
+                tolerances: sandvib_model::Tolerances::exact(),
             }
         })
         .collect()

@@ -152,6 +152,7 @@ fn validation_run_is_reproduced() {
     let validate = [FitRun {
         data: ing.run.clone(),
         params: fitted,
+        tolerances: sandvib_model::Tolerances::exact(),
     }];
     let problem = FitProblem::new(&validate, settings).unwrap();
     let values: Vec<f64> = settings.free.iter().map(|id| fitted.get(*id)).collect();

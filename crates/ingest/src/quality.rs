@@ -464,6 +464,49 @@ fn median_ratio(
     sandvib_model::signal::median(&mut r)
 }
 
+/// The effective rolling radius a run's logs give: vehicle speed over wheel speed where the
+/// torque is low (at most [`LOW_TORQUE`] of the run's largest) and the vehicle rolls (above
+/// 1 m/s), the median over those grid points; `None` without 50 such points or without the
+/// channels.
+///
+/// Why at low torque: on sand the slip at full torque is 5–30 %, at the open set's 20 Nm
+/// about 1 % (its truth: 0.018 m/s of 1.7 m/s), so there the ratio is the radius less about
+/// 1 %: close enough to check a file's radius against its 2 % tolerance.
+pub fn rolling_radius(run: &sandvib_model::RunData) -> Option<RollingRadius> {
+    let (v, w, tq) = (
+        run.signal("vehicle_speed")?,
+        run.signal("wheel_speed")?,
+        run.signal("motor_torque")?,
+    );
+    let (vv, vw) = (run.valid("vehicle_speed"), run.valid("wheel_speed"));
+    let peak = tq.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let mut r: Vec<f64> = (0..v.len().min(w.len()).min(tq.len()))
+        .filter(|&i| vv[i] && vw[i] && v[i] > 1.0 && w[i] > 0.0 && tq[i].abs() <= LOW_TORQUE * peak)
+        .map(|i| v[i] / w[i])
+        .collect();
+    let points = r.len();
+    if points < 50 {
+        return None;
+    }
+    Some(RollingRadius {
+        radius: sandvib_model::signal::median(&mut r)?,
+        points,
+    })
+}
+
+/// The torque, as a share of a run's largest, below which [`rolling_radius`] takes the
+/// slip as small.
+pub const LOW_TORQUE: f64 = 0.25;
+
+/// What [`rolling_radius`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RollingRadius {
+    /// m.
+    pub radius: f64,
+    /// The grid points it is the median of.
+    pub points: usize,
+}
+
 /// Checks the channels that must agree through the vehicle: motor speed against gear ratio
 /// × wheel speed (the drive shaft's twist is a fraction of a percent), vehicle speed
 /// against wheel speed × tire radius (1 − slip: on sand 0.5–1.05), and the accelerometers'

@@ -22,6 +22,7 @@ pub mod sim;
 pub mod state;
 pub mod surface;
 pub mod text;
+pub mod tolerance;
 pub mod warning;
 
 pub use data::{Mask, MaskReason, RunData, Samples};
@@ -30,4 +31,5 @@ pub use linear::{Factored, Gp, Mode, Region};
 pub use params::{ParamId, Params, Sand, Vehicle};
 pub use sim::{Aux, Plant, Simulator, State, Trajectory};
 pub use surface::{Surface, SurfaceSpec};
+pub use tolerance::{ToleranceOrigin, Tolerances};
 pub use warning::{Warning, WarningCode};

@@ -462,10 +462,20 @@ fn check_range(origin: &str, info: &ParamInfo, value: f64) -> Result<()> {
 /// Optional descriptive keys that a parameter file may carry besides the parameters.
 const TEXT_KEYS: [&str; 2] = ["name", "description"];
 
+/// The table of tolerances a vehicle file may carry (`crate::tolerance`).
+const TOLERANCE_TABLE: &str = "tolerance";
+
 /// The parsed contents of one parameter file: its values by id, and its name if it has one.
 /// Reads one group's parameters into `Params` by id (the other group stays zero): each
 /// field is set by its name, not by its position in the table.
-fn parse_group(text: &str, origin: &str, group: Group) -> Result<(Option<String>, Params)> {
+/// The tolerances a vehicle file gives, by value, as written (`crate::tolerance` reads them).
+pub(crate) type GivenTolerances = Vec<(ParamId, toml::Value)>;
+
+pub(crate) fn parse_group(
+    text: &str,
+    origin: &str,
+    group: Group,
+) -> Result<(Option<String>, Params, GivenTolerances)> {
     let table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| ModelError::Toml {
@@ -473,7 +483,11 @@ fn parse_group(text: &str, origin: &str, group: Group) -> Result<(Option<String>
             message: e.to_string().trim().to_string(),
         })?;
     let wanted: Vec<&ParamInfo> = PARAMS.iter().filter(|p| p.group == group).collect();
+    let tolerance_table = group == Group::Vehicle && table.contains_key(TOLERANCE_TABLE);
     for key in table.keys() {
+        if tolerance_table && key == TOLERANCE_TABLE {
+            continue;
+        }
         if !TEXT_KEYS.contains(&key.as_str()) && !wanted.iter().any(|p| p.name == key) {
             let known: Vec<&str> = wanted.iter().map(|p| p.name).collect();
             return Err(ModelError::UnknownKey {
@@ -499,8 +513,15 @@ fn parse_group(text: &str, origin: &str, group: Group) -> Result<(Option<String>
         vehicle: EMPTY_VEHICLE,
         sand: EMPTY_SAND,
     };
+    let mut given: Vec<(ParamId, toml::Value)> = Vec::new();
     for info in wanted {
-        let value = match table.get(info.name) {
+        let entry = match table.get(info.name) {
+            Some(toml::Value::Table(t)) if group == Group::Vehicle => {
+                inline_value(origin, info, t, &mut given)?
+            }
+            other => other,
+        };
+        let value = match entry {
             None => {
                 return Err(ModelError::MissingKey {
                     origin: origin.to_string(),
@@ -523,22 +544,88 @@ fn parse_group(text: &str, origin: &str, group: Group) -> Result<(Option<String>
         check_range(origin, info, value)?;
         values.set(info.id, value);
     }
-    Ok((name, values))
+    if group == Group::Vehicle
+        && let Some(t) = table.get(TOLERANCE_TABLE)
+    {
+        table_tolerances(origin, t, &mut given)?;
+    }
+    Ok((name, values, given))
+}
+
+/// A value written `{ value = X, tolerance = T }`: the value, with its tolerance noted in
+/// `given`. Any other key of the inline table is refused.
+fn inline_value<'t>(
+    origin: &str,
+    info: &ParamInfo,
+    t: &'t toml::Table,
+    given: &mut Vec<(ParamId, toml::Value)>,
+) -> Result<Option<&'t toml::Value>> {
+    if let Some(k) = t.keys().find(|k| *k != "value" && *k != TOLERANCE_TABLE) {
+        return Err(ModelError::UnknownKey {
+            origin: origin.to_string(),
+            key: format!("{}.{k}", info.name),
+            known: "value, tolerance".into(),
+        });
+    }
+    if let Some(spec) = t.get(TOLERANCE_TABLE) {
+        given.push((info.id, spec.clone()));
+    }
+    Ok(t.get("value"))
+}
+
+/// The `[tolerance]` table: a tolerance per vehicle value by name; a name that is not a
+/// vehicle value is refused.
+fn table_tolerances(
+    origin: &str,
+    t: &toml::Value,
+    given: &mut Vec<(ParamId, toml::Value)>,
+) -> Result<()> {
+    let Some(t) = t.as_table() else {
+        return Err(ModelError::BadValue {
+            origin: origin.to_string(),
+            key: TOLERANCE_TABLE.into(),
+            value: t.to_string(),
+            reason: "must be a table of tolerances by vehicle value name".into(),
+        });
+    };
+    for (k, spec) in t {
+        let Some(id) = ParamId::from_name(k).filter(|id| id.info().group == Group::Vehicle) else {
+            let known: Vec<&str> = PARAMS
+                .iter()
+                .filter(|p| p.group == Group::Vehicle)
+                .map(|p| p.name)
+                .collect();
+            return Err(ModelError::UnknownKey {
+                origin: origin.to_string(),
+                key: format!("{TOLERANCE_TABLE}.{k}"),
+                known: known.join(", "),
+            });
+        };
+        if given.iter().any(|(g, _)| *g == id) {
+            return Err(ModelError::BadValue {
+                origin: origin.to_string(),
+                key: format!("{TOLERANCE_TABLE}.{k}"),
+                value: spec.to_string(),
+                reason: "is also given inline with the value: give it once".into(),
+            });
+        }
+        given.push((id, spec.clone()));
+    }
+    Ok(())
 }
 
 impl Vehicle {
     /// Parses a vehicle file. `origin` (usually the path) is used in error messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<(Vehicle, Option<String>)> {
-        let (name, p) = parse_group(text, origin, Group::Vehicle)?;
-        let vehicle = p.vehicle;
-        Ok((vehicle, name))
+        let (name, p, _) = parse_group(text, origin, Group::Vehicle)?;
+        Ok((p.vehicle, name))
     }
 }
 
 impl Sand {
     /// Parses a sand file. `origin` (usually the path) is used in error messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<(Sand, Option<String>)> {
-        let (name, p) = parse_group(text, origin, Group::Sand)?;
+        let (name, p, _) = parse_group(text, origin, Group::Sand)?;
         let sand = p.sand;
         Ok((sand, name))
     }
@@ -570,7 +657,7 @@ impl Sand {
     }
 }
 
-const EMPTY_SAND: Sand = Sand {
+pub(crate) const EMPTY_SAND: Sand = Sand {
     f0: 0.0,
     c0: 0.0,
     a0: 0.0,

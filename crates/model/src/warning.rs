@@ -43,6 +43,9 @@ pub enum WarningCode {
     /// A fit run whose innovations stand out from the other runs': the model does not
     /// explain it as it explains them.
     Unexplained,
+    /// A vehicle value the data estimate far (beyond three tolerances) from its file's
+    /// value, or one whose file value the logs contradict (the rolling radius).
+    VehicleValue,
 }
 
 /// The correlation beyond which two estimates are said to be correlated, and a0 and a1 too
@@ -51,7 +54,7 @@ pub const CORRELATION_LIMIT: f64 = 0.95;
 
 impl WarningCode {
     /// Every code, in declaration order.
-    pub const ALL: [WarningCode; 13] = [
+    pub const ALL: [WarningCode; 14] = [
         WarningCode::NotWhite,
         WarningCode::AtBound,
         WarningCode::Correlated,
@@ -65,6 +68,7 @@ impl WarningCode {
         WarningCode::Masked,
         WarningCode::ClockOffset,
         WarningCode::Unexplained,
+        WarningCode::VehicleValue,
     ];
 
     /// The stable name (`not_white`, …), as serialized.
@@ -83,6 +87,7 @@ impl WarningCode {
             WarningCode::Masked => "masked",
             WarningCode::ClockOffset => "clock_offset",
             WarningCode::Unexplained => "unexplained",
+            WarningCode::VehicleValue => "vehicle_value",
         }
     }
 }

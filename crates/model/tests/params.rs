@@ -126,3 +126,54 @@ fn get_and_set_cover_every_parameter() {
         assert_eq!(sandvib_model::ParamId::from_name(id.name()), Some(id));
     }
 }
+
+/// Tolerances in vehicle files (`tests/tolerances/*.toml`, one case per file): a file whose
+/// first line is `# expect: KEY = N %, KEY = X, …` reads with those tolerances (relative or
+/// absolute, 1σ), a file whose first line is `# error: NEEDLE, …` is refused with a message
+/// naming the file and holding every needle. A new case is a new file.
+#[test]
+fn vehicle_tolerances_read_as_written() {
+    use sandvib_model::{ParamId, ToleranceOrigin};
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tolerances");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    assert!(files.len() >= 9, "{} cases", files.len());
+    for path in files {
+        let text = std::fs::read_to_string(&path).unwrap();
+        let origin = path.display().to_string();
+        let first = text.lines().next().unwrap();
+        let result = Vehicle::with_tolerances(&text, &origin);
+        if let Some(needles) = first.strip_prefix("# error: ") {
+            let msg = result.expect_err(&origin).to_string();
+            assert!(msg.contains(&origin), "{origin}: no file in {msg}");
+            for n in needles.split(", ") {
+                assert!(msg.contains(n), "{origin}: no `{n}` in {msg}");
+            }
+            continue;
+        }
+        let spec = first
+            .strip_prefix("# expect: ")
+            .expect("an expect or error line");
+        let (vehicle, tol, _) = result.unwrap_or_else(|e| panic!("{origin}: {e}"));
+        let p = Params::new(vehicle, common::ev().sand);
+        for item in spec.split(", ") {
+            let (key, want) = item.split_once(" = ").unwrap();
+            let id = ParamId::from_name(key).unwrap();
+            let sigma = match want.strip_suffix(" %") {
+                Some(pct) => pct.parse::<f64>().unwrap() / 100.0 * p.get(id),
+                None => want.parse().unwrap(),
+            };
+            assert!(
+                (tol.sigma(id) - sigma).abs() <= 1e-12 * sigma.max(1.0),
+                "{origin}: {key} tolerance {} against {sigma}",
+                tol.sigma(id)
+            );
+        }
+        if text.contains("# expect-origin: default") {
+            assert_eq!(tol.origin(ParamId::MotorInertia), ToleranceOrigin::Default);
+        }
+    }
+}

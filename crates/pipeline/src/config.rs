@@ -285,6 +285,12 @@ pub struct FitConfig {
     /// The largest offset searched, s; an offset beyond it refuses the fit.
     #[serde(default = "default_max_offset")]
     pub max_offset: f64,
+    /// Prediction-error fit: the vehicle files' tolerances (given, else the defaults of
+    /// `sandvib_model::tolerance`) make the fit estimate the vehicle values the data
+    /// determine and widen the intervals for the rest (default true); false takes every
+    /// vehicle value as exact.
+    #[serde(default = "default_true")]
+    pub vehicle_tolerances: bool,
 }
 
 fn default_offset_tolerance() -> f64 {

@@ -250,6 +250,116 @@ pub struct FitReport {
     /// explain that run, and no calibration is written from this fit.
     #[serde(default)]
     pub explained: Vec<Explained>,
+    /// Prediction error: every vehicle value with a tolerance, estimated where the data
+    /// determine it, else held at its file's value with its tolerance in the intervals.
+    #[serde(default)]
+    pub vehicle: Vec<VehicleValueReport>,
+    /// Prediction error: per free parameter, where its standard error comes from.
+    #[serde(default)]
+    pub uncertainty: BTreeMap<String, UncertaintySources>,
+    /// Per fit run: the effective rolling radius its logs give (vehicle over wheel speed at
+    /// low torque) against the vehicle file's tire radius.
+    #[serde(default)]
+    pub rolling_radius: Vec<RollingRadiusReport>,
+}
+
+/// One fit run's rolling radius from its logs (`sandvib_ingest::quality::rolling_radius`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RollingRadiusReport {
+    pub run: String,
+    /// From the logs, m, and the grid points it is the median of.
+    pub from_logs: f64,
+    pub points: usize,
+    /// The vehicle file's tire radius and its tolerance (1σ), m.
+    pub file: f64,
+    pub tolerance: f64,
+    /// Whether they differ by more than the tolerance.
+    pub differs: bool,
+}
+
+/// One vehicle value in `fit.json` (`sandvib_ident::estimates::VehicleEstimate`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct VehicleValueReport {
+    /// The parameter (SPEC §2) and its unit.
+    pub name: String,
+    pub unit: String,
+    /// The fit runs whose vehicle files have this value.
+    pub runs: Vec<String>,
+    /// The vehicle file's value and its tolerance (1σ, in `unit`), and whether the file
+    /// gave the tolerance (else the documented default).
+    pub prior: f64,
+    pub tolerance: f64,
+    pub tolerance_from_file: bool,
+    /// The value the fit used (the estimate, or the file's), its standard error and 95 %
+    /// interval.
+    pub estimate: f64,
+    pub std_error: f64,
+    pub ci95: [f64; 2],
+    /// `determined by the data` (estimated, its tolerance a prior) or `held by its
+    /// tolerance` (kept at the file's value, its tolerance carried into the intervals).
+    pub status: String,
+    /// The data's information about it over its tolerance's (≥ 1: estimated).
+    pub information_ratio: Option<f64>,
+}
+
+/// Where one parameter's standard error comes from: the measurement noise and the surface,
+/// and each vehicle value's tolerance (by name), each a standard error in the parameter's
+/// unit; their squares add up to the square of the likelihood's standard error (before
+/// an interval is widened for the static sinkage).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct UncertaintySources {
+    pub from_data: f64,
+    pub from_vehicle: BTreeMap<String, f64>,
+}
+
+/// The vehicle values and the uncertainty's sources of a fit, as `fit.json` has them.
+fn vehicle_reports(
+    res: &FitResult,
+) -> (
+    Vec<VehicleValueReport>,
+    BTreeMap<String, UncertaintySources>,
+) {
+    let values = res
+        .vehicle
+        .iter()
+        .map(|v| VehicleValueReport {
+            name: v.name.to_string(),
+            unit: ParamId::from_name(v.name)
+                .map_or("", |id| id.info().unit)
+                .to_string(),
+            runs: v.runs.clone(),
+            prior: v.prior,
+            tolerance: v.tolerance,
+            tolerance_from_file: v.tolerance_from_file,
+            estimate: v.estimate,
+            std_error: v.std_error,
+            ci95: [v.ci95.0, v.ci95.1],
+            status: match v.determined {
+                true => "determined by the data",
+                false => "held by its tolerance",
+            }
+            .to_string(),
+            information_ratio: finite(v.information_ratio),
+        })
+        .collect();
+    let mut sources = BTreeMap::new();
+    if let Some(parts) = &res.uncertainty_parts {
+        for (i, name) in res.names.iter().enumerate() {
+            sources.insert(
+                name.to_string(),
+                UncertaintySources {
+                    from_data: parts.from_data[i],
+                    from_vehicle: parts
+                        .labels
+                        .iter()
+                        .zip(&parts.from_vehicle)
+                        .map(|(l, row)| (l.clone(), row[i]))
+                        .collect(),
+                },
+            );
+        }
+    }
+    (values, sources)
 }
 
 /// What [`FitReport::new`] needs besides the result.
@@ -319,6 +429,7 @@ impl FitReport {
             .as_ref()
             .map_or_else(Vec::new, |p| crate::data_quality::explained(&p.innovations));
         let parameters = parameters(ctx, res);
+        let (vehicle, uncertainty) = vehicle_reports(res);
         let names_to = |values: &[f64]| -> BTreeMap<String, f64> {
             settings
                 .free
@@ -387,6 +498,9 @@ impl FitReport {
                 .collect(),
             data_quality: ctx.data_quality.clone(),
             explained,
+            vehicle,
+            uncertainty,
+            rolling_radius: Vec::new(),
         }
     }
 

@@ -246,7 +246,7 @@ pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Output
     // Every vehicle gets the fitted values (the sand is shared by all runs).
     let params: BTreeMap<String, Params> = vehicles
         .iter()
-        .map(|(name, v)| (name.clone(), fit.apply(v)))
+        .map(|(name, v)| (name.clone(), fit.apply_vehicle(name, v)))
         .collect();
     st.end("fit");
 

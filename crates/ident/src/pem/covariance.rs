@@ -6,6 +6,7 @@
 use super::filter::Innov;
 use super::prepare::CHANNELS;
 use super::problem::PemProblem;
+use super::vehicle::{Propagation, propagate};
 use crate::estimates::InnovationStats;
 use crate::uncertainty::{Uncertainty, invert};
 use faer::Mat;
@@ -14,7 +15,7 @@ use sandvib_model::{Warning, WarningCode};
 
 /// The most free parameters (model and surface) the fit takes: the score of one
 /// innovation is a fixed-size array.
-pub(super) const MAX_FREE: usize = 16;
+pub(super) const MAX_FREE: usize = 32;
 
 /// An interval is "wide" beyond ±this fraction of its estimate.
 pub const WIDE_FRACTION: f64 = 0.5;
@@ -26,44 +27,79 @@ pub const WHITENESS_P: f64 = 0.01;
 const LAGS: usize = 20;
 const MIN_INNOVATIONS: usize = 30;
 
+/// What the likelihood says about the uncertainty at the estimate ([`intervals`]).
+pub(super) struct Intervals {
+    /// The sandwich with the held vehicle values' tolerance added, and the Fisher one.
+    pub(super) unc: Uncertainty,
+    pub(super) fisher: Uncertainty,
+    /// A warning when the information is singular.
+    pub(super) singular: Option<Warning>,
+    /// The sandwich alone (optimizer coordinates), the inverse information it is made
+    /// with, and what the held vehicle values add.
+    pub(super) sandwich: Option<Mat<f64>>,
+    pub(super) inverse_information: Option<Mat<f64>>,
+    pub(super) held: Option<Propagation>,
+}
+
 /// The estimate's uncertainty from the likelihood at `z` (optimizer coordinates), `j` the
-/// Jacobian in Fisher-scoring form and `w` its working residuals: the sandwich (never
-/// narrower than the information alone says) and the Fisher one, and a warning when the
-/// information is singular.
+/// Jacobian in Fisher-scoring form and `w` its working residuals, `jh` the held vehicle
+/// values' columns: the sandwich (never narrower than the information alone says) plus
+/// the held values' `S σ² Sᵀ`, and the Fisher one, and a warning when the information is
+/// singular. The estimated vehicle values' prior rows count as information and, their
+/// precision known, as the score's covariance too (so a value the data do not know keeps
+/// its tolerance as its interval).
 pub(super) fn intervals(
     problem: &PemProblem,
     outs: &[Vec<Innov>],
     (j, w): (&Mat<f64>, &[f64]),
-    z: &[f64],
-    estimate: &[f64],
-) -> (Uncertainty, Uncertainty, Option<Warning>) {
+    (z, estimate): (&[f64], &[f64]),
+    jh: Option<&Mat<f64>>,
+) -> Intervals {
     let n = z.len();
-    let (info, bmat) = information_and_score(outs, j, w, n, problem.pem.block);
-    match invert(&info) {
-        Some(ii) => {
-            let sw = &ii * &bmat * &ii;
-            // Never narrower than the likelihood's own information says.
-            let cov = Mat::from_fn(n, n, |a, b| {
-                if a == b {
-                    sw[(a, a)].max(ii[(a, a)])
-                } else {
-                    sw[(a, b)]
-                }
-            });
-            (
-                Uncertainty::from_cov(z, estimate, &problem.log, &cov),
-                Uncertainty::from_cov(z, estimate, &problem.log, &ii),
-                None,
-            )
+    let (mut info, mut bmat) = information_and_score(outs, j, w, n, problem.pem.block);
+    for k in problem.prior_rows(j.nrows()) {
+        for a in 0..n {
+            for b in 0..n {
+                let x = j[(k, a)] * j[(k, b)];
+                info[(a, b)] += x;
+                bmat[(a, b)] += x;
+            }
         }
-        None => (
-            Uncertainty::unknown(n),
-            Uncertainty::unknown(n),
-            Some(Warning::new(
+    }
+    let Some(ii) = invert(&info) else {
+        return Intervals {
+            unc: Uncertainty::unknown(n),
+            fisher: Uncertainty::unknown(n),
+            singular: Some(Warning::new(
                 WarningCode::NotDetermined,
                 "the Fisher information is singular: the data cannot identify every free parameter",
             )),
-        ),
+            sandwich: None,
+            inverse_information: None,
+            held: None,
+        };
+    };
+    let sw = &ii * &bmat * &ii;
+    // Never narrower than the likelihood's own information says.
+    let sandwich = Mat::from_fn(n, n, |a, b| {
+        if a == b {
+            sw[(a, a)].max(ii[(a, a)])
+        } else {
+            sw[(a, b)]
+        }
+    });
+    let held = jh.map(|jh| propagate(&problem.held, &ii, j, jh));
+    let cov = match &held {
+        Some(p) => &sandwich + &p.covariance(&problem.held),
+        None => sandwich.clone(),
+    };
+    Intervals {
+        unc: Uncertainty::from_cov(z, estimate, &problem.log, &cov),
+        fisher: Uncertainty::from_cov(z, estimate, &problem.log, &ii),
+        singular: None,
+        sandwich: Some(sandwich),
+        inverse_information: Some(ii),
+        held,
     }
 }
 

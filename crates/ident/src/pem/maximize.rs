@@ -6,6 +6,8 @@ use super::covariance::{self, MAX_FREE, at_bounds, width_warning};
 use super::prepare::PemSettings;
 use super::problem::{PemProblem, SurfaceParam};
 use super::surface::{corner_start, height_rms_ratio, window_surfaces};
+use super::vehicle::{self, VehicleSplit};
+use super::vehicle_report::VehicleReport;
 use crate::error::IdentError;
 use crate::estimates::{FitResult, IntervalMethod, PemReport, StartResult, SurfaceModel};
 use crate::lm::{LevenbergMarquardt, ProgressObserver, cost_of, solve};
@@ -16,16 +18,18 @@ use std::sync::atomic::Ordering;
 
 /// One prediction-error fit; `held` names the parameters a refit holds, for its progress.
 /// A refit (`held` not empty) starts from the fit's estimate, the surface's corner included,
-/// so it does not search the corner's grid for a start.
+/// so it does not search the corner's grid for a start. `vehicle` says which vehicle values
+/// are estimated beside the model's parameters and which are held with their tolerance.
 pub(super) fn fit_once(
     runs: &[FitRun],
     fit: &FitSettings,
     pem: &PemSettings,
     progress: Option<ProgressFn>,
-    held: Vec<(&'static str, f64)>,
+    (held, vehicle): (Vec<(&'static str, f64)>, &VehicleSplit),
 ) -> Result<FitResult, IdentError> {
-    let problem = PemProblem::new(runs, fit, pem)?;
+    let problem = PemProblem::new(runs, fit, pem)?.with_vehicle(vehicle);
     let names = problem.names();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
     // The start is reported with the result; the problem itself goes to the solver.
     let mut x0 = checked_start(&problem, &names)?;
     if held.is_empty() {
@@ -51,35 +55,32 @@ pub(super) fn fit_once(
     let outs = problem.innovations(&estimate)?;
     let r = problem
         .last
-        .residuals(&z, |_| Ok(problem.residuals_of(&outs)))
+        .residuals(&z, |_| Ok(problem.residuals_of(&outs, &estimate)))
         .map_err(IdentError::from_solver)?;
     let j = match solved.jacobian {
         Some(j) => j,
         None => problem.jacobian(&z).map_err(IdentError::from_solver)?,
     };
     let w = problem.working_residuals(&r);
-    let (unc, fisher, singular) = covariance::intervals(&problem, &outs, (&j, &w), &z, &estimate);
-    let mut warnings: Vec<_> = singular.into_iter().collect();
-    warnings.extend(unc.warnings(&names, |a, ci| width_warning(names[a], estimate[a], ci)));
-    warnings.extend(at_bounds(&problem, &z, &names, &unc.correlation));
+    let jh = match problem.held.is_empty() {
+        true => None,
+        false => Some(problem.held_columns(&estimate)?),
+    };
+    let iv = covariance::intervals(&problem, &outs, (&j, &w), (&z, &estimate), jh.as_ref());
+    let unc = &iv.unc;
     let innovations = covariance::innovation_stats(&problem, &outs);
-    warnings.extend(covariance::not_white(&innovations));
     let n_model = fit.free.len();
+    let report = VehicleReport::of(&problem, &iv, &estimate);
+    let warnings = warnings_at(&problem, &iv, (&z, &estimate), &innovations, &report);
     let sm = problem.surface_of(&estimate);
-    let fit_percent = tracked_fit_percent(runs, fit, pem, &estimate[..n_model], &sm)?;
+    let fitted_runs = vehicle::apply(runs, &report.values);
+    let fit_percent = tracked_fit_percent(&fitted_runs, fit, pem, &estimate[..n_model], &sm)?;
     let h_scale = height_rms_ratio(&sm);
-    let surface_rms_ci95 = problem
-        .extra
-        .iter()
-        .position(|p| *p == SurfaceParam::Rms)
-        .map(|i| {
-            let (l, h) = unc.ci95[n_model + i];
-            (l * h_scale, h * h_scale)
-        });
+    let surface_rms_ci95 = surface_rms_interval(&problem, unc, h_scale);
     let model = |v: &[f64]| v[..n_model].to_vec();
     let nll_final = cost_of(&r);
     Ok(FitResult {
-        names: names[..n_model].to_vec(),
+        names: fit.free.iter().map(|id| id.name()).collect(),
         estimate: model(&estimate),
         std_error: model(&unc.std_error),
         ci95: unc.ci95[..n_model].to_vec(),
@@ -110,11 +111,64 @@ pub(super) fn fit_once(
             nll_initial,
             nll_final,
             innovations,
-            std_error_fisher: model(&fisher.std_error),
+            std_error_fisher: model(&iv.fisher.std_error),
             static_sinkage: None,
             load_sinkages: None,
         }),
+        vehicle: report.values,
+        uncertainty_parts: report.parts,
     })
+}
+
+/// The interval of the surface height's RMS, when the surface's RMS is free (`h_scale` the
+/// height's RMS over the model's `h₁`).
+fn surface_rms_interval(
+    problem: &PemProblem,
+    unc: &crate::uncertainty::Uncertainty,
+    h_scale: f64,
+) -> Option<(f64, f64)> {
+    let n_model = problem.fit.free.len();
+    problem
+        .extra
+        .iter()
+        .position(|p| *p == SurfaceParam::Rms)
+        .map(|i| {
+            let (l, h) = unc.ci95[n_model + i];
+            (l * h_scale, h * h_scale)
+        })
+}
+
+/// The fit's warnings at the estimate (`z` in the optimizer's coordinates, `estimate` in
+/// physical values): a singular information, wide intervals (of the model's and the
+/// surface's parameters; a vehicle value's is judged against its tolerance), correlations
+/// (not between two vehicle values: they put no model parameter in doubt), bounds, the
+/// innovations' whiteness, and the vehicle values'.
+fn warnings_at(
+    problem: &PemProblem,
+    iv: &covariance::Intervals,
+    (z, estimate): (&[f64], &[f64]),
+    innovations: &[crate::estimates::InnovationStats],
+    report: &VehicleReport,
+) -> Vec<sandvib_model::Warning> {
+    let names = problem.names();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    let unc = &iv.unc;
+    let mut warnings: Vec<_> = iv.singular.clone().into_iter().collect();
+    let off = problem.vehicle_offset();
+    let is_vehicle = |p: &String| names[off..].contains(&p.as_str());
+    warnings.extend(
+        unc.warnings(&names, |a, ci| {
+            (a < off)
+                .then(|| width_warning(names[a], estimate[a], ci))
+                .flatten()
+        })
+        .into_iter()
+        .filter(|w| !(w.parameters.len() > 1 && w.parameters.iter().all(is_vehicle))),
+    );
+    warnings.extend(at_bounds(problem, z, &names, &unc.correlation));
+    warnings.extend(covariance::not_white(innovations));
+    warnings.extend(report.warnings(&names[..problem.fit.free.len()]));
+    warnings
 }
 
 /// The windowed fit percent at the estimate, as the output-error fit reports it, but with

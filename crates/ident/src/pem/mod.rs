@@ -48,6 +48,8 @@ pub mod problem;
 pub mod refit;
 pub mod split;
 pub mod surface;
+pub mod vehicle;
+mod vehicle_report;
 
 pub use crate::estimates::{InnovationStats, LoadSinkages, PemReport, StaticSinkage, SurfaceModel};
 pub use covariance::{WHITENESS_P, WIDE_FRACTION};
@@ -60,22 +62,58 @@ use crate::error::IdentError;
 use crate::estimates::FitResult;
 use crate::settings::{FitRun, FitSettings, ProgressFn};
 use split::{LoadLine, StaticSplit};
+use vehicle::VehicleSplit;
 
 /// The prediction-error fit. `fit` gives the free model parameters, their start and bounds
 /// and the iteration limit (its window settings are used only for the windowed fit percent
 /// reported beside the likelihood, so that the calibration gate reads the same figure for
-/// both methods).
+/// both methods). The runs' vehicle tolerances decide which vehicle values are estimated
+/// and which widen the intervals ([`vehicle`]).
 pub fn fit(
     runs: &[FitRun],
     fit: &FitSettings,
     pem: &PemSettings,
     progress: Option<ProgressFn>,
 ) -> Result<FitResult, IdentError> {
-    let mut res = maximize::fit_once(runs, fit, pem, progress.clone(), Vec::new())?;
-    if let Some(split) = StaticSplit::of(runs, fit, &res) {
-        split.apply(runs, fit, pem, progress, &mut res)?;
-    } else if let Some(line) = LoadLine::of(runs, fit, &res) {
+    let candidates = vehicle::candidates(runs, fit);
+    let screen = VehicleSplit {
+        free: Vec::new(),
+        held: candidates.clone(),
+    };
+    let mut res = maximize::fit_once(runs, fit, pem, progress.clone(), (Vec::new(), &screen))?;
+    let chosen = vehicle::choose(candidates, &res.vehicle);
+    let (fit, pem) = if chosen.free.is_empty() {
+        (fit.clone(), pem.clone())
+    } else {
+        let (fit, pem) = from_estimate(fit, pem, &res);
+        let first = res;
+        res = maximize::fit_once(runs, &fit, &pem, progress.clone(), (Vec::new(), &chosen))?;
+        res.cost_initial = first.cost_initial;
+        res.iterations += first.iterations;
+        res.simulations += first.simulations;
+        res.starts = first.starts;
+        (fit, pem)
+    };
+    let fitted = vehicle::apply(runs, &res.vehicle);
+    if let Some(split) = StaticSplit::of(&fitted, &fit, &res) {
+        split.apply((&fitted, &chosen), &fit, &pem, progress, &mut res)?;
+    } else if let Some(line) = LoadLine::of(&fitted, &fit, &res) {
         line.apply(&mut res);
     }
     Ok(res)
+}
+
+/// The settings of a refit from `res`'s estimate: the model parameters and the surface's
+/// model start there.
+fn from_estimate(
+    fit: &FitSettings,
+    pem: &PemSettings,
+    res: &FitResult,
+) -> (FitSettings, PemSettings) {
+    let fit = FitSettings {
+        initial: res.estimate.clone(),
+        ..fit.clone()
+    };
+    let pem = surface::pem_at_estimate(pem, res);
+    (fit, pem)
 }

@@ -4,6 +4,7 @@
 
 use super::filter::{Innov, filter_run};
 use super::prepare::{CHANNELS, Meas, PemSettings, PreparedRun, prepare};
+use super::vehicle::{PRIOR_SPAN, VehicleSplit, VehicleValue};
 use crate::error::{IdentError, named_values};
 use crate::estimates::SurfaceModel;
 use crate::lm::{ResidualCache, WorkingResiduals};
@@ -11,6 +12,7 @@ use crate::settings::{FitRun, FitSettings};
 use crate::uncertainty::{from_log, to_log};
 use argmin::core::{Error, Jacobian, Operator};
 use faer::Mat;
+use sandvib_model::Params;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// A surface parameter estimated beside the model's.
@@ -72,6 +74,11 @@ pub struct PemProblem<'a> {
     pub(super) log: Vec<bool>,
     pub evaluations: AtomicUsize,
     pub(super) last: ResidualCache,
+    /// Vehicle values estimated with their tolerance as a prior (after the surface's
+    /// parameters in the vector; one prior residual each at the end of the residuals), and
+    /// those held at their file's value whose tolerance goes into the intervals.
+    pub(super) vehicle: Vec<VehicleValue>,
+    pub(super) held: Vec<VehicleValue>,
 }
 
 impl std::fmt::Debug for PemProblem<'_> {
@@ -126,7 +133,59 @@ impl<'a> PemProblem<'a> {
             log,
             evaluations: AtomicUsize::new(0),
             last: ResidualCache::default(),
+            vehicle: Vec::new(),
+            held: Vec::new(),
         })
+    }
+
+    /// The problem with the vehicle values `free` estimated (each as a factor on the file
+    /// values, within ±[`PRIOR_SPAN`] tolerances of 1, starting from the runs' values) and
+    /// `held` at their runs' values, their tolerance carried into the intervals.
+    pub(super) fn with_vehicle(mut self, split: &VehicleSplit) -> Self {
+        for v in &split.free {
+            let (i, nominal) = v.nominal[0];
+            let start = self.runs[i].params.get(v.id) / nominal;
+            let lo = (1.0 - PRIOR_SPAN * v.sigma).max(0.05);
+            let hi = 1.0 + PRIOR_SPAN * v.sigma;
+            self.initial.push(start.clamp(lo, hi));
+            self.lower.push(lo);
+            self.upper.push(hi);
+            self.log.push(true);
+        }
+        self.vehicle = split.free.clone();
+        self.held = split.held.clone();
+        self
+    }
+
+    /// Index of the first vehicle value in the parameter vector.
+    pub(super) fn vehicle_offset(&self) -> usize {
+        self.fit.free.len() + self.extra.len()
+    }
+
+    /// Run `i`'s parameters at the full parameter vector `values`, with `over` (a held
+    /// vehicle value and a factor on the run's value) applied.
+    pub(super) fn params_for(
+        &self,
+        i: usize,
+        values: &[f64],
+        over: Option<(&VehicleValue, f64)>,
+    ) -> Params {
+        let mut p = self.runs[i].params;
+        for (id, v) in self.fit.free.iter().zip(values) {
+            p.set(*id, *v);
+        }
+        let off = self.vehicle_offset();
+        for (vv, f) in self.vehicle.iter().zip(values.get(off..).unwrap_or(&[])) {
+            if let Some(nominal) = vv.nominal_of(i) {
+                p.set(vv.id, nominal * f);
+            }
+        }
+        if let Some((vv, f)) = over
+            && vv.nominal_of(i).is_some()
+        {
+            p.set(vv.id, p.get(vv.id) * f);
+        }
+        p
     }
 
     pub fn to_opt(&self, v: &[f64]) -> Vec<f64> {
@@ -148,16 +207,23 @@ impl<'a> PemProblem<'a> {
     /// Runs the filter over every run: per run, the innovations in the likelihood in time
     /// order. Runs go in parallel and are put together in order (thread-count independent).
     pub(super) fn innovations(&self, values: &[f64]) -> Result<Vec<Vec<Innov>>, IdentError> {
+        self.innovations_with(values, None)
+    }
+
+    /// [`PemProblem::innovations`] with `over` in place of a vehicle value.
+    fn innovations_with(
+        &self,
+        values: &[f64],
+        over: Option<(&VehicleValue, f64)>,
+    ) -> Result<Vec<Vec<Innov>>, IdentError> {
         use rayon::prelude::*;
         self.evaluations.fetch_add(1, Ordering::Relaxed);
         let surface = self.surface_of(values);
         self.runs
             .par_iter()
-            .map(|run| {
-                let mut p = run.params;
-                for (id, v) in self.fit.free.iter().zip(values) {
-                    p.set(*id, *v);
-                }
+            .enumerate()
+            .map(|(i, run)| {
+                let p = self.params_for(i, values, over);
                 filter_run(run, &p, &surface, None).map_err(|source| IdentError::Filter {
                     run: run.name.clone(),
                     parameters: named_values(&self.names(), values),
@@ -168,8 +234,9 @@ impl<'a> PemProblem<'a> {
     }
 
     /// Residuals whose squares sum to the negative log-likelihood (up to a constant): per
-    /// run, first every `e/√S`, then every `√ln(S/R)`.
-    pub(super) fn residuals_of(&self, outs: &[Vec<Innov>]) -> Vec<f64> {
+    /// run, first every `e/√S`, then every `√ln(S/R)`; then, per estimated vehicle value,
+    /// its prior's `(v − v_file)/σ` (so the sum is the negative log-posterior).
+    pub(super) fn residuals_of(&self, outs: &[Vec<Innov>], values: &[f64]) -> Vec<f64> {
         let mut r = Vec::with_capacity(2 * outs.iter().map(Vec::len).sum::<usize>());
         for (run, innov) in self.runs.iter().zip(outs) {
             r.extend(innov.iter().map(|i| i.e / i.s.sqrt()));
@@ -179,11 +246,20 @@ impl<'a> PemProblem<'a> {
                     .map(|i| (i.s / run.r[i.ch as usize]).ln().max(0.0).sqrt()),
             );
         }
+        let off = self.vehicle_offset();
+        for (vv, v) in self.vehicle.iter().zip(values.get(off..).unwrap_or(&[])) {
+            r.push((v - 1.0) / vv.sigma);
+        }
         r
     }
 
     pub(super) fn residuals(&self, values: &[f64]) -> Result<Vec<f64>, IdentError> {
-        Ok(self.residuals_of(&self.innovations(values)?))
+        Ok(self.residuals_of(&self.innovations(values)?, values))
+    }
+
+    /// The rows of the prior residuals, at the end of the residual vector.
+    pub(super) fn prior_rows(&self, len: usize) -> std::ops::Range<usize> {
+        len - self.vehicle.len()..len
     }
 
     /// Per innovation in the likelihood, the indices of its two residuals: run after run,
@@ -263,10 +339,7 @@ impl<'a> PemProblem<'a> {
             .collect();
         r.meas.sort_by(|a, b| a.t.total_cmp(&b.t));
         r.first = r.meas.partition_point(|m| m.t < self.pem.burn_in);
-        let mut p = r.params;
-        for (id, v) in self.fit.free.iter().zip(values) {
-            p.set(*id, *v);
-        }
+        let p = self.params_for(run, values, None);
         let innov = filter_run(&r, &p, &self.surface_of(values), None).map_err(|source| {
             IdentError::Filter {
                 run: r.name.clone(),
@@ -280,11 +353,49 @@ impl<'a> PemProblem<'a> {
             .sum())
     }
 
-    /// Names of the full parameter vector.
-    pub fn names(&self) -> Vec<&'static str> {
-        let mut n: Vec<&'static str> = self.fit.free.iter().map(|id| id.name()).collect();
-        n.extend(self.extra.iter().map(|p| p.name()));
+    /// Names of the full parameter vector (a vehicle value's factor by the value's name).
+    pub fn names(&self) -> Vec<String> {
+        let mut n: Vec<String> = self.fit.free.iter().map(|id| id.name().into()).collect();
+        n.extend(self.extra.iter().map(|p| p.name().into()));
+        n.extend(self.vehicle.iter().map(|v| v.label()));
         n
+    }
+
+    /// Per held vehicle value, the Jacobian column (Fisher-scoring form, as
+    /// [`Jacobian::jacobian`]'s) of the residuals at `values` with respect to the log of that
+    /// value: one filter pass each, in parallel.
+    pub(super) fn held_columns(&self, values: &[f64]) -> Result<Mat<f64>, IdentError> {
+        use rayon::prelude::*;
+        let mut r0 = self.residuals(values)?;
+        let n = r0.len();
+        let base_roots = r0.clone();
+        self.square_the_roots(&mut r0);
+        let cols: Vec<Vec<f64>> = self
+            .held
+            .par_iter()
+            .map(|vv| {
+                let h: f64 = 1e-5;
+                let outs = self.innovations_with(values, Some((vv, h.exp())))?;
+                let mut r = self.residuals_of(&outs, values);
+                self.square_the_roots(&mut r);
+                Ok(r.iter().zip(&r0).map(|(a, b)| (a - b) / h).collect())
+            })
+            .collect::<Result<_, IdentError>>()?;
+        let mut j = Mat::from_fn(n, self.held.len(), |k, i| cols[i][k]);
+        self.fisher_form(&mut j, &base_roots);
+        Ok(j)
+    }
+
+    /// A Jacobian of [`PemProblem::log_variances`] turned into Fisher-scoring form, `r0` the
+    /// residuals (with the roots) where it was taken.
+    fn fisher_form(&self, j: &mut Mat<f64>, r0: &[f64]) {
+        for (a, b) in self.row_pairs() {
+            for c in 0..j.ncols() {
+                let dln = j[(b, c)];
+                j[(a, c)] += 0.5 * r0[a] * dln;
+                j[(b, c)] = dln / std::f64::consts::SQRT_2;
+            }
+        }
     }
 }
 
@@ -323,13 +434,7 @@ impl Jacobian for PemProblem<'_> {
             &upper,
             1e-5,
         )?;
-        for (a, b) in self.row_pairs() {
-            for c in 0..j.ncols() {
-                let dln = j[(b, c)];
-                j[(a, c)] += 0.5 * r0[a] * dln;
-                j[(b, c)] = dln / std::f64::consts::SQRT_2;
-            }
-        }
+        self.fisher_form(&mut j, &r0);
         Ok(j)
     }
 }
@@ -344,6 +449,9 @@ impl WorkingResiduals for PemProblem<'_> {
     /// `ln S/√2`.
     fn model_change(&self, r: &[f64], r_new: &[f64]) -> Vec<f64> {
         let mut d = vec![0.0; r.len()];
+        for k in self.prior_rows(r.len()) {
+            d[k] = r_new[k] - r[k];
+        }
         for (a, b) in self.row_pairs() {
             let dln = r_new[b] * r_new[b] - r[b] * r[b];
             d[a] = r_new[a] * (0.5 * dln).exp() - r[a];

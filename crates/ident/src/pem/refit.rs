@@ -3,7 +3,9 @@
 
 use super::maximize::fit_once;
 use super::prepare::PemSettings;
-use crate::estimates::{FitResult, IntervalMethod, SurfaceModel};
+use super::surface::pem_at_estimate;
+use super::vehicle::VehicleSplit;
+use crate::estimates::{FitResult, IntervalMethod};
 use crate::settings::{FitRun, FitSettings, ProgressFn};
 use sandvib_model::{ParamId, Warning, WarningCode};
 
@@ -34,7 +36,7 @@ pub(super) struct Refits {
 /// other parameter's interval (and the surface RMS's) is widened to hold the refits'.
 pub(super) fn refit_at_ends(
     split: Ends,
-    runs: &[FitRun],
+    (runs, vehicle): (&[FitRun], &VehicleSplit),
     fit: &FitSettings,
     pem: &PemSettings,
     progress: Option<ProgressFn>,
@@ -52,15 +54,7 @@ pub(super) fn refit_at_ends(
         upper: pick(&fit.upper),
         ..fit.clone()
     };
-    let mut sub_pem = pem.clone();
-    if let Some(p) = &res.pem {
-        sub_pem.surface = SurfaceModel {
-            rms_free: pem.surface.rms_free,
-            wavelength_min_free: pem.surface.wavelength_min_free,
-            wavelength_max_free: pem.surface.wavelength_max_free,
-            ..p.model
-        };
-    }
+    let sub_pem = pem_at_estimate(pem, res);
     let mut out = Refits::default();
     for (a0, a1) in split.at {
         if ((a0 - res.estimate[ia0]) / res.estimate[ia0]).abs() < SAME_SPLIT {
@@ -79,7 +73,7 @@ pub(super) fn refit_at_ends(
         let shown = vec![(n0, a0), (n1, a1)];
         // A refit that fails (the filter can diverge at an end of the line) leaves the
         // fit's own result and says which end its intervals do not hold.
-        let end = match fit_once(&held, &sub, &sub_pem, progress.clone(), shown) {
+        let end = match fit_once(&held, &sub, &sub_pem, progress.clone(), (shown, vehicle)) {
             Ok(end) => end,
             Err(e) => {
                 out.failed.push(

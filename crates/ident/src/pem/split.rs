@@ -5,6 +5,7 @@
 use super::covariance::width_warning;
 use super::prepare::PemSettings;
 use super::refit::{Ends, Refits, refit_at_ends};
+use super::vehicle::VehicleSplit;
 use crate::error::IdentError;
 use crate::estimates::{FitResult, IntervalMethod, LoadSinkages, StaticSinkage};
 use crate::settings::{FitRun, FitSettings, ProgressFn};
@@ -151,7 +152,7 @@ impl StaticSplit {
 
     pub(super) fn apply(
         &self,
-        runs: &[FitRun],
+        (runs, vehicle): (&[FitRun], &VehicleSplit),
         fit: &FitSettings,
         pem: &PemSettings,
         progress: Option<ProgressFn>,
@@ -171,7 +172,7 @@ impl StaticSplit {
             ia1,
             at: [self.end(self.sum, false), self.end(self.sum, true)],
         };
-        let refits = refit_at_ends(ends, runs, fit, pem, progress, res);
+        let refits = refit_at_ends(ends, (runs, vehicle), fit, pem, progress, res);
         if let Some(p) = res.pem.as_mut() {
             p.static_sinkage = Some(StaticSinkage {
                 load: self.load,

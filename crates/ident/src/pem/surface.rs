@@ -151,6 +151,21 @@ pub(super) fn height_rms_ratio(s: &SurfaceModel) -> f64 {
     (integral / std::f64::consts::PI).sqrt()
 }
 
+/// `pem` with the surface model at `res`'s estimate (what is free stays free): where a
+/// refit starts.
+pub(super) fn pem_at_estimate(pem: &PemSettings, res: &crate::FitResult) -> PemSettings {
+    let mut out = pem.clone();
+    if let Some(p) = &res.pem {
+        out.surface = SurfaceModel {
+            rms_free: pem.surface.rms_free,
+            wavelength_min_free: pem.surface.wavelength_min_free,
+            wavelength_max_free: pem.surface.wavelength_max_free,
+            ..p.model
+        };
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

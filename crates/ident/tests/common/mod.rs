@@ -89,6 +89,7 @@ pub fn generated_run(dir: &Path, map: &ChannelMap, run: &DayRun, surface: &Surfa
     FitRun {
         data: ing.run,
         params: *p,
+        tolerances: sandvib_model::Tolerances::exact(),
     }
 }
 
@@ -142,6 +143,7 @@ pub fn sample_runs() -> Vec<FitRun> {
         FitRun {
             data: ing.run,
             params: params(veh),
+            tolerances: sandvib_model::Tolerances::exact(),
         }
     })
     .collect()

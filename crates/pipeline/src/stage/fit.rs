@@ -9,6 +9,7 @@ use crate::inputs::sha256_file;
 use crate::outputs::{FitContext, FitReport};
 use crate::progress::{Artifact, Obs};
 use sandvib_ident::clock::{self, ClockSettings, SourceOffset};
+use sandvib_ident::estimates::VehicleEstimate;
 use sandvib_ident::output_error::{Compared, FitProblem, fit_with_progress};
 use sandvib_ident::pem::{PemSettings, SurfaceModel};
 use sandvib_ident::{FitResult, FitRun, FitSettings, Method};
@@ -181,6 +182,8 @@ pub struct FitStage {
     pub residuals: Option<Compared>,
     /// Every non-powertrain source's clock offset in every fit run (prediction-error fit).
     pub offsets: Vec<SourceOffset>,
+    /// Each fit run's vehicle (the pipeline's `[vehicles]` name).
+    pub vehicle_of: BTreeMap<String, String>,
 }
 
 impl FitStage {
@@ -191,6 +194,42 @@ impl FitStage {
             p.set(*id, *v);
         }
         p
+    }
+
+    /// The vehicle `name`'s parameters `base` with the fitted values put in, and the
+    /// vehicle values the fit estimated for it ([`FitStage::estimated_for`]).
+    pub fn apply_vehicle(&self, name: &str, base: &Params) -> Params {
+        let mut p = self.apply(base);
+        for v in self.estimated_for(name, base) {
+            if let Some(id) = ParamId::from_name(v.name) {
+                p.set(id, v.estimate);
+            }
+        }
+        p
+    }
+
+    /// The vehicle values the fit estimated that are vehicle `name`'s (`base` its file's
+    /// parameters): those of its fit runs, and for a vehicle without fit runs those of
+    /// every fit run (values of the car) where its file has the same value.
+    pub fn estimated_for(&self, name: &str, base: &Params) -> Vec<&VehicleEstimate> {
+        let runs: Vec<&String> = self
+            .vehicle_of
+            .iter()
+            .filter(|(_, v)| *v == name)
+            .map(|(r, _)| r)
+            .collect();
+        let mut out: Vec<&VehicleEstimate> = Vec::new();
+        for v in self.result.vehicle.iter().filter(|v| v.determined) {
+            let Some(id) = ParamId::from_name(v.name) else {
+                continue;
+            };
+            let mine = v.runs.iter().any(|r| runs.contains(&r));
+            let of_car = runs.is_empty() && base.get(id) == v.prior;
+            if (mine || of_car) && !out.iter().any(|o| o.name == v.name) {
+                out.push(v);
+            }
+        }
+        out
     }
 
     /// `fit.json` and `sand-fitted.toml`.
@@ -213,8 +252,13 @@ impl FitStage {
 }
 
 /// The fit runs (role = "fit", control = "off") with their vehicles, their logs' SHA-256
-/// by run, and what ingest found in each.
-type FitRuns = (Vec<FitRun>, BTreeMap<String, String>, Vec<RunQuality>);
+/// by run, what ingest found in each, and each run's vehicle name.
+type FitRuns = (
+    Vec<FitRun>,
+    BTreeMap<String, String>,
+    Vec<RunQuality>,
+    BTreeMap<String, String>,
+);
 
 fn fit_runs(
     file: &PipelineFile,
@@ -222,6 +266,9 @@ fn fit_runs(
     vehicles: &BTreeMap<String, Params>,
 ) -> Result<FitRuns> {
     let p = &file.pipeline;
+    let cfg = p.fit.clone().unwrap_or_default();
+    let tolerances = tolerances(file, cfg.vehicle_tolerances)?;
+    let mut vehicle_of = BTreeMap::new();
     let mut runs = Vec::new();
     let mut logs = BTreeMap::new();
     let mut quality = Vec::new();
@@ -240,7 +287,9 @@ fn fit_runs(
         runs.push(FitRun {
             data: ing.run.clone(),
             params: vehicles[&entry.vehicle],
+            tolerances: tolerances[&entry.vehicle],
         });
+        vehicle_of.insert(entry.name.clone(), entry.vehicle.clone());
     }
     if runs.is_empty() {
         return Err(PipelineError::invalid(
@@ -248,7 +297,31 @@ fn fit_runs(
             "no run has role = \"fit\" and control = \"off\"",
         ));
     }
-    Ok((runs, logs, quality))
+    Ok((runs, logs, quality, vehicle_of))
+}
+
+/// Every vehicle's tolerances (`sandvib_model::tolerance`): from its file, else the
+/// defaults; all exact where `use_them` is false (`[fit] vehicle_tolerances = false`).
+fn tolerances(
+    file: &PipelineFile,
+    use_them: bool,
+) -> Result<std::collections::BTreeMap<String, sandvib_model::Tolerances>> {
+    let mut out = std::collections::BTreeMap::new();
+    for (name, v) in &file.pipeline.vehicles {
+        let path = file.resolve(v);
+        let t = match use_them {
+            true => {
+                sandvib_model::Vehicle::with_tolerances(
+                    &crate::inputs::read_text(&path)?,
+                    &path.display().to_string(),
+                )?
+                .1
+            }
+            false => sandvib_model::Tolerances::exact(),
+        };
+        out.insert(name.clone(), t);
+    }
+    Ok(out)
 }
 
 /// The output-error fit's compared samples at the estimate, per run and channel.
@@ -272,7 +345,7 @@ pub fn fit(
 ) -> Result<FitStage> {
     let p = &file.pipeline;
     let origin = file.origin();
-    let (mut runs, logs, quality) = fit_runs(file, ingested, vehicles)?;
+    let (mut runs, logs, quality, vehicle_of) = fit_runs(file, ingested, vehicles)?;
     let cfg = p.fit.clone().unwrap_or_default();
     let settings = settings(&cfg, &runs[0].params, &origin)?;
     obs.note(&format!(
@@ -312,7 +385,24 @@ pub fn fit(
         Method::PredictionError => None,
         Method::OutputError => Some(compared(&runs, &settings, &res.estimate)?),
     };
-    let report = FitReport::new(
+    let radii = rolling_radii(&runs);
+    res.warnings.extend(radii.iter().filter(|r| r.differs).map(|r| {
+        sandvib_model::Warning::new(
+            sandvib_model::WarningCode::VehicleValue,
+            format!(
+                "run `{}`: its logs give a rolling radius of {:.4} m (vehicle over wheel speed at low torque, {} points), {:+.1} % from the vehicle file's tire_radius {:.4} m, beyond its tolerance {:.4} m: check the vehicle file",
+                r.run,
+                r.from_logs,
+                r.points,
+                (r.from_logs / r.file - 1.0) * 100.0,
+                r.file,
+                r.tolerance
+            ),
+        )
+        .run(r.run.clone())
+        .parameters(["tire_radius"])
+    }));
+    let mut report = FitReport::new(
         &FitContext {
             pipeline: origin.clone(),
             settings: &settings,
@@ -327,6 +417,7 @@ pub fn fit(
         },
         &res,
     );
+    report.rolling_radius = radii;
     for w in &res.warnings {
         obs.warning(&w.message);
     }
@@ -338,7 +429,28 @@ pub fn fit(
         report,
         residuals,
         offsets,
+        vehicle_of,
     })
+}
+
+/// Per fit run, the rolling radius its logs give against its vehicle file's tire radius
+/// (the file's, not the fit's estimate: this is a check of the file).
+fn rolling_radii(runs: &[FitRun]) -> Vec<crate::outputs::RollingRadiusReport> {
+    runs.iter()
+        .filter_map(|r| {
+            let found = sandvib_ingest::quality::rolling_radius(&r.data)?;
+            let file = r.params.vehicle.tire_radius;
+            let tolerance = r.tolerances.sigma(ParamId::TireRadius);
+            Some(crate::outputs::RollingRadiusReport {
+                run: r.data.name.clone(),
+                from_logs: found.radius,
+                points: found.points,
+                file,
+                tolerance,
+                differs: tolerance > 0.0 && (found.radius - file).abs() > tolerance,
+            })
+        })
+        .collect()
 }
 
 /// The clocks' check after a prediction-error fit (`sandvib_ident::clock`): every
@@ -400,7 +512,9 @@ impl ClockStep<'_> {
                 at.surface.wavelength_min_free = false;
                 at.surface.wavelength_max_free = false;
             }
-            let mut offsets = clock::offsets(runs, self.settings, &at, &current.estimate, &cs)
+            // At the vehicle values the fit used.
+            let fitted = sandvib_ident::pem::vehicle::apply(runs, &current.vehicle);
+            let mut offsets = clock::offsets(&fitted, self.settings, &at, &current.estimate, &cs)
                 .map_err(identifying("the clock check"))?;
             if let Some(o) = offsets.iter().find(|o| o.at_limit) {
                 return Err(PipelineError::DataFault {

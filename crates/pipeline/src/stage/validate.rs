@@ -20,7 +20,7 @@ use sandvib_ident::replay::{
     free_run_fit, measured_slip, reduction_db, sense,
 };
 use sandvib_ingest::Ingested;
-use sandvib_model::{Gp, Params, Region, Surface, SurfaceSpec};
+use sandvib_model::{Gp, Params, Region, Surface, SurfaceSpec, Tolerances};
 use std::collections::BTreeMap;
 
 /// One measured run replayed with the fitted model.
@@ -216,9 +216,11 @@ fn surfaces(
             .iter()
             .zip(ingested)
             .map(|(entry, (_, ing))| {
+                // At the fitted vehicle values: nothing is estimated here.
                 let run = FitRun {
                     data: ing.run.clone(),
                     params: params[&entry.vehicle],
+                    tolerances: Tolerances::exact(),
                 };
                 let track = sandvib_ident::pem::surface_track(
                     &run,
@@ -350,6 +352,7 @@ fn held_out_windows(
     let one = [FitRun {
         data: d.clone(),
         params: par,
+        tolerances: Tolerances::exact(),
     }];
     let tracked = replayed.map(|(s, t)| WindowSurface {
         surface: s.clone(),

@@ -32,13 +32,90 @@ fn load_line_text(res: &sandvib_ident::FitResult) -> String {
 /// The report's tables: parameters, data quality, fit quality, on/off reductions,
 /// calibration.
 pub(super) fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
-    vec![
-        parameters_section(r),
+    let mut out = vec![parameters_section(r)];
+    if !r.fit.result.vehicle.is_empty() {
+        out.push(vehicle_section(r));
+        out.push(uncertainty_section(r));
+    }
+    out.extend([
         data_quality_section(r),
         fit_quality_section(r),
         reductions_section(r),
         calibration_section(r),
-    ]
+    ]);
+    out
+}
+
+/// Every vehicle value with a tolerance: the file's value and tolerance, what the fit used,
+/// and whether the data determine it.
+fn vehicle_section(r: &ReportInputs<'_>) -> Section {
+    let rows = r
+        .fit
+        .report
+        .vehicle
+        .iter()
+        .map(|v| {
+            vec![
+                v.name.clone(),
+                v.runs.join(", "),
+                format!("{:.5e}", v.prior),
+                format!("{:.2} %", 100.0 * v.tolerance / v.prior.abs()),
+                format!("{:.5e}", v.estimate),
+                format!("[{:.5e}, {:.5e}]", v.ci95[0], v.ci95[1]),
+                v.status.clone(),
+                v.information_ratio
+                    .map_or("-".into(), |x| format!("{x:.3e}")),
+                v.unit.clone(),
+            ]
+        })
+        .collect();
+    Section {
+        title: "Vehicle values".into(),
+        text: "Each vehicle value's tolerance (1σ: from the vehicle file, else the documented default) is a prior: where the data know it at least ten times as well as its tolerance (information ratio), it is estimated with the sand; else it is kept at the file's value and its tolerance widens the parameters' intervals.".into(),
+        header: [
+            "value", "runs", "file", "tolerance", "used", "95 % interval", "status",
+            "information ratio", "unit",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows,
+    }
+}
+
+/// Per parameter, its standard error from the data and from the vehicle values whose
+/// tolerance contributes most.
+fn uncertainty_section(r: &ReportInputs<'_>) -> Section {
+    let rows = r
+        .fit
+        .report
+        .uncertainty
+        .iter()
+        .map(|(name, u)| {
+            let mut top: Vec<(&String, &f64)> = u.from_vehicle.iter().collect();
+            top.sort_by(|a, b| b.1.total_cmp(a.1));
+            let named: Vec<String> = top
+                .iter()
+                .take(3)
+                .map(|(l, v)| format!("{l} {v:.2e}"))
+                .collect();
+            let total =
+                (u.from_data.powi(2) + u.from_vehicle.values().map(|v| v * v).sum::<f64>()).sqrt();
+            vec![
+                name.clone(),
+                format!("{total:.3e}"),
+                format!("{:.3e}", u.from_data),
+                named.join(", "),
+            ]
+        })
+        .collect();
+    Section {
+        title: "Where the uncertainty comes from".into(),
+        text: "Each parameter's standard error split into the part from the measurement noise and the surface, and the part from each vehicle value's tolerance (their squares add up): a vehicle value named here is worth measuring better.".into(),
+        header: ["parameter", "std error", "from the data", "largest from vehicle values"]
+            .map(String::from)
+            .to_vec(),
+        rows,
+    }
 }
 
 /// The estimates, their standard errors, intervals and starts, with the fit's warnings.

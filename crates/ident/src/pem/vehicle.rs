@@ -1,0 +1,235 @@
+//! Vehicle values as uncertain as they really are: which of them the data determine, their
+//! estimates with the tolerance as a Gaussian prior, and the others' tolerance carried into
+//! the intervals of the model parameters.
+//!
+//! Why: every vehicle value used to be taken as exact. On the open set a motor inertia 5 %
+//! off moved f0 by +7.9 % and e0 by +6.2 %, a damper rate 10 % off f0 by −19 % and c0 by
+//! +24 %, all far outside their intervals (issue 33). The likelihood knows many of them
+//! well: a tyre radius 1 % off cost 6 990 in the negative log-likelihood after the seven
+//! were refitted, the damper 10 % off 28 750.
+//!
+//! How, in [`crate::pem::fit`]:
+//! 1. The fit with every vehicle value at its file's value (as before), and at its estimate
+//!    each toleranced value's information from the data with the free parameters profiled
+//!    out (the Schur complement of the Fisher information, one filter pass per value):
+//!    `information_ratio = I_profile σ²` in the value's log.
+//! 2. The values whose ratio is at least [`DETERMINED_RATIO`] are estimated beside the
+//!    model's parameters, maximum a posteriori with the tolerance as the prior's σ (a prior
+//!    residual each), starting from the first fit's estimate.
+//! 3. The others stay at their file's value; the sensitivity of the estimate to each,
+//!    `−I⁻¹ I_φh` (the Fisher information's regression), times its tolerance, adds
+//!    `S σ² Sᵀ` to the covariance of the free parameters ([`propagate`]).
+//!
+//! A value is one factor on every fit run's file value (`f` times the file's, prior
+//! `f ~ N(1, σ_rel)`): the fit runs are one car, at several loads perhaps, and what is not
+//! known about it is common to every file (the car's own mass and the driver, not the
+//! weighed ballast of the loaded runs). Why not one value per file: with the equivalent
+//! mass free per load file on the open set, the data traded each load's mass against its
+//! drag, and a0 went +40 %, a1 −49 % (f0 −2.3 %, k_slip out of its interval); with one
+//! factor for the three files, as below.
+
+use crate::estimates::VehicleEstimate;
+use crate::settings::{FitRun, FitSettings};
+use faer::Mat;
+use sandvib_model::{ParamId, ToleranceOrigin};
+
+/// An estimated vehicle value stays within this many tolerances of its file's value.
+pub const PRIOR_SPAN: f64 = 6.0;
+
+/// A vehicle value is estimated where the data's information about it is at least this
+/// many times its tolerance's; below, it is held at its file's value and its tolerance
+/// carried into the intervals.
+///
+/// Why 100 and not 1 (where the data start to know more than the tolerance): a value the
+/// data know only that well is known along a direction that the model's small mismatches
+/// with an independent implementation push. Measured on the open set (exact files; the
+/// 20 perturbed cases of `crates/cli/tests/vehicle-cases`, truth inside the 95 % interval
+/// of case × parameter pairs):
+/// - 1: the rolling coefficient (ratio 3.6) estimated at −77 % of its file value (3.9
+///   tolerances), a0 +37 %;
+/// - 10: the unsprung mass (76) estimated −9 % (2.8 of its σ) and k_slip out of its
+///   interval (+0.61 %, σ 0.25 %) in 17 of 20 cases: 123 of 140 pairs (87.9 %), the
+///   determined vehicle values inside their intervals 280 of 321 (87.2 %);
+/// - 100: 139 of 140 (99.3 %), vehicle values 274 of 286 (95.8 %);
+/// - 1000 (the inertias and masses held too): estimates as close, but the intervals of
+///   the seven 3–31 times today's on the open set and the sample set, against 1.1–9.7 at 100.
+pub const DETERMINED_RATIO: f64 = 100.0;
+
+/// A vehicle value with a tolerance, as one factor on the file value of each fit run that
+/// has it, with its relative tolerance (1σ).
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleValue {
+    pub id: ParamId,
+    /// The fit runs (indices) and each one's file value.
+    pub nominal: Vec<(usize, f64)>,
+    /// The factor's σ: the largest relative tolerance of the runs' files.
+    pub sigma: f64,
+    pub origin: ToleranceOrigin,
+    /// The data's information over the tolerance's, from the screening fit.
+    pub information_ratio: f64,
+}
+
+impl VehicleValue {
+    /// The name in the parameter vector: the parameter's (its factor).
+    pub fn label(&self) -> String {
+        self.id.name().to_string()
+    }
+
+    /// Run `i`'s file value, if it has this value.
+    pub(crate) fn nominal_of(&self, i: usize) -> Option<f64> {
+        self.nominal.iter().find(|(r, _)| *r == i).map(|(_, v)| *v)
+    }
+
+    /// Its tolerance in the log of the factor (what the problem's coordinates are in).
+    pub(crate) fn sigma_log(&self) -> f64 {
+        self.sigma
+    }
+}
+
+/// Which vehicle values a fit estimates and which it holds.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct VehicleSplit {
+    pub free: Vec<VehicleValue>,
+    pub held: Vec<VehicleValue>,
+}
+
+/// Every vehicle value of the fit runs with a tolerance above zero that the fit does not
+/// already estimate as a model parameter: one factor each over the runs that have it.
+pub fn candidates(runs: &[FitRun], fit: &FitSettings) -> Vec<VehicleValue> {
+    let mut out: Vec<VehicleValue> = Vec::new();
+    for info in sandvib_model::params::PARAMS
+        .iter()
+        .filter(|p| p.group == sandvib_model::params::Group::Vehicle)
+    {
+        if fit.free.contains(&info.id) {
+            continue;
+        }
+        let mut value: Option<VehicleValue> = None;
+        for (i, run) in runs.iter().enumerate() {
+            let (v, s) = (run.params.get(info.id), run.tolerances.sigma(info.id));
+            if !(s > 0.0 && v > 0.0) {
+                continue;
+            }
+            let c = value.get_or_insert_with(|| VehicleValue {
+                id: info.id,
+                nominal: Vec::new(),
+                sigma: 0.0,
+                origin: run.tolerances.origin(info.id),
+                information_ratio: f64::NAN,
+            });
+            c.nominal.push((i, v));
+            c.sigma = c.sigma.max(s / v);
+        }
+        out.extend(value);
+    }
+    out
+}
+
+/// What the held vehicle values do to the estimate: per held value, the sensitivity of the
+/// free parameters (optimizer coordinates) to its log, and its information ratio.
+#[derive(Debug, Clone)]
+pub(super) struct Propagation {
+    /// `n_free × n_held`.
+    pub(super) sensitivity: Mat<f64>,
+    pub(super) information_ratio: Vec<f64>,
+}
+
+/// The held values' sensitivities and information ratios from the Fisher information `info`
+/// of the free parameters (prior rows included), its inverse `ii`, the free parameters'
+/// Jacobian `j` and the held values' columns `jh` (both in Fisher-scoring form).
+pub(super) fn propagate(
+    held: &[VehicleValue],
+    ii: &Mat<f64>,
+    j: &Mat<f64>,
+    jh: &Mat<f64>,
+) -> Propagation {
+    let (n, m, rows) = (j.ncols(), jh.ncols(), j.nrows().min(jh.nrows()));
+    // I_φh = Jᵀ J_h and the diagonal of I_hh.
+    let mut ifh = Mat::<f64>::zeros(n, m);
+    let mut ihh = vec![0.0; m];
+    for k in 0..rows {
+        for b in 0..m {
+            let x = jh[(k, b)];
+            if x == 0.0 {
+                continue;
+            }
+            ihh[b] += x * x;
+            for a in 0..n {
+                ifh[(a, b)] += j[(k, a)] * x;
+            }
+        }
+    }
+    let mut sensitivity = Mat::<f64>::zeros(n, m);
+    let mut information_ratio = vec![0.0; m];
+    for b in 0..m {
+        let mut explained = 0.0;
+        for a in 0..n {
+            let mut s = 0.0;
+            for c in 0..n {
+                s += ii[(a, c)] * ifh[(c, b)];
+            }
+            sensitivity[(a, b)] = -s;
+            explained += ifh[(a, b)] * s;
+        }
+        let profile = (ihh[b] - explained).max(0.0);
+        information_ratio[b] = profile * held[b].sigma_log().powi(2);
+    }
+    Propagation {
+        sensitivity,
+        information_ratio,
+    }
+}
+
+impl Propagation {
+    /// `Σ_h S_h σ_h² S_hᵀ`, the covariance the held values add (optimizer coordinates).
+    pub(super) fn covariance(&self, held: &[VehicleValue]) -> Mat<f64> {
+        let n = self.sensitivity.nrows();
+        Mat::from_fn(n, n, |a, b| {
+            held.iter()
+                .enumerate()
+                .map(|(h, v)| {
+                    self.sensitivity[(a, h)] * self.sensitivity[(b, h)] * v.sigma_log().powi(2)
+                })
+                .sum()
+        })
+    }
+}
+
+/// The runs with every vehicle value at what the fit used (`values`, by run name).
+pub fn apply(runs: &[FitRun], values: &[VehicleEstimate]) -> Vec<FitRun> {
+    runs.iter()
+        .map(|r| {
+            let mut r = r.clone();
+            apply_to(&mut r.params, &r.data.name, values);
+            r
+        })
+        .collect()
+}
+
+/// `params` of the run named `run` with every vehicle value of `values` that is that run's
+/// at what the fit used.
+pub fn apply_to(params: &mut sandvib_model::Params, run: &str, values: &[VehicleEstimate]) {
+    for v in values.iter().filter(|v| v.runs.iter().any(|n| n == run)) {
+        if let Some(id) = ParamId::from_name(v.name) {
+            params.set(id, v.estimate);
+        }
+    }
+}
+
+/// The screening fit's values split by their information ratio ([`DETERMINED_RATIO`]):
+/// `values` is the screening fit's report (an entry per file value, named by parameter).
+pub(super) fn choose(candidates: Vec<VehicleValue>, values: &[VehicleEstimate]) -> VehicleSplit {
+    let mut split = VehicleSplit::default();
+    for mut c in candidates {
+        c.information_ratio = values
+            .iter()
+            .find(|e| e.name == c.id.name())
+            .map_or(0.0, |e| e.information_ratio);
+        if c.information_ratio >= DETERMINED_RATIO {
+            split.free.push(c);
+        } else {
+            split.held.push(c);
+        }
+    }
+    split
+}
