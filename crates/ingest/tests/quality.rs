@@ -201,3 +201,24 @@ fn the_open_fault_set_is_found_where_it_was_injected() {
         assert!((b - a - 0.060).abs() < 0.002, "{a} {b}");
     }
 }
+
+/// The rolling radius the open set's logs give at low torque (vehicle over wheel speed)
+/// is the true tire radius (0.338 m, its README) less the ~1 % slip at 20 Nm: within 2 %
+/// (the default tolerance of a loaded tire radius) and not above it.
+#[test]
+fn the_rolling_radius_from_the_logs_is_the_tire_radius() {
+    let mut n = 0;
+    for (name, logs, map, opts) in runs_of("pipelines/open-set.toml") {
+        let ing = ingest_files(&name, &paths(&logs), &name, &map, &opts).unwrap();
+        let Some(r) = sandvib_ingest::quality::rolling_radius(&ing.run) else {
+            continue;
+        };
+        assert!(r.points >= 50, "{name}: {r:?}");
+        assert!(
+            r.radius <= 0.338 && r.radius > 0.338 * 0.98,
+            "{name}: rolling radius {r:?} against 0.338 m"
+        );
+        n += 1;
+    }
+    assert!(n >= 4, "{n} runs with a rolling radius");
+}
