@@ -18,7 +18,7 @@
 //!    residual each), starting from the first fit's estimate.
 //! 3. The others stay at their file's value; the sensitivity of the estimate to each,
 //!    `−I⁻¹ I_φh` (the Fisher information's regression), times its tolerance, adds
-//!    `S σ² Sᵀ` to the covariance of the free parameters ([`propagate`]).
+//!    `S σ² Sᵀ` to the covariance of the free parameters (`propagate`).
 //!
 //! A value is one factor on every fit run's file value (`f` times the file's, prior
 //! `f ~ N(1, σ_rel)`): the fit runs are one car, at several loads perhaps, and what is not
