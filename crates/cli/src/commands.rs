@@ -205,20 +205,19 @@ pub struct SynthArgs {
 
 /// `sandvib synthesize`.
 pub fn synthesize_cmd(args: &SynthArgs) -> Result<()> {
-    let p = args.model.load()?;
+    let mut p = args.model.load()?;
     let region = region_of(&args.region, args.slip).context("--region/--slip")?;
-    let (logs, fit_quality) = match &args.fit {
-        Some(f) => {
-            let origin = f.display().to_string();
-            FitReport::from_json(&read_text(f)?, &origin)?
-                .provenance(&origin, args.min_fit_percent)?
-        }
-        None => Default::default(),
-    };
+    let (mut logs, mut fit_quality, mut estimated) = Default::default();
+    if let Some(f) = &args.fit {
+        let origin = f.display().to_string();
+        let report = FitReport::from_json(&read_text(f)?, &origin)?;
+        (logs, fit_quality) = report.provenance(&origin, args.min_fit_percent)?;
+        (p, estimated) = report.estimated_vehicle(&p);
+    }
     let provenance = Provenance {
         tool: sandvib_pipeline::tool(),
         source: format!(
-            "{} + {} ({} region)",
+            "{} + {} ({} region{estimated})",
             args.model.vehicle.display(),
             args.model.sand.display(),
             region.label()

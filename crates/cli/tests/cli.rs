@@ -580,6 +580,11 @@ fn synthesize_from_a_fit_carries_provenance_and_refuses_a_poor_fit() {
             && dcm.contains("* fit: ev-off-150/motor_speed = "),
         "{dcm}"
     );
+    // Designed on the vehicle values the fit estimated, as `run` does, and saying so.
+    assert!(
+        dcm.contains("vehicle values estimated from the logs: ") && dcm.contains("tire_radius = "),
+        "{dcm}"
+    );
     let refused = fit.join("refused");
     let out = run(args("99.99", &refused));
     assert!(!out.status.success());

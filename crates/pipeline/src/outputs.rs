@@ -504,6 +504,39 @@ impl FitReport {
         }
     }
 
+    /// `base` (a vehicle file's values) with the vehicle values this fit estimated where the
+    /// file has the value the fit started from (the same car), and a sentence naming them
+    /// for a calibration's provenance (empty when none applies): `synthesize --fit`
+    /// designs on the estimated plant as `run` does.
+    pub fn estimated_vehicle(&self, base: &Params) -> (Params, String) {
+        let mut p = *base;
+        let mut named = Vec::new();
+        for v in self
+            .vehicle
+            .iter()
+            .filter(|v| v.status == "determined by the data")
+        {
+            let Some(id) = ParamId::from_name(&v.name) else {
+                continue;
+            };
+            if base.get(id) == v.prior && p.get(id) == v.prior && v.estimate != v.prior {
+                p.set(id, v.estimate);
+                named.push(format!(
+                    "{} = {:.5e} (file {:.5e})",
+                    v.name, v.estimate, v.prior
+                ));
+            }
+        }
+        let text = match named.is_empty() {
+            true => String::new(),
+            false => format!(
+                "; vehicle values estimated from the logs: {}",
+                named.join(", ")
+            ),
+        };
+        (p, text)
+    }
+
     /// Reads `fit.json`; `origin` names it in the error.
     pub fn from_json(text: &str, origin: &str) -> Result<FitReport, PipelineError> {
         serde_json::from_str(text).map_err(|source| PipelineError::Parse {
