@@ -136,8 +136,8 @@ pub struct FitResult {
 pub struct VehicleEstimate {
     /// The parameter's name (SPEC §2).
     pub name: &'static str,
-    /// The fit runs whose vehicle files have this value (one value of the car where the
-    /// files agree, one per file where they differ).
+    /// The fit runs whose vehicle files have this value (one entry per distinct file value;
+    /// every entry of a parameter is the same factor on its file value).
     pub runs: Vec<String>,
     /// The file's value and its tolerance (1σ, absolute), and where the tolerance came from.
     pub prior: f64,

@@ -177,10 +177,11 @@ pub fn default_of(id: ParamId) -> Option<&'static DefaultTolerance> {
     DEFAULT_TOLERANCES.iter().find(|d| d.id == id)
 }
 
-/// A tolerance as written in a file, for the value `value` of `key`: `"5 %"` (relative), a
+/// A tolerance as written in a file, for the value `value` of `id`: `"5 %"` (relative), a
 /// number (absolute, in the value's unit), `"exact"` or 0. Negative, non-finite or
 /// unreadable tolerances are refused, naming the file and the key.
-fn parse(origin: &str, key: &str, v: &toml::Value, value: f64) -> Result<f64> {
+fn parse(origin: &str, id: ParamId, v: &toml::Value, value: f64) -> Result<f64> {
+    let key = id.name();
     let bad = |reason: &str| ModelError::BadValue {
         origin: origin.to_string(),
         key: format!("{key}.tolerance"),
@@ -215,17 +216,12 @@ fn parse(origin: &str, key: &str, v: &toml::Value, value: f64) -> Result<f64> {
     if !(sigma.is_finite() && sigma >= 0.0) {
         return Err(bad("must be a finite number, zero or more"));
     }
-    let info = id_of(key).info();
-    if value.abs() > 0.0 && sigma >= value.abs() && info.positive {
+    if value.abs() > 0.0 && sigma >= value.abs() && id.info().positive {
         return Err(bad(
             "is as large as the value itself: a value known that poorly cannot be used as a vehicle value",
         ));
     }
     Ok(sigma)
-}
-
-fn id_of(key: &str) -> ParamId {
-    ParamId::from_name(key).unwrap_or(ParamId::Mass)
 }
 
 impl Vehicle {
@@ -238,7 +234,7 @@ impl Vehicle {
         let (name, p, given) = crate::params::parse_group(text, origin, Group::Vehicle)?;
         let mut t = Tolerances::defaults(&p.vehicle);
         for (id, spec) in &given {
-            t.set(*id, parse(origin, id.name(), spec, p.get(*id))?);
+            t.set(*id, parse(origin, *id, spec, p.get(*id))?);
         }
         Ok((p.vehicle, t, name))
     }

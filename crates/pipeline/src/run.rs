@@ -245,8 +245,8 @@ pub fn run(file: &PipelineFile, obs: &Obs, sink: &mut dyn Sink) -> Result<Output
     put_all(sink, fit.artifacts())?;
     // Every vehicle gets the fitted values (the sand is shared by all runs).
     let params: BTreeMap<String, Params> = vehicles
-        .iter()
-        .map(|(name, v)| (name.clone(), fit.apply_vehicle(name, v)))
+        .keys()
+        .map(|name| (name.clone(), fit.apply_vehicle(name).0))
         .collect();
     st.end("fit");
 

@@ -64,7 +64,7 @@ pub(super) fn fit_once(
     let w = problem.working_residuals(&r);
     let jh = match problem.held.is_empty() {
         true => None,
-        false => Some(problem.held_columns(&estimate)?),
+        false => Some(problem.held_columns(&estimate, &r)?),
     };
     let iv = covariance::intervals(&problem, &outs, (&j, &w), (&z, &estimate), jh.as_ref());
     let unc = &iv.unc;

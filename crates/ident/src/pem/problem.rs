@@ -235,7 +235,7 @@ impl<'a> PemProblem<'a> {
 
     /// Residuals whose squares sum to the negative log-likelihood (up to a constant): per
     /// run, first every `e/√S`, then every `√ln(S/R)`; then, per estimated vehicle value,
-    /// its prior's `(v − v_file)/σ` (so the sum is the negative log-posterior).
+    /// its factor's prior `(f − 1)/σ` (so the sum is the negative log-posterior).
     pub(super) fn residuals_of(&self, outs: &[Vec<Innov>], values: &[f64]) -> Vec<f64> {
         let mut r = Vec::with_capacity(2 * outs.iter().map(Vec::len).sum::<usize>());
         for (run, innov) in self.runs.iter().zip(outs) {
@@ -362,13 +362,17 @@ impl<'a> PemProblem<'a> {
     }
 
     /// Per held vehicle value, the Jacobian column (Fisher-scoring form, as
-    /// [`Jacobian::jacobian`]'s) of the residuals at `values` with respect to the log of that
-    /// value: one filter pass each, in parallel.
-    pub(super) fn held_columns(&self, values: &[f64]) -> Result<Mat<f64>, IdentError> {
+    /// [`Jacobian::jacobian`]'s) of the residuals at `values` (`base`, as
+    /// [`PemProblem::residuals`] gives them there) with respect to the log of that value: one
+    /// filter pass each, in parallel.
+    pub(super) fn held_columns(
+        &self,
+        values: &[f64],
+        base: &[f64],
+    ) -> Result<Mat<f64>, IdentError> {
         use rayon::prelude::*;
-        let mut r0 = self.residuals(values)?;
-        let n = r0.len();
-        let base_roots = r0.clone();
+        let n = base.len();
+        let mut r0 = base.to_vec();
         self.square_the_roots(&mut r0);
         let cols: Vec<Vec<f64>> = self
             .held
@@ -382,7 +386,7 @@ impl<'a> PemProblem<'a> {
             })
             .collect::<Result<_, IdentError>>()?;
         let mut j = Mat::from_fn(n, self.held.len(), |k, i| cols[i][k]);
-        self.fisher_form(&mut j, &base_roots);
+        self.fisher_form(&mut j, base);
         Ok(j)
     }
 

@@ -52,7 +52,8 @@ pub const PRIOR_SPAN: f64 = 6.0;
 ///   determined vehicle values inside their intervals 280 of 321 (87.2 %);
 /// - 100: 139 of 140 (99.3 %), vehicle values 274 of 286 (95.8 %);
 /// - 1000 (the inertias and masses held too): estimates as close, but the intervals of
-///   the seven 3–31 times today's on the open set and the sample set, against 1.1–9.7 at 100.
+///   standard errors of the seven 1.5–31 times today's on the open set and the sample set,
+///   against 1.1–9.9 at 100.
 pub const DETERMINED_RATIO: f64 = 100.0;
 
 /// A vehicle value with a tolerance, as one factor on the file value of each fit run that
@@ -62,7 +63,8 @@ pub struct VehicleValue {
     pub id: ParamId,
     /// The fit runs (indices) and each one's file value.
     pub nominal: Vec<(usize, f64)>,
-    /// The factor's σ: the largest relative tolerance of the runs' files.
+    /// The factor's σ: the largest relative tolerance of the runs' files (also its σ in the
+    /// log of the factor, the problem's coordinate, to first order).
     pub sigma: f64,
     pub origin: ToleranceOrigin,
     /// The data's information over the tolerance's, from the screening fit.
@@ -78,11 +80,6 @@ impl VehicleValue {
     /// Run `i`'s file value, if it has this value.
     pub(crate) fn nominal_of(&self, i: usize) -> Option<f64> {
         self.nominal.iter().find(|(r, _)| *r == i).map(|(_, v)| *v)
-    }
-
-    /// Its tolerance in the log of the factor (what the problem's coordinates are in).
-    pub(crate) fn sigma_log(&self) -> f64 {
-        self.sigma
     }
 }
 
@@ -172,7 +169,7 @@ pub(super) fn propagate(
             explained += ifh[(a, b)] * s;
         }
         let profile = (ihh[b] - explained).max(0.0);
-        information_ratio[b] = profile * held[b].sigma_log().powi(2);
+        information_ratio[b] = profile * held[b].sigma.powi(2);
     }
     Propagation {
         sensitivity,
@@ -187,9 +184,7 @@ impl Propagation {
         Mat::from_fn(n, n, |a, b| {
             held.iter()
                 .enumerate()
-                .map(|(h, v)| {
-                    self.sensitivity[(a, h)] * self.sensitivity[(b, h)] * v.sigma_log().powi(2)
-                })
+                .map(|(h, v)| self.sensitivity[(a, h)] * self.sensitivity[(b, h)] * v.sigma.powi(2))
                 .sum()
         })
     }

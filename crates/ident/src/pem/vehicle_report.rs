@@ -220,7 +220,7 @@ fn parts(
         let f = off + k;
         let row: Vec<f64> = (0..n_model)
             .map(|i| {
-                let var = (ii[(i, f)] / v.sigma_log()).powi(2);
+                let var = (ii[(i, f)] / v.sigma).powi(2);
                 explained[i] += var;
                 scale(i) * var.sqrt()
             })
@@ -231,7 +231,7 @@ fn parts(
         let row = (0..n_model)
             .map(|i| {
                 let s = held.map_or(0.0, |p| p.sensitivity[(i, h)]);
-                scale(i) * (s * v.sigma_log()).abs()
+                scale(i) * (s * v.sigma).abs()
             })
             .collect();
         from_vehicle.push(row);

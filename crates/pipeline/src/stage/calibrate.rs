@@ -385,19 +385,7 @@ pub fn calibrate(
         .context_of(|| format!("{}: [calibration] region", file.origin()))?;
     // The plant is the vehicle with the values the fit estimated (they are the better
     // plant), and the calibration says which.
-    let estimated: Vec<String> = fit
-        .estimated_for(&vehicle, &params[&vehicle])
-        .iter()
-        .filter(|v| v.estimate != v.prior)
-        .map(|v| format!("{} = {:.5e} (file {:.5e})", v.name, v.estimate, v.prior))
-        .collect();
-    let estimated = match estimated.is_empty() {
-        true => String::new(),
-        false => format!(
-            "; vehicle values estimated from the logs: {}",
-            estimated.join(", ")
-        ),
-    };
+    let (_, estimated) = fit.apply_vehicle(&vehicle);
     let provenance = Provenance {
         tool: crate::tool(),
         source: format!(

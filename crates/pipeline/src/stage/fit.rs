@@ -9,7 +9,6 @@ use crate::inputs::sha256_file;
 use crate::outputs::{FitContext, FitReport};
 use crate::progress::{Artifact, Obs};
 use sandvib_ident::clock::{self, ClockSettings, SourceOffset};
-use sandvib_ident::estimates::VehicleEstimate;
 use sandvib_ident::output_error::{Compared, FitProblem, fit_with_progress};
 use sandvib_ident::pem::{PemSettings, SurfaceModel};
 use sandvib_ident::{FitResult, FitRun, FitSettings, Method};
@@ -182,8 +181,8 @@ pub struct FitStage {
     pub residuals: Option<Compared>,
     /// Every non-powertrain source's clock offset in every fit run (prediction-error fit).
     pub offsets: Vec<SourceOffset>,
-    /// Each fit run's vehicle (the pipeline's `[vehicles]` name).
-    pub vehicle_of: BTreeMap<String, String>,
+    /// Every vehicle's parameters as its file has them, with the pipeline's sand file.
+    pub vehicles: BTreeMap<String, Params>,
 }
 
 impl FitStage {
@@ -196,40 +195,13 @@ impl FitStage {
         p
     }
 
-    /// The vehicle `name`'s parameters `base` with the fitted values put in, and the
-    /// vehicle values the fit estimated for it ([`FitStage::estimated_for`]).
-    pub fn apply_vehicle(&self, name: &str, base: &Params) -> Params {
-        let mut p = self.apply(base);
-        for v in self.estimated_for(name, base) {
-            if let Some(id) = ParamId::from_name(v.name) {
-                p.set(id, v.estimate);
-            }
-        }
-        p
-    }
-
-    /// The vehicle values the fit estimated that are vehicle `name`'s (`base` its file's
-    /// parameters): those of its fit runs, and for a vehicle without fit runs those of
-    /// every fit run (values of the car) where its file has the same value.
-    pub fn estimated_for(&self, name: &str, base: &Params) -> Vec<&VehicleEstimate> {
-        let runs: Vec<&String> = self
-            .vehicle_of
-            .iter()
-            .filter(|(_, v)| *v == name)
-            .map(|(r, _)| r)
-            .collect();
-        let mut out: Vec<&VehicleEstimate> = Vec::new();
-        for v in self.result.vehicle.iter().filter(|v| v.determined) {
-            let Some(id) = ParamId::from_name(v.name) else {
-                continue;
-            };
-            let mine = v.runs.iter().any(|r| runs.contains(&r));
-            let of_car = runs.is_empty() && base.get(id) == v.prior;
-            if (mine || of_car) && !out.iter().any(|o| o.name == v.name) {
-                out.push(v);
-            }
-        }
-        out
+    /// The vehicle `name`'s parameters with the fitted values put in and the vehicle values
+    /// the fit estimated where its file has the value the fit started from
+    /// ([`FitReport::estimated_vehicle`]), and the sentence naming those for a
+    /// calibration's provenance.
+    pub fn apply_vehicle(&self, name: &str) -> (Params, String) {
+        self.report
+            .estimated_vehicle(&self.apply(&self.vehicles[name]))
     }
 
     /// `fit.json` and `sand-fitted.toml`.
@@ -252,13 +224,8 @@ impl FitStage {
 }
 
 /// The fit runs (role = "fit", control = "off") with their vehicles, their logs' SHA-256
-/// by run, what ingest found in each, and each run's vehicle name.
-type FitRuns = (
-    Vec<FitRun>,
-    BTreeMap<String, String>,
-    Vec<RunQuality>,
-    BTreeMap<String, String>,
-);
+/// by run, and what ingest found in each.
+type FitRuns = (Vec<FitRun>, BTreeMap<String, String>, Vec<RunQuality>);
 
 fn fit_runs(
     file: &PipelineFile,
@@ -268,7 +235,6 @@ fn fit_runs(
     let p = &file.pipeline;
     let cfg = p.fit.clone().unwrap_or_default();
     let tolerances = tolerances(file, cfg.vehicle_tolerances)?;
-    let mut vehicle_of = BTreeMap::new();
     let mut runs = Vec::new();
     let mut logs = BTreeMap::new();
     let mut quality = Vec::new();
@@ -289,7 +255,6 @@ fn fit_runs(
             params: vehicles[&entry.vehicle],
             tolerances: tolerances[&entry.vehicle],
         });
-        vehicle_of.insert(entry.name.clone(), entry.vehicle.clone());
     }
     if runs.is_empty() {
         return Err(PipelineError::invalid(
@@ -297,7 +262,7 @@ fn fit_runs(
             "no run has role = \"fit\" and control = \"off\"",
         ));
     }
-    Ok((runs, logs, quality, vehicle_of))
+    Ok((runs, logs, quality))
 }
 
 /// Every vehicle's tolerances (`sandvib_model::tolerance`): from its file, else the
@@ -345,7 +310,7 @@ pub fn fit(
 ) -> Result<FitStage> {
     let p = &file.pipeline;
     let origin = file.origin();
-    let (mut runs, logs, quality, vehicle_of) = fit_runs(file, ingested, vehicles)?;
+    let (mut runs, logs, quality) = fit_runs(file, ingested, vehicles)?;
     let cfg = p.fit.clone().unwrap_or_default();
     let settings = settings(&cfg, &runs[0].params, &origin)?;
     obs.note(&format!(
@@ -429,7 +394,7 @@ pub fn fit(
         report,
         residuals,
         offsets,
-        vehicle_of,
+        vehicles: vehicles.clone(),
     })
 }
 

@@ -71,10 +71,20 @@ fn vehicle_section(r: &ReportInputs<'_>) -> Section {
         .collect();
     Section {
         title: "Vehicle values".into(),
-        text: "Each vehicle value's tolerance (1σ: from the vehicle file, else the documented default) is a prior: where the data know it at least ten times as well as its tolerance (information ratio), it is estimated with the sand; else it is kept at the file's value and its tolerance widens the parameters' intervals.".into(),
+        text: format!(
+            "Each vehicle value's tolerance (1σ: from the vehicle file, else the documented default) is a prior: where the data's information about it is at least {} times its tolerance's (the information ratio), it is estimated with the sand; else it is kept at the file's value and its tolerance widens the parameters' intervals.",
+            sandvib_ident::pem::vehicle::DETERMINED_RATIO
+        ),
         header: [
-            "value", "runs", "file", "tolerance", "used", "95 % interval", "status",
-            "information ratio", "unit",
+            "value",
+            "runs",
+            "file",
+            "tolerance",
+            "used",
+            "95 % interval",
+            "status",
+            "information ratio",
+            "unit",
         ]
         .map(String::from)
         .to_vec(),
