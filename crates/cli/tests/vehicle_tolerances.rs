@@ -8,20 +8,9 @@
 
 mod common;
 
-use common::{root, sandvib_on, tempdir};
+use common::{OPEN_TRUTH as TRUTH, against_truth, fit_json as fit, root, tempdir};
 use serde_json::Value;
 use std::path::Path;
-
-/// The published truth of `data-samples/open-set` (its README).
-const TRUTH: [(&str, f64); 7] = [
-    ("f0", 450000.0),
-    ("c0", 0.030),
-    ("a0", 1.8e-6),
-    ("a1", 0.015),
-    ("e0", 4.5),
-    ("k_slip", 2100.0),
-    ("tau_kt", 0.060),
-];
 
 /// The open set's vehicle files (pipeline name, file).
 const VEHICLES: [&str; 3] = ["ev.toml", "ev-loaded.toml", "ev-heavy.toml"];
@@ -62,26 +51,6 @@ fn case_pipeline(dir: &Path, change: &toml::Table) -> std::path::PathBuf {
     let path = dir.join("open-set.toml");
     std::fs::write(&path, pipeline).unwrap();
     path
-}
-
-fn fit(pipeline: &Path, out: &Path) -> Value {
-    let o = sandvib_on(
-        &[
-            "fit",
-            pipeline.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--force",
-        ],
-        None,
-    );
-    assert!(
-        o.status.success(),
-        "{}: {}",
-        pipeline.display(),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    serde_json::from_str(&std::fs::read_to_string(out.join("fit.json")).unwrap()).unwrap()
 }
 
 /// Whether the fit flags `p` as hardly or not determined.
@@ -129,14 +98,7 @@ fn perturbed_vehicle_files_keep_the_truth_inside_the_intervals() {
         let f = fit(&case_pipeline(&case_dir, change), &case_dir.join("out"));
         let mut row = format!("{name:28}");
         for (p, truth) in TRUTH {
-            let e = &f["parameters"][p];
-            let est = e["estimate"].as_f64().unwrap();
-            let (lo, hi) = (
-                e["ci95"][0].as_f64().unwrap(),
-                e["ci95"][1].as_f64().unwrap(),
-            );
-            let err = (est / truth - 1.0) * 100.0;
-            let holds = (lo..=hi).contains(&truth);
+            let (err, _, holds) = against_truth(&f, p, truth);
             pairs += 1;
             inside += usize::from(holds);
             row.push_str(&format!(" {p} {err:+6.2}{}", if holds { " " } else { "*" }));

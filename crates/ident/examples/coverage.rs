@@ -24,6 +24,8 @@
 //! (also refit with a0, a1 held at the truth and print the likelihood difference),
 //! `COVERAGE_SURFACE_MODEL=1` (each run's surface drawn from the filter's own surface model
 //! instead of the band of sinusoids, so that what is left of a bias is the filter's),
+//! `COVERAGE_MIX=1` (each day's course from issue 32's mix of spectra: waviness 1.5–3, bands
+//! out to 50 m, washboards, a rising RMS; see `mix_course`),
 //! `COVERAGE_NOISE_TRUE=1` (the logger's noise levels given instead of estimated),
 //! `COVERAGE_VERBOSE=1` (every warning, the surface and the noise and innovations per
 //! channel).
@@ -56,10 +58,35 @@ fn params(vehicle: &str) -> Params {
 fn run(dir: &Path, map: &ChannelMap, run: &common::DayRun) -> FitRun {
     let surface = if std::env::var_os("COVERAGE_SURFACE_MODEL").is_some() {
         model_surface(run.seed)
+    } else if std::env::var_os("COVERAGE_MIX").is_some() {
+        Surface::new(&mix_course(run.seed / 1000, run.seed)).unwrap()
     } else {
         common::course_surface(run.seed)
     };
     common::generated_run(dir, map, run, &surface)
+}
+
+/// The course of `day` in the mix of issue 32 (`COVERAGE_MIX=1`): waviness drawn uniform in
+/// 1.5–3, the band out to 6, 20 or 50 m by turns, a 2 mm washboard at 0.6 m every fourth
+/// day and an RMS that doubles over the first 100 m every fourth day (the two apart),
+/// scaled so that 4 mm of the height lies in 0.4–6 m as on the sample course. Every run of
+/// a day has that course's spectrum, each its own realization (`seed`).
+fn mix_course(day: u64, seed: u64) -> sandvib_model::SurfaceSpec {
+    let mut rng = sandvib_model::rng::SplitMix64::new(day ^ 0x006d_6978);
+    let waviness = 1.5 + 1.5 * rng.uniform_from_zero();
+    let wavelength_max = [6.0, 20.0, 50.0][(day % 3) as usize];
+    // Share of the variance in 0.4–6 m of log-spaced components with amplitude² ∝ k^(1−w)
+    // over 0.4 m … λ_max: the variance per ln k goes as k^(1−w).
+    let per_ln_k = |l: f64| (std::f64::consts::TAU / l).powf(1.0 - waviness) / (1.0 - waviness);
+    let share = (per_ln_k(0.4) - per_ln_k(6.0)) / (per_ln_k(0.4) - per_ln_k(wavelength_max));
+    let rms = 0.004 / share.sqrt();
+    sandvib_model::SurfaceSpec {
+        waviness,
+        corrugation_amplitude: if day % 4 == 1 { 0.002 } else { 0.0 },
+        rms_end: (day % 4 == 3).then_some(2.0 * rms),
+        rms_ramp: 100.0,
+        ..sandvib_model::SurfaceSpec::band(rms, 0.4, wavelength_max, seed)
+    }
 }
 
 /// A surface drawn from the filter's own surface model (`pem` module docs): the OU process
@@ -147,6 +174,25 @@ fn main() {
     let names: Vec<&str> = free.iter().map(|id| id.info().name).collect();
     println!("day  {}  time", names.join("  "));
     for day in first..first + days {
+        if std::env::var_os("COVERAGE_MIX").is_some() {
+            let c = mix_course(day, 0);
+            println!(
+                "      course: waviness {:.2}, 0.4–{} m, {:.1} mm RMS{}{}",
+                c.waviness,
+                c.wavelength_max,
+                1e3 * c.rms,
+                if c.corrugation_amplitude > 0.0 {
+                    ", washboard 2 mm at 0.6 m"
+                } else {
+                    ""
+                },
+                if c.rms_end.is_some() {
+                    ", RMS doubling over 100 m"
+                } else {
+                    ""
+                }
+            );
+        }
         let runs = common::generated_day((&ev, &loaded), day, &|d| run(&dir, &map, d));
         let t = Instant::now();
         let res = match fit(&runs, &fs, &pem, None) {

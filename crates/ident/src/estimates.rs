@@ -18,6 +18,23 @@ pub struct SurfaceModel {
     /// Longest wavelength, m (the OU corner).
     pub wavelength_max: f64,
     pub wavelength_max_free: bool,
+    /// The steeper in-band part, added to `h₁` ([`crate::pem`] module docs): a second-order
+    /// process `σ_g² 4α_g³/(α_g² + k²)²` (n⁻⁴ above its corner). `steep_rms` (m, 0: none) is
+    /// the RMS it would have with its corner at the band's (`λ_max`): its level in the band,
+    /// whatever its corner, so that the two are estimated apart.
+    pub steep_rms: f64,
+    pub steep_rms_free: bool,
+    /// The steeper part's corner wavelength, m.
+    pub steep_wavelength: f64,
+    pub steep_wavelength_free: bool,
+}
+
+impl SurfaceModel {
+    /// The steeper part's variance `σ_g²`: its level `steep_rms` at the band's corner moved
+    /// to its own, `(λ_g/λ_max)³`, the same n⁻⁴ intensity in the band.
+    pub fn steep_variance(&self) -> f64 {
+        self.steep_rms * self.steep_rms * (self.steep_wavelength / self.wavelength_max).powi(3)
+    }
 }
 
 /// Per run, per channel: the noise used, and how white the innovations are.

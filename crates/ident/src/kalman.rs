@@ -11,7 +11,7 @@
 //! lanes, with no `unsafe` of ours and no `target-cpu` flag that would make the binary
 //! crash on an older CPU.
 //!
-//! The time step never forms `Φ`: `A` has about 50 nonzeros of 196, but `Φ`, its
+//! The time step never forms `Φ`: `A` has about 55 nonzeros of 256, but `Φ`, its
 //! third-order Taylor series, is dense (`(AΔ)³` fills in), so `Φ P Φᵀ = Φ (Φ P)ᵀ` is taken as
 //! two Horner series of sparse products with `A` ([`SparseA`]). Every function here writes
 //! into arrays it is given, as a returned 14 × 14 array was copied (1.5 kB) at each return.
@@ -33,13 +33,13 @@
 
 /// Filter states: the eight model states without the distance, then the surface chain
 /// (see [`crate::pem`]).
-pub const NX: usize = 14;
+pub const NX: usize = 16;
 
 pub type Vx = [f64; NX];
 pub type Mx = [[f64; NX]; NX];
 
 /// The state Jacobian `A` of one covariance interval with the columns of each row's
-/// nonzeros: about 50 of its 196 elements are nonzero (the model's states couple to few
+/// nonzeros: about 55 of its 256 elements are nonzero (the model's states couple to few
 /// others, the surface chain is a line), and every product of the covariance step has `A`
 /// on the left.
 #[derive(Debug, Clone)]

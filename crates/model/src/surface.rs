@@ -11,6 +11,14 @@
 //! table reads instead of dozens of `sin` calls per right-hand-side evaluation.
 //! Every wavenumber is a whole multiple of `2π / length`, so the surface is exactly periodic
 //! with that length and repeats seamlessly beyond it.
+//!
+//! Two things real courses have that a stationary band does not (issue 32; the independent
+//! `open-surfaces` days have both): a corrugation (washboard), a sinusoid whose phase wanders
+//! as a random walk (`Var[φ(x + d) − φ(x)] = D·d`, tied back to its start at `length` so the
+//! repetition stays seamless), and an RMS that changes along the course (the band's height
+//! times a factor going linearly from 1 at x = 0 to `rms_end / rms` at `rms_ramp` m and
+//! staying there; with it the surface jumps back at `length`, 1 km by default, far beyond a
+//! run).
 
 use crate::error::{ModelError, Result};
 use crate::rng::SplitMix64;
@@ -44,6 +52,31 @@ pub struct SurfaceSpec {
     pub texture_wavelength_min: f64,
     #[serde(default = "default_texture_max")]
     pub texture_wavelength_max: f64,
+    /// Optional corrugation: amplitude, m (0: none), wavelength, m, and its phase's random
+    /// walk, rad² per m (0: a fixed phase).
+    #[serde(default)]
+    pub corrugation_amplitude: f64,
+    #[serde(default = "default_corrugation_wavelength")]
+    pub corrugation_wavelength: f64,
+    #[serde(default = "default_phase_diffusion")]
+    pub corrugation_phase_diffusion: f64,
+    /// Optional non-stationary RMS: the band's RMS at `rms_ramp` m and beyond, m (none: the
+    /// band is stationary).
+    #[serde(default)]
+    pub rms_end: Option<f64>,
+    #[serde(default = "default_rms_ramp")]
+    pub rms_ramp: f64,
+}
+
+/// The open-surfaces course's washboard: 0.6 m, its phase diffusing by 1 rad² per 20 m.
+fn default_corrugation_wavelength() -> f64 {
+    0.6
+}
+fn default_phase_diffusion() -> f64 {
+    0.05
+}
+fn default_rms_ramp() -> f64 {
+    180.0
 }
 
 fn default_waviness() -> f64 {
@@ -70,6 +103,11 @@ impl SurfaceSpec {
             texture_rms: 0.0,
             texture_wavelength_min: default_texture_min(),
             texture_wavelength_max: default_texture_max(),
+            corrugation_amplitude: 0.0,
+            corrugation_wavelength: default_corrugation_wavelength(),
+            corrugation_phase_diffusion: default_phase_diffusion(),
+            rms_end: None,
+            rms_ramp: default_rms_ramp(),
         }
     }
 }
@@ -86,6 +124,200 @@ fn default_length() -> f64 {
 
 /// Number of sinusoids: enough that the height looks random, few enough to tabulate quickly.
 const COMPONENTS: usize = 48;
+
+/// The band's and the texture's options in range.
+fn check_band(spec: &SurfaceSpec) -> Result<()> {
+    let bad = |name: &str, value: f64, reason: &str| ModelError::BadOption {
+        name: format!("surface.{name}"),
+        value: value.to_string(),
+        reason: reason.to_string(),
+    };
+    if !(spec.rms.is_finite() && spec.rms >= 0.0 && spec.rms < 0.5) {
+        return Err(bad("rms", spec.rms, "must be in [0, 0.5) m"));
+    }
+    if !(spec.wavelength_min.is_finite() && spec.wavelength_min > 0.01) {
+        return Err(bad(
+            "wavelength_min",
+            spec.wavelength_min,
+            "must be above 0.01 m",
+        ));
+    }
+    if !(spec.wavelength_max.is_finite() && spec.wavelength_max >= spec.wavelength_min) {
+        return Err(bad(
+            "wavelength_max",
+            spec.wavelength_max,
+            "must be at least wavelength_min",
+        ));
+    }
+    if !(spec.length.is_finite() && spec.length >= spec.wavelength_max && spec.length <= 1e5) {
+        return Err(bad(
+            "length",
+            spec.length,
+            "must be in [wavelength_max, 1e5] m",
+        ));
+    }
+    if !(spec.waviness.is_finite() && (0.0..=4.0).contains(&spec.waviness)) {
+        return Err(bad("waviness", spec.waviness, "must be in [0, 4]"));
+    }
+    if !(spec.texture_rms.is_finite() && (0.0..0.5).contains(&spec.texture_rms)) {
+        return Err(bad(
+            "texture_rms",
+            spec.texture_rms,
+            "must be in [0, 0.5) m",
+        ));
+    }
+    if spec.texture_rms > 0.0
+        && !(spec.texture_wavelength_min > 0.01
+            && spec.texture_wavelength_max >= spec.texture_wavelength_min
+            && spec.texture_wavelength_max <= spec.length)
+    {
+        return Err(bad(
+            "texture_wavelength_min",
+            spec.texture_wavelength_min,
+            "the texture band must lie in (0.01 m, length] with min ≤ max",
+        ));
+    }
+    Ok(())
+}
+
+fn check_corrugation_and_ramp(spec: &SurfaceSpec) -> Result<()> {
+    let bad = |name: &str, value: f64, reason: &str| ModelError::BadOption {
+        name: format!("surface.{name}"),
+        value: value.to_string(),
+        reason: reason.to_string(),
+    };
+    if !(spec.corrugation_amplitude.is_finite() && (0.0..0.5).contains(&spec.corrugation_amplitude))
+    {
+        return Err(bad(
+            "corrugation_amplitude",
+            spec.corrugation_amplitude,
+            "must be in [0, 0.5) m",
+        ));
+    }
+    if spec.corrugation_amplitude > 0.0 {
+        if !(spec.corrugation_wavelength > 0.01 && spec.corrugation_wavelength <= spec.length) {
+            return Err(bad(
+                "corrugation_wavelength",
+                spec.corrugation_wavelength,
+                "must be in (0.01 m, length]",
+            ));
+        }
+        if !(spec.corrugation_phase_diffusion.is_finite()
+            && spec.corrugation_phase_diffusion >= 0.0)
+        {
+            return Err(bad(
+                "corrugation_phase_diffusion",
+                spec.corrugation_phase_diffusion,
+                "must be a non-negative rad²/m",
+            ));
+        }
+    }
+    if let Some(end) = spec.rms_end {
+        if !(end.is_finite() && (0.0..0.5).contains(&end)) {
+            return Err(bad("rms_end", end, "must be in [0, 0.5) m"));
+        }
+        if spec.rms.is_nan() || spec.rms <= 0.0 {
+            return Err(bad("rms_end", end, "needs a positive rms to scale from"));
+        }
+        if !(spec.rms_ramp.is_finite() && spec.rms_ramp > 0.0) {
+            return Err(bad(
+                "rms_ramp",
+                spec.rms_ramp,
+                "must be a positive distance, m",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Step of the corrugation's phase walk, m; between knots the phase is interpolated
+/// linearly (the open-surfaces generator uses 2 m knots and a cubic spline).
+const PHASE_STEP: f64 = 2.0;
+
+/// A washboard `A sin(k x + φ(x))` with a random-walk phase φ tied back to its start at the
+/// surface's length (a Brownian bridge), so that the surface still repeats seamlessly.
+#[derive(Debug, Clone)]
+struct Corrugation {
+    amplitude: f64,
+    k: f64,
+    /// φ at the knots `j · step`.
+    phase: Vec<f64>,
+    step: f64,
+}
+
+impl Corrugation {
+    fn new(spec: &SurfaceSpec, rng: &mut SplitMix64) -> Corrugation {
+        let k0 = std::f64::consts::TAU / spec.length;
+        let k = ((std::f64::consts::TAU / spec.corrugation_wavelength) / k0)
+            .round()
+            .max(1.0)
+            * k0;
+        let knots = (spec.length / PHASE_STEP).ceil().max(1.0) as usize;
+        let step = spec.length / knots as f64;
+        let sd = (spec.corrugation_phase_diffusion * step).sqrt();
+        let mut phase = Vec::with_capacity(knots + 1);
+        phase.push(std::f64::consts::TAU * rng.uniform_from_zero());
+        for _ in 0..knots {
+            let last = *phase.last().expect("one knot");
+            phase.push(last + sd * rng.normal());
+        }
+        // The bridge: the walk less its drift, so that φ(length) = φ(0).
+        let drift = (phase[knots] - phase[0]) / knots as f64;
+        for (j, p) in phase.iter_mut().enumerate() {
+            *p -= drift * j as f64;
+        }
+        Corrugation {
+            amplitude: spec.corrugation_amplitude,
+            k,
+            phase,
+            step,
+        }
+    }
+
+    /// Height and slope at `x` (within the length).
+    fn at(&self, x: f64) -> (f64, f64) {
+        let u = (x / self.step).max(0.0);
+        let j = (u as usize).min(self.phase.len() - 2);
+        let w = u - j as f64;
+        let (p0, p1) = (self.phase[j], self.phase[j + 1]);
+        let phi = p0 + w * (p1 - p0);
+        let dphi = (p1 - p0) / self.step;
+        let (s, c) = (self.k * x + phi).sin_cos();
+        (self.amplitude * s, self.amplitude * (self.k + dphi) * c)
+    }
+}
+
+/// The band's RMS factor along the course: 1 at x = 0 to `rms_end / rms` at `rms_ramp`.
+#[derive(Debug, Clone, Copy)]
+struct Ramp {
+    end: f64,
+    length: f64,
+}
+
+impl Ramp {
+    fn of(spec: &SurfaceSpec) -> Ramp {
+        match spec.rms_end {
+            Some(end) if spec.rms > 0.0 => Ramp {
+                end: end / spec.rms,
+                length: spec.rms_ramp,
+            },
+            _ => Ramp {
+                end: 1.0,
+                length: 1.0,
+            },
+        }
+    }
+
+    /// The factor and its slope at `x`.
+    fn factor(self, x: f64) -> (f64, f64) {
+        if x >= self.length {
+            (self.end, 0.0)
+        } else {
+            let slope = (self.end - 1.0) / self.length;
+            (1.0 + slope * x.max(0.0), slope)
+        }
+    }
+}
 
 /// A tabulated surface. Cheap to evaluate, `Sync`, shared by reference between simulations.
 #[derive(Debug, Clone)]
@@ -131,56 +363,8 @@ fn band_components(
 impl Surface {
     /// Builds and tabulates the surface described by `spec`.
     pub fn new(spec: &SurfaceSpec) -> Result<Surface> {
-        let bad = |name: &str, value: f64, reason: &str| ModelError::BadOption {
-            name: format!("surface.{name}"),
-            value: value.to_string(),
-            reason: reason.to_string(),
-        };
-        if !(spec.rms.is_finite() && spec.rms >= 0.0 && spec.rms < 0.5) {
-            return Err(bad("rms", spec.rms, "must be in [0, 0.5) m"));
-        }
-        if !(spec.wavelength_min.is_finite() && spec.wavelength_min > 0.01) {
-            return Err(bad(
-                "wavelength_min",
-                spec.wavelength_min,
-                "must be above 0.01 m",
-            ));
-        }
-        if !(spec.wavelength_max.is_finite() && spec.wavelength_max >= spec.wavelength_min) {
-            return Err(bad(
-                "wavelength_max",
-                spec.wavelength_max,
-                "must be at least wavelength_min",
-            ));
-        }
-        if !(spec.length.is_finite() && spec.length >= spec.wavelength_max && spec.length <= 1e5) {
-            return Err(bad(
-                "length",
-                spec.length,
-                "must be in [wavelength_max, 1e5] m",
-            ));
-        }
-        if !(spec.waviness.is_finite() && (0.0..=4.0).contains(&spec.waviness)) {
-            return Err(bad("waviness", spec.waviness, "must be in [0, 4]"));
-        }
-        if !(spec.texture_rms.is_finite() && (0.0..0.5).contains(&spec.texture_rms)) {
-            return Err(bad(
-                "texture_rms",
-                spec.texture_rms,
-                "must be in [0, 0.5) m",
-            ));
-        }
-        if spec.texture_rms > 0.0
-            && !(spec.texture_wavelength_min > 0.01
-                && spec.texture_wavelength_max >= spec.texture_wavelength_min
-                && spec.texture_wavelength_max <= spec.length)
-        {
-            return Err(bad(
-                "texture_wavelength_min",
-                spec.texture_wavelength_min,
-                "the texture band must lie in (0.01 m, length] with min ≤ max",
-            ));
-        }
+        check_band(spec)?;
+        check_corrugation_and_ramp(spec)?;
         let k0 = std::f64::consts::TAU / spec.length;
         let mut rng = SplitMix64::new(spec.seed ^ 0x5A4D_5649_4200_0001);
         let mut comps = band_components(
@@ -199,21 +383,32 @@ impl Surface {
                 1.0,
             ));
         }
-        let shortest = if spec.texture_rms > 0.0 {
+        let mut shortest = if spec.texture_rms > 0.0 {
             spec.wavelength_min.min(spec.texture_wavelength_min)
         } else {
             spec.wavelength_min
         };
+        if spec.corrugation_amplitude > 0.0 {
+            shortest = shortest.min(spec.corrugation_wavelength);
+        }
         // Twenty points per shortest wavelength keep linear interpolation within ~1 % of the height.
         let n = (spec.length / (shortest / 20.0)).ceil() as usize;
         let dx = spec.length / n as f64;
+        // Drawn after the band's and the texture's, so that a surface without a corrugation
+        // keeps the bits it had before there was one.
+        let corrugation =
+            (spec.corrugation_amplitude > 0.0).then(|| Corrugation::new(spec, &mut rng));
+        let ramp = Ramp::of(spec);
         let table = (0..=n)
             .map(|j| {
                 let x = j as f64 * dx;
-                comps.iter().fold((0.0, 0.0), |(h, dh), &(k, ph, amp)| {
+                let (h, dh) = comps.iter().fold((0.0, 0.0), |(h, dh), &(k, ph, amp)| {
                     let (s, c) = (k * x + ph).sin_cos();
                     (h + amp * s, dh + amp * k * c)
-                })
+                });
+                let (f, df) = ramp.factor(x);
+                let (hc, dhc) = corrugation.as_ref().map_or((0.0, 0.0), |c| c.at(x));
+                (h * f + hc, dh * f + h * df + dhc)
             })
             .collect();
         Ok(Surface {

@@ -282,3 +282,87 @@ fn surface_has_its_rms_and_is_deterministic() {
     assert!((a.eval(499.999).0 - a.eval(-0.001).0).abs() < 1e-12);
     assert!((a.eval(10.0).0 - a.eval(510.0).0).abs() < 1e-12);
 }
+
+/// RMS of `s` over `[a, b)` m, every 1 cm.
+fn rms_over(s: &Surface, a: f64, b: f64) -> f64 {
+    let n = ((b - a) / 0.01) as usize;
+    (((0..n)
+        .map(|i| s.eval(a + i as f64 * 0.01).0.powi(2))
+        .sum::<f64>())
+        / n as f64)
+        .sqrt()
+}
+
+/// A corrugation alone: its amplitude, its wavelength (zero crossings every half of it on
+/// average), a slope that matches the height's differences, and still seamless at the
+/// surface's length (the phase walk is tied back to its start).
+#[test]
+fn a_corrugation_has_its_amplitude_and_wavelength_and_repeats() {
+    let spec = SurfaceSpec {
+        corrugation_amplitude: 0.002,
+        length: 400.0,
+        ..SurfaceSpec::band(0.0, 0.4, 6.0, 3)
+    };
+    let s = Surface::new(&spec).unwrap();
+    let rms = rms_over(&s, 0.0, 400.0);
+    assert!((rms - 0.002 / 2f64.sqrt()).abs() < 2e-5, "rms {rms}");
+    let crossings = (0..40_000)
+        .filter(|&i| {
+            let x = i as f64 * 0.01;
+            (s.eval(x).0 > 0.0) != (s.eval(x + 0.01).0 > 0.0)
+        })
+        .count();
+    let spacing = 400.0 / crossings as f64;
+    assert!((spacing - 0.3).abs() < 0.01, "half wavelength {spacing} m");
+    let (h0, dh) = s.eval(123.4);
+    let slope = (s.eval(123.401).0 - s.eval(123.399).0) / 0.002;
+    assert!(
+        (dh - slope).abs() < 0.02 * dh.abs().max(1e-3),
+        "{dh} against {slope} ({h0})"
+    );
+    assert!((s.eval(399.999).0 - s.eval(-0.001).0).abs() < 1e-6);
+    // With a walk its phase wanders: not the fixed-phase sinusoid.
+    let fixed = Surface::new(&SurfaceSpec {
+        corrugation_phase_diffusion: 0.0,
+        ..spec
+    })
+    .unwrap();
+    assert!(
+        (0..1000).any(|i| (s.eval(i as f64 * 0.3).0 - fixed.eval(i as f64 * 0.3).0).abs() > 1e-3)
+    );
+}
+
+/// An RMS that rises along the course: the first 20 m near the start's RMS, beyond the ramp
+/// near the end's; the default (no `rms_end`) leaves the band's bits as they were.
+#[test]
+fn a_ramped_surface_changes_its_rms_along_the_course() {
+    let band = SurfaceSpec::band(0.003, 0.4, 6.0, 11);
+    let ramped = Surface::new(&SurfaceSpec {
+        rms_end: Some(0.007),
+        rms_ramp: 180.0,
+        ..band
+    })
+    .unwrap();
+    let plain = Surface::new(&band).unwrap();
+    let (first, last) = (
+        rms_over(&ramped, 0.0, 30.0),
+        rms_over(&ramped, 200.0, 600.0),
+    );
+    let (p_first, p_last) = (rms_over(&plain, 0.0, 30.0), rms_over(&plain, 200.0, 600.0));
+    // The same realization scaled: 1.0…1.1 over the first 30 m, 7/3 beyond the ramp.
+    assert!(
+        first / p_first > 1.0 && first / p_first < 1.2,
+        "{first} {p_first}"
+    );
+    assert!((last / p_last - 7.0 / 3.0).abs() < 1e-9, "{last} {p_last}");
+    let bad = Surface::new(&SurfaceSpec {
+        rms_end: Some(-0.001),
+        ..band
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(
+        bad.contains("surface.rms_end") && bad.contains("-0.001"),
+        "{bad}"
+    );
+}

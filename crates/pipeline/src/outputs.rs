@@ -80,12 +80,17 @@ pub struct StartSummary {
 /// The estimated surface of a prediction-error fit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct SurfaceEstimate {
-    /// RMS of the model's height `h`, m.
+    /// RMS of the model's height `h` (both parts), m, and the interval of the n⁻² part's
+    /// contribution to it.
     pub rms: f64,
     pub rms_ci95: Option<[f64; 2]>,
     /// The band of the surface model, m.
     pub wavelength_max: f64,
     pub wavelength_min: f64,
+    /// The steeper in-band part (`sandvib_ident::pem` module docs): its RMS before the
+    /// low-pass, m (0: none), and its corner wavelength, m.
+    pub steep_rms: f64,
+    pub steep_wavelength: f64,
 }
 
 /// How white one channel's innovations are in one run.
@@ -193,6 +198,8 @@ impl PredictionErrorReport {
                 rms_ci95: r.surface_rms_ci95.and_then(finite_pair),
                 wavelength_max: r.model.wavelength_max,
                 wavelength_min: r.model.wavelength_min,
+                steep_rms: r.model.steep_rms,
+                steep_wavelength: r.model.steep_wavelength,
             },
             torque_noise: r.torque_noise,
             static_sinkage: r.static_sinkage.as_ref().map(|s| StaticSinkageReport {

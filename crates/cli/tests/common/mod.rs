@@ -42,3 +42,55 @@ pub fn tempdir(tag: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// The published truth of the independent sets (`data-samples/open-set`, `open-faults` and
+/// `open-surfaces`: their READMEs).
+#[allow(dead_code)]
+pub const OPEN_TRUTH: [(&str, f64); 7] = [
+    ("f0", 450000.0),
+    ("c0", 0.030),
+    ("a0", 1.8e-6),
+    ("a1", 0.015),
+    ("e0", 4.5),
+    ("k_slip", 2100.0),
+    ("tau_kt", 0.060),
+];
+
+/// `sandvib fit PIPELINE --out OUT --force`, asserted to succeed, and its `fit.json`.
+#[allow(dead_code)]
+pub fn fit_json(pipeline: &std::path::Path, out: &std::path::Path) -> serde_json::Value {
+    let o = sandvib_on(
+        &[
+            "fit",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--force",
+        ],
+        None,
+    );
+    assert!(
+        o.status.success(),
+        "{}: {}",
+        pipeline.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(out.join("fit.json")).unwrap()).unwrap()
+}
+
+/// Parameter `name` of a `fit.json` against its `truth`: the error in % and the 95 %
+/// interval, and whether that holds the truth.
+#[allow(dead_code)]
+pub fn against_truth(f: &serde_json::Value, name: &str, truth: f64) -> (f64, (f64, f64), bool) {
+    let e = &f["parameters"][name];
+    let est = e["estimate"].as_f64().unwrap();
+    let (lo, hi) = (
+        e["ci95"][0].as_f64().unwrap(),
+        e["ci95"][1].as_f64().unwrap(),
+    );
+    (
+        (est / truth - 1.0) * 100.0,
+        (lo, hi),
+        (lo..=hi).contains(&truth),
+    )
+}

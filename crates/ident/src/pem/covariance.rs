@@ -66,6 +66,17 @@ pub(super) fn intervals(
             }
         }
     }
+    // A vanished surface part's parameters are held at the estimate: no information to
+    // or from the others, a unit variance in the optimizer's (log) coordinates of their own.
+    for v in problem.vanished(estimate) {
+        for a in 0..n {
+            info[(v, a)] = 0.0;
+            info[(a, v)] = 0.0;
+            bmat[(v, a)] = 0.0;
+            bmat[(a, v)] = 0.0;
+        }
+        info[(v, v)] = 1.0;
+    }
     let Some(ii) = invert(&info) else {
         return Intervals {
             unc: Uncertainty::unknown(n),
@@ -238,7 +249,9 @@ pub(super) fn at_bounds(
         problem.to_opt(&problem.lower),
         problem.to_opt(&problem.upper),
     );
+    let vanished = problem.vanished(&problem.from_opt(z));
     (0..z.len())
+        .filter(|i| !vanished.contains(i))
         .filter_map(|i| {
             let (side, bound) = if z[i] <= lower[i] {
                 ("lower", problem.lower[i])

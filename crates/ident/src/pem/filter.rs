@@ -28,6 +28,10 @@ pub(super) const LP2_HEIGHT: usize = 11;
 pub(super) const LP2_SLOPE: usize = 12;
 /// The slow part `m` of `y₂` that the high-pass removes: the surface is `h = y₂ − m`.
 pub(super) const SLOW_HEIGHT: usize = 13;
+/// The steeper in-band part: an OU height `g₁` at the band's corner and its first-order
+/// low-pass `g₂`, added to `h₁` before the low-pass sections.
+pub(super) const STEEP_OU: usize = 14;
+pub(super) const STEEP_HEIGHT: usize = 15;
 /// Damping ratios of the two second-order sections of the surface model's fourth-order
 /// Butterworth low-pass.
 pub const BUTTERWORTH: [f64; 2] = [0.923_879_532_511_286_7, 0.382_683_432_365_089_8];
@@ -59,6 +63,9 @@ struct Filt<'p> {
     alpha: f64,
     beta: f64,
     sigma2: f64,
+    /// The steeper part's corner and the variance of `g₁` (twice that of `g₂`).
+    alpha_g: f64,
+    sigma2_g1: f64,
 }
 
 impl Filt<'_> {
@@ -79,10 +86,13 @@ impl Filt<'_> {
             2.0 * BUTTERWORTH[1] * self.beta,
         );
         out[LP1_HEIGHT] = v * s[LP1_SLOPE];
-        out[LP1_SLOPE] = v * ((s[OU_HEIGHT] - s[LP1_HEIGHT]) * b2 - s[LP1_SLOPE] * z1);
+        out[LP1_SLOPE] =
+            v * ((s[OU_HEIGHT] + s[STEEP_HEIGHT] - s[LP1_HEIGHT]) * b2 - s[LP1_SLOPE] * z1);
         out[LP2_HEIGHT] = v * s[LP2_SLOPE];
         out[LP2_SLOPE] = v * ((s[LP1_HEIGHT] - s[LP2_HEIGHT]) * b2 - s[LP2_SLOPE] * z2);
         out[SLOW_HEIGHT] = v * self.alpha * (s[LP2_HEIGHT] - s[SLOW_HEIGHT]);
+        out[STEEP_OU] = -(v * self.alpha_g) * s[STEEP_OU];
+        out[STEEP_HEIGHT] = v * self.alpha_g * (s[STEEP_OU] - s[STEEP_HEIGHT]);
         out
     }
 
@@ -202,6 +212,8 @@ fn filter_pass(
         alpha: 2.0 * std::f64::consts::PI / surface.wavelength_max,
         beta: 2.0 * std::f64::consts::PI / surface.wavelength_min,
         sigma2: surface.rms * surface.rms,
+        alpha_g: 2.0 * std::f64::consts::PI / surface.steep_wavelength,
+        sigma2_g1: 2.0 * surface.steep_variance(),
     };
     let mut w = Working::start(run, params, &filt);
     let mut innov = Vec::with_capacity(run.meas.len() - run.first.min(run.meas.len()));
@@ -278,6 +290,8 @@ impl Working {
             filt.sigma2,
             filt.sigma2 * filt.beta * filt.alpha,
             filt.sigma2,
+            filt.sigma2_g1,
+            0.5 * filt.sigma2_g1,
         ];
         for i in 0..NX {
             p[i][i] = if diag0[i].is_finite() { diag0[i] } else { 1.0 };
@@ -291,6 +305,7 @@ impl Working {
             (LP1_HEIGHT, SLOW_HEIGHT),
             (LP2_HEIGHT, SLOW_HEIGHT),
             (OU_HEIGHT, SLOW_HEIGHT),
+            (STEEP_OU, STEEP_HEIGHT),
         ] {
             let c = 0.9 * (p[a][a] * p[b][b]).sqrt();
             p[a][b] = c;
@@ -315,6 +330,7 @@ impl Working {
         filt.jac_f(s, run.input.at(t), self.sparse.values_mut());
         self.sparse.refresh();
         self.q[OU_HEIGHT] = 2.0 * filt.alpha * s[idx::V].abs() * filt.sigma2;
+        self.q[STEEP_OU] = 2.0 * filt.alpha_g * s[idx::V].abs() * filt.sigma2_g1;
         let gi = ((t * run.grid_rate) as usize).min(run.q_input.len().saturating_sub(1));
         self.q[idx::OMEGA_M] = run.q_motor + run.q_input.get(gi).copied().unwrap_or(0.0);
         kalman::propagate(&mut self.p, &self.sparse, &self.q, dt, &mut self.scratch);

@@ -5,7 +5,7 @@
 use super::covariance::{self, MAX_FREE, at_bounds, width_warning};
 use super::prepare::PemSettings;
 use super::problem::{PemProblem, SurfaceParam};
-use super::surface::{corner_start, height_rms_ratio, window_surfaces};
+use super::surface::{corner_start, height_rms, height_rms_ratio, window_surfaces};
 use super::vehicle::{self, VehicleSplit};
 use super::vehicle_report::VehicleReport;
 use crate::error::IdentError;
@@ -76,7 +76,7 @@ pub(super) fn fit_once(
     let fitted_runs = vehicle::apply(runs, &report.values);
     let fit_percent = tracked_fit_percent(&fitted_runs, fit, pem, &estimate[..n_model], &sm)?;
     let h_scale = height_rms_ratio(&sm);
-    let surface_rms_ci95 = surface_rms_interval(&problem, unc, h_scale);
+    let surface_rms_ci95 = surface_rms_interval(&problem, unc, h_scale, &estimate);
     let model = |v: &[f64]| v[..n_model].to_vec();
     let nll_final = cost_of(&r);
     Ok(FitResult {
@@ -105,7 +105,7 @@ pub(super) fn fit_once(
         method: Method::PredictionError,
         pem: Some(PemReport {
             model: sm,
-            surface_rms: sm.rms * h_scale,
+            surface_rms: height_rms(&sm),
             surface_rms_ci95,
             torque_noise: problem.runs.first().map_or(0.0, |r| r.torque_sigma),
             nll_initial,
@@ -120,18 +120,20 @@ pub(super) fn fit_once(
     })
 }
 
-/// The interval of the surface height's RMS, when the surface's RMS is free (`h_scale` the
-/// height's RMS over the model's `h₁`).
+/// The interval of the band part's contribution to the surface height's RMS, when its RMS
+/// is free and has not vanished (`h_scale` that contribution over the model's `h₁`).
 fn surface_rms_interval(
     problem: &PemProblem,
     unc: &crate::uncertainty::Uncertainty,
     h_scale: f64,
+    estimate: &[f64],
 ) -> Option<(f64, f64)> {
     let n_model = problem.fit.free.len();
     problem
         .extra
         .iter()
         .position(|p| *p == SurfaceParam::Rms)
+        .filter(|i| !problem.vanished(estimate).contains(&(n_model + i)))
         .map(|i| {
             let (l, h) = unc.ci95[n_model + i];
             (l * h_scale, h * h_scale)
@@ -156,14 +158,21 @@ fn warnings_at(
     let mut warnings: Vec<_> = iv.singular.clone().into_iter().collect();
     let off = problem.vehicle_offset();
     let is_vehicle = |p: &String| names[off..].contains(&p.as_str());
+    let vanished = problem.vanished(estimate);
+    let names_vanished = |w: &sandvib_model::Warning| {
+        w.parameters
+            .iter()
+            .any(|p| vanished.iter().any(|&v| names[v] == p.as_str()))
+    };
     warnings.extend(
         unc.warnings(&names, |a, ci| {
-            (a < off)
+            (a < off && !vanished.contains(&a))
                 .then(|| width_warning(names[a], estimate[a], ci))
                 .flatten()
         })
         .into_iter()
-        .filter(|w| !(w.parameters.len() > 1 && w.parameters.iter().all(is_vehicle))),
+        .filter(|w| !(w.parameters.len() > 1 && w.parameters.iter().all(is_vehicle)))
+        .filter(|w| !names_vanished(w)),
     );
     warnings.extend(at_bounds(problem, z, &names, &unc.correlation));
     warnings.extend(covariance::not_white(innovations));
@@ -237,8 +246,20 @@ fn solver(problem: &PemProblem, fit: &FitSettings, n: usize) -> LevenbergMarquar
     // itself (`LevenbergMarquardt::linear_decrease`): run 01 alone 29 → 9 iterations (221 →
     // 105 passes), the sample set and the open set the same iterations and optima.
     let n_model = fit.free.len();
+    // So are the surface parts' RMS, which go to their bound where the course has none of
+    // that part.
     lm.linear_decrease = (0..n)
-        .map(|i| problem.log[i] && i < n_model && !fit.free[i].info().positive)
+        .map(|i| {
+            problem.log[i]
+                && if i < n_model {
+                    !fit.free[i].info().positive
+                } else {
+                    problem
+                        .extra
+                        .get(i - n_model)
+                        .is_some_and(|p| p.is_part_rms())
+                }
+        })
         .collect();
     lm
 }

@@ -7,21 +7,36 @@
 //! models, the surface is a state the filter tracks, and the parameters maximize the
 //! likelihood of the innovations `Σ ln S_k + e_k²/S_k`.
 //!
-//! The surface model: an Ornstein–Uhlenbeck height in distance (corner λ_max, RMS σ_h)
-//! through a fourth-order Butterworth low-pass at λ_c (two sections, ζ = 0.924, 0.383), less
-//! its slow part (a first-order high-pass at λ_max): a spectrum ∝ n⁻² over the band, rising
-//! below 1/λ_max, falling as n⁻¹⁰ above 1/λ_c. In time, with `dx = V dt`:
+//! The surface model: an Ornstein–Uhlenbeck height in distance (corner λ_max, RMS σ_h) plus
+//! a steeper part `g₂` (a second-order process at its own corner λ_g, level σ_s), through a
+//! fourth-order Butterworth low-pass at λ_c (two sections, ζ = 0.924, 0.383), less its slow
+//! part (a first-order high-pass at λ_max): a spectrum `A n⁻² + B n⁻⁴` over the band (any
+//! local slope between 2 and 4, a knee where λ_g is short), rising below 1/λ_max, falling as
+//! n⁻¹⁰ above 1/λ_c. In time, with `dx = V dt`:
 //!
 //! ```text
 //! ḣ₁ = −α V h₁ + σ_h √(2αV) w(t)               α = 2π/λ_max
-//! ẏ₁ = V u₁,  u̇₁ = V (β² (h₁ − y₁) − 2ζ₁β u₁)    β = 2π/λ_c
+//! ġ₁ = −α_g V g₁ + σ_g √(4α_g V) w_g(t)         α_g = 2π/λ_g, σ_g² = σ_s² (λ_g/λ_max)³
+//! ġ₂ =  α_g V (g₁ − g₂)
+//! ẏ₁ = V u₁,  u̇₁ = V (β² (h₁ + g₂ − y₁) − 2ζ₁β u₁)    β = 2π/λ_c
 //! ẏ₂ = V u₂,  u̇₂ = V (β² (y₁ − y₂) − 2ζ₂β u₂)
 //! ṁ  =  α V (y₂ − m)                           h = y₂ − m
 //! ```
 //!
-//! λ_c is estimated (a property of the course), λ_max fixed at 6 m (longer waves stand in
-//! for the static sinkage). What decided the shape, the corner and the steps is measured in
-//! BENCHMARKS.md, "Design of the prediction-error fit".
+//! λ_c, σ_h, σ_s and λ_g are estimated (properties of the course), λ_max fixed at 6 m
+//! (longer waves stand in for the static sinkage). A part whose RMS ends at its lower bound
+//! is not on that course: it is held there for the intervals and draws no warning.
+//!
+//! Why the steeper part (issue 32): the in-band slope is confounded with the sinkage lag
+//! e0 (both shape how the surface reaches z_t in distance), so a course steeper than n⁻²
+//! moved c0 and e0 against each other with the truth outside their intervals. On the
+//! independent `open-surfaces` days, with the n⁻² model alone: `steep` (n⁻²·⁸) f0 −8.4,
+//! c0 +9.2, e0 −8.9 %, static sinkage +9.9 %; `dunes` (n⁻²·³ out to 40 m) c0 +9.0, e0 −9.2 %.
+//! A long-wave part with its own corner instead (tried first: a second-order process at
+//! λ_L, free) took the static sinkage's level (dunes a0 +288 %, c0 +42 %), as a longer fixed
+//! λ_max did (20 m: dunes c0 +15 %); the steeper part is high-passed with the rest, so it
+//! cannot. What decided the rest of the shape, the corner and the steps is measured in
+//! BENCHMARKS.md, "Design of the prediction-error fit" and "Courses of other spectra".
 //!
 //! The rooms, in the order a fit goes through them:
 //! - [`prepare`]: a run's measurements in time order, each channel's noise (given, or

@@ -21,15 +21,32 @@ pub(super) enum SurfaceParam {
     Rms,
     WavelengthMin,
     WavelengthMax,
+    SteepRms,
+    SteepWavelength,
 }
 
 impl SurfaceParam {
+    pub(super) const ALL: [SurfaceParam; 5] = [
+        SurfaceParam::Rms,
+        SurfaceParam::WavelengthMin,
+        SurfaceParam::WavelengthMax,
+        SurfaceParam::SteepRms,
+        SurfaceParam::SteepWavelength,
+    ];
+
     pub(super) fn name(self) -> &'static str {
         match self {
             SurfaceParam::Rms => "surface_rms",
             SurfaceParam::WavelengthMin => "surface_wavelength_min",
             SurfaceParam::WavelengthMax => "surface_wavelength_max",
+            SurfaceParam::SteepRms => "surface_steep_rms",
+            SurfaceParam::SteepWavelength => "surface_steep_wavelength",
         }
+    }
+
+    /// A part's RMS, whose lower bound means that the course has none of it.
+    pub(super) fn is_part_rms(self) -> bool {
+        matches!(self, SurfaceParam::Rms | SurfaceParam::SteepRms)
     }
 
     /// Bounds wide enough for any course: 10 µm to 10 cm of height, corners from 2 cm to
@@ -39,6 +56,8 @@ impl SurfaceParam {
             SurfaceParam::Rms => (1e-5, 0.1),
             SurfaceParam::WavelengthMin => (0.02, 20.0),
             SurfaceParam::WavelengthMax => (0.5, 200.0),
+            SurfaceParam::SteepRms => (1e-5, 0.1),
+            SurfaceParam::SteepWavelength => (0.3, 12.0),
         }
     }
 
@@ -47,6 +66,8 @@ impl SurfaceParam {
             SurfaceParam::Rms => s.rms,
             SurfaceParam::WavelengthMin => s.wavelength_min,
             SurfaceParam::WavelengthMax => s.wavelength_max,
+            SurfaceParam::SteepRms => s.steep_rms,
+            SurfaceParam::SteepWavelength => s.steep_wavelength,
         }
     }
 
@@ -55,6 +76,8 @@ impl SurfaceParam {
             SurfaceParam::Rms => s.rms = v,
             SurfaceParam::WavelengthMin => s.wavelength_min = v,
             SurfaceParam::WavelengthMax => s.wavelength_max = v,
+            SurfaceParam::SteepRms => s.steep_rms = v,
+            SurfaceParam::SteepWavelength => s.steep_wavelength = v,
         }
     }
 }
@@ -101,6 +124,11 @@ impl<'a> PemProblem<'a> {
             (pem.surface.rms_free, SurfaceParam::Rms),
             (pem.surface.wavelength_min_free, SurfaceParam::WavelengthMin),
             (pem.surface.wavelength_max_free, SurfaceParam::WavelengthMax),
+            (pem.surface.steep_rms_free, SurfaceParam::SteepRms),
+            (
+                pem.surface.steep_wavelength_free,
+                SurfaceParam::SteepWavelength,
+            ),
         ]
         .into_iter()
         .filter_map(|(free, p)| free.then_some(p))
@@ -155,6 +183,29 @@ impl<'a> PemProblem<'a> {
         self.vehicle = split.free.clone();
         self.held = split.held.clone();
         self
+    }
+
+    /// The surface parameters (indices in the full vector) that a vanished part leaves
+    /// without meaning at `estimate`: a part's RMS at its lower bound (the course has none of
+    /// it), and the steeper part's corner with it. They are held there for the intervals and
+    /// draw no warning.
+    pub(super) fn vanished(&self, estimate: &[f64]) -> Vec<usize> {
+        let n = self.fit.free.len();
+        let at_lower = |p: SurfaceParam| {
+            self.extra
+                .iter()
+                .position(|e| *e == p)
+                .is_some_and(|i| estimate[n + i] <= self.lower[n + i] * (1.0 + 1e-6))
+        };
+        self.extra
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| {
+                (p.is_part_rms() && at_lower(**p))
+                    || (**p == SurfaceParam::SteepWavelength && at_lower(SurfaceParam::SteepRms))
+            })
+            .map(|(i, _)| n + i)
+            .collect()
     }
 
     /// Index of the first vehicle value in the parameter vector.

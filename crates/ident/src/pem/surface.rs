@@ -121,23 +121,43 @@ pub(super) fn corner_start(problem: &PemProblem, x0: &mut [f64]) -> Result<(), I
     Ok(())
 }
 
-/// RMS of `h` over RMS of `h₁` for the surface model: the OU spectrum `2α/(α² + k²)`
-/// through the Butterworth sections `Π β⁴/((β² − k²)² + (2ζβk)²)` and the high-pass
-/// `k²/(α² + k²)`,
-/// integrated numerically (a log-spaced trapezoid over six decades either side of the
-/// corners).
+/// RMS of the band part's contribution to `h` over RMS of `h₁` for the surface model
+/// ([`height_variance`] of a unit `h₁` without the steeper part).
 pub(super) fn height_rms_ratio(s: &SurfaceModel) -> f64 {
+    height_variance(&SurfaceModel {
+        rms: 1.0,
+        steep_rms: 0.0,
+        ..*s
+    })
+    .sqrt()
+}
+
+/// RMS of the model's height `h` (both parts), m.
+pub(super) fn height_rms(s: &SurfaceModel) -> f64 {
+    height_variance(s).sqrt()
+}
+
+/// Variance of `h` for the surface model: the OU spectrum `σ_h² 2α/(α² + k²)` and the
+/// steeper part's `σ_g² 4α_g³/(α_g² + k²)²` through the Butterworth sections
+/// `Π β⁴/((β² − k²)² + (2ζβk)²)` and the high-pass `k²/(α² + k²)`, integrated numerically
+/// (a log-spaced trapezoid over six decades either side of the corners).
+fn height_variance(s: &SurfaceModel) -> f64 {
     let alpha = std::f64::consts::TAU / s.wavelength_max;
     let beta = std::f64::consts::TAU / s.wavelength_min;
-    let (lo, hi) = ((alpha.min(beta) * 1e-6).ln(), (alpha.max(beta) * 1e6).ln());
+    let alpha_g = std::f64::consts::TAU / s.steep_wavelength;
+    let low = alpha.min(beta).min(alpha_g);
+    let (lo, hi) = ((low * 1e-6).ln(), (alpha.max(beta) * 1e6).ln());
     let n = 4000;
+    let (sh2, sg2) = (s.rms * s.rms, s.steep_variance());
     let f = |k: f64| {
         let lp2: f64 = BUTTERWORTH
             .iter()
             .map(|z| beta.powi(4) / ((beta * beta - k * k).powi(2) + (2.0 * z * beta * k).powi(2)))
             .product();
         let hp = k * k / (alpha * alpha + k * k);
-        2.0 * alpha / (alpha * alpha + k * k) * lp2 * hp * k
+        let band = sh2 * 2.0 * alpha / (alpha * alpha + k * k);
+        let steep = sg2 * 4.0 * alpha_g.powi(3) / (alpha_g * alpha_g + k * k).powi(2);
+        (band + steep) * lp2 * hp * k
     };
     let h = (hi - lo) / n as f64;
     let integral: f64 = (0..=n)
@@ -147,8 +167,8 @@ pub(super) fn height_rms_ratio(s: &SurfaceModel) -> f64 {
         })
         .sum::<f64>()
         * h;
-    // ∫₀^∞ 2α/(α² + k²) dk / π = 1: the OU variance is σ_h².
-    (integral / std::f64::consts::PI).sqrt()
+    // ∫₀^∞ 2α/(α² + k²) dk / π = 1: the OU variance is σ_h² (and the steeper part's σ_g²).
+    integral / std::f64::consts::PI
 }
 
 /// `pem` with the surface model at `res`'s estimate (what is free stays free): where a
@@ -160,8 +180,16 @@ pub(super) fn pem_at_estimate(pem: &PemSettings, res: &crate::FitResult) -> PemS
             rms_free: pem.surface.rms_free,
             wavelength_min_free: pem.surface.wavelength_min_free,
             wavelength_max_free: pem.surface.wavelength_max_free,
+            steep_rms_free: pem.surface.steep_rms_free,
+            steep_wavelength_free: pem.surface.steep_wavelength_free,
             ..p.model
         };
+        // An estimate at a bound comes back through the log a rounding below it.
+        for param in SurfaceParam::ALL {
+            let (lo, hi) = param.bounds();
+            let v = param.get(&out.surface).clamp(lo, hi);
+            param.set(&mut out.surface, v);
+        }
     }
     out
 }
@@ -181,8 +209,22 @@ mod tests {
             wavelength_min_free: false,
             wavelength_max: 10.0,
             wavelength_max_free: false,
+            steep_rms: 0.0,
+            steep_rms_free: false,
+            steep_wavelength: 6.0,
+            steep_wavelength_free: false,
         };
         let r = height_rms_ratio(&s);
         assert!((r - 0.5f64.sqrt()).abs() < 1e-4, "{r}");
+        // The steeper part alone at the same corner through that high-pass:
+        // ∫ 4α³ k²/((α² + k²)³) dk / π = ¼ of its variance.
+        let steep = SurfaceModel {
+            rms: 0.0,
+            steep_rms: 0.002,
+            steep_wavelength: 10.0,
+            ..s
+        };
+        let h = height_rms(&steep);
+        assert!((h - 0.001).abs() < 1e-6, "{h}");
     }
 }

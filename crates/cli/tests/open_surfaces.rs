@@ -1,0 +1,132 @@
+//! Courses of other spectra (issue 32): every day of `data-samples/open-surfaces` (an
+//! independent model and logger on five surfaces that are not the filter's n⁻² family, and a
+//! control; truth in its README) fitted by `sandvib fit` with the tool's defaults, and what
+//! the fit reaches there held against `open-surfaces/reached.toml`, so that no change makes
+//! it worse: per variant the largest error of a parameter the fit does not flag (a flagged
+//! one must hold the truth in its interval), the static sinkage at both loads, and the share
+//! of intervals that hold the truth. The table it prints is BENCHMARKS.md's "Courses of other
+//! spectra".
+
+mod common;
+
+use common::{OPEN_TRUTH as TRUTH, against_truth, fit_json as fit, root, tempdir};
+use serde_json::Value;
+
+/// Whether the fit says it hardly determines `p` (its interval wide, not determined, or
+/// at a bound).
+fn flagged(f: &Value, p: &str) -> bool {
+    f["warnings"].as_array().unwrap().iter().any(|w| {
+        matches!(
+            w["code"].as_str(),
+            Some("wide_interval" | "not_determined" | "at_bound")
+        ) && w["parameters"]
+            .as_array()
+            .is_some_and(|ps| ps.first().is_some_and(|x| x == p))
+    })
+}
+
+/// The static sinkage's error at each load the fit reports, % (the truth a0·W + a1 at the
+/// fit's load W).
+fn sinkage_errors(f: &Value) -> Vec<f64> {
+    let pe = &f["prediction_error"];
+    let (a0, a1) = (TRUTH[2].1, TRUTH[3].1);
+    if let Some(l) = pe.get("load_sinkages").filter(|l| !l.is_null()) {
+        let loads = l["loads"].as_array().unwrap();
+        let sums = l["sum"].as_array().unwrap();
+        loads
+            .iter()
+            .zip(sums)
+            .map(|(w, s)| (s.as_f64().unwrap() / (a0 * w.as_f64().unwrap() + a1) - 1.0) * 100.0)
+            .collect()
+    } else {
+        let s = &pe["static_sinkage"];
+        let w = s["load"].as_f64().unwrap();
+        vec![(s["sum"].as_f64().unwrap() / (a0 * w + a1) - 1.0) * 100.0]
+    }
+}
+
+#[test]
+fn courses_of_other_spectra_do_not_get_worse() {
+    let reached: toml::Table =
+        std::fs::read_to_string(root().join("crates/cli/tests/open-surfaces/reached.toml"))
+            .unwrap()
+            .parse()
+            .unwrap();
+    let variants = reached["variants"].as_table().unwrap();
+    let dir = root().join("data-samples/open-surfaces/pipelines");
+    let mut pipelines: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    pipelines.sort();
+    assert_eq!(pipelines.len(), 12, "{}", dir.display());
+    let out = tempdir("open-surfaces");
+    let (mut pairs, mut inside) = (0usize, 0usize);
+    let (mut failures, mut table) = (Vec::new(), Vec::new());
+    for p in &pipelines {
+        let day = p.file_stem().unwrap().to_str().unwrap();
+        let variant = day.rsplit_once("-day").unwrap().0;
+        let Some(limits) = variants.get(variant) else {
+            panic!("{day}: variant `{variant}` has no entry in reached.toml");
+        };
+        let (within, sinkage) = (
+            limits["within"].as_float().unwrap(),
+            limits["sinkage"].as_float().unwrap(),
+        );
+        let f = fit(p, &out.join(day));
+        let mut row = format!("| `{day}` |");
+        for (name, truth) in TRUTH {
+            let (err, (lo, hi), holds) = against_truth(&f, name, truth);
+            let flag = flagged(&f, name);
+            pairs += 1;
+            inside += usize::from(holds);
+            row.push_str(&format!(
+                " {err:+.1} {}{} |",
+                if holds { "in" } else { "**out**" },
+                if flag { " (flagged)" } else { "" }
+            ));
+            if flag && !holds {
+                failures.push(format!(
+                    "{day}: {name} flagged, but its interval [{lo:.4e}, {hi:.4e}] misses {truth:e}"
+                ));
+            } else if !flag && err.abs() > within {
+                failures.push(format!(
+                    "{day}: {name} {err:+.2} % off and not flagged (reached: {within} %)"
+                ));
+            }
+        }
+        let sink = sinkage_errors(&f);
+        row.push_str(&format!(
+            " {} |",
+            sink.iter()
+                .map(|s| format!("{s:+.1}"))
+                .collect::<Vec<_>>()
+                .join(" / ")
+        ));
+        if let Some(s) = sink.iter().find(|s| s.abs() > sinkage) {
+            failures.push(format!(
+                "{day}: static sinkage {s:+.2} % off (reached: {sinkage} %)"
+            ));
+        }
+        eprintln!("{row}");
+        table.push(row);
+    }
+    let share = inside as f64 / pairs as f64;
+    eprintln!(
+        "truth inside {inside} of {pairs} intervals ({:.1} %)",
+        100.0 * share
+    );
+    let coverage = reached["coverage"].as_float().unwrap();
+    assert!(
+        share >= coverage,
+        "truth inside {inside} of {pairs} intervals, reached {coverage}:\n{}",
+        table.join("\n")
+    );
+    assert!(
+        failures.is_empty(),
+        "{}\n{}",
+        failures.join("\n"),
+        table.join("\n")
+    );
+}
