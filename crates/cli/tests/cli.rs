@@ -1006,7 +1006,7 @@ fn merge_cal_puts_the_controller_into_an_ecu_calibration() {
         assert!(
             !r.status.success()
                 && err.contains("nothing is merged")
-                && err.contains("label `VIBCTL_OMEGA_P1` = 1.785318798068271e1 is outside LOWER_LIMIT 6.2832e0 … UPPER_LIMIT 1.5e1")
+                && err.contains("label `VIBCTL_OMEGA_P1` = 1.785318799107523e1 is outside LOWER_LIMIT 6.2832e0 … UPPER_LIMIT 1.5e1")
                 && err.contains("out-of-limit.a2l line 19"),
             "{err}"
         );

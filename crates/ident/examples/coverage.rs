@@ -24,6 +24,7 @@
 //! (also refit with a0, a1 held at the truth and print the likelihood difference),
 //! `COVERAGE_SURFACE_MODEL=1` (each run's surface drawn from the filter's own surface model
 //! instead of the band of sinusoids, so that what is left of a bias is the filter's),
+//! `COVERAGE_STEEP=1` (the surface model's steeper part estimated),
 //! `COVERAGE_MIX=1` (each day's course from issue 32's mix of spectra: waviness 1.5–3, bands
 //! out to 50 m, washboards, a rising RMS; see `mix_course`),
 //! `COVERAGE_NOISE_TRUE=1` (the logger's noise levels given instead of estimated),
@@ -153,6 +154,11 @@ fn main() {
         pem.surface.wavelength_max = v.parse().expect("COVERAGE_WLMAX");
     }
     pem.surface.wavelength_max_free = std::env::var_os("COVERAGE_WLMAX_FREE").is_some();
+    if std::env::var_os("COVERAGE_STEEP").is_some() {
+        // `[fit.surface] steep_rms = 0.002, steep_rms_free = true`.
+        pem.surface.steep_rms = 0.002;
+        pem.surface.steep_rms_free = true;
+    }
     if std::env::var_os("COVERAGE_NOISE_TRUE").is_some() {
         // The sample logger's noise (ingest::generate), in SI units.
         let g = 9.80665;

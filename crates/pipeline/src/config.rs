@@ -322,21 +322,20 @@ pub struct SurfaceConfig {
     pub wavelength_max: f64,
     #[serde(default)]
     pub wavelength_max_free: bool,
-    /// Starting level of the steeper in-band part (its RMS were its corner at
-    /// `wavelength_max`), m, and its corner, m; both estimated unless `…_free = false`
-    /// (`steep_rms = 0`, `steep_rms_free = false`: the n⁻² model alone, as before issue 32).
-    #[serde(default = "default_steep_rms")]
+    /// The steeper in-band part, for courses steeper than n⁻²: its starting level (its RMS
+    /// were its corner at `wavelength_max`), m, estimated when `steep_rms_free = true`, and
+    /// its corner, m, estimated when `steep_wavelength_free = true`. Off by default: on the
+    /// independent steep and dune days it removes the c0/e0 bias, but on generated courses of
+    /// shallow waviness or long bands it moved f0 by 2–23 % (BENCHMARKS.md, "Courses of
+    /// other spectra").
+    #[serde(default)]
     pub steep_rms: f64,
-    #[serde(default = "default_true")]
+    #[serde(default)]
     pub steep_rms_free: bool,
     #[serde(default = "default_wl_max")]
     pub steep_wavelength: f64,
     #[serde(default)]
     pub steep_wavelength_free: bool,
-}
-
-fn default_steep_rms() -> f64 {
-    0.002
 }
 
 impl Default for SurfaceConfig {

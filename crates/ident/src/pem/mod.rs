@@ -23,9 +23,10 @@
 //! ṁ  =  α V (y₂ − m)                           h = y₂ − m
 //! ```
 //!
-//! λ_c, σ_h, σ_s and λ_g are estimated (properties of the course), λ_max fixed at 6 m
-//! (longer waves stand in for the static sinkage). A part whose RMS ends at its lower bound
-//! is not on that course: it is held there for the intervals and draws no warning.
+//! λ_c and σ_h are estimated (properties of the course), λ_max fixed at 6 m (longer waves
+//! stand in for the static sinkage); the steeper part is off unless configured (σ_s = 0),
+//! and σ_s, λ_g are estimated when it is on. A part whose RMS ends at its lower bound is not
+//! on that course: it is held there for the intervals and draws no warning.
 //!
 //! Why the steeper part (issue 32): the in-band slope is confounded with the sinkage lag
 //! e0 (both shape how the surface reaches z_t in distance), so a course steeper than n⁻²
@@ -35,7 +36,9 @@
 //! A long-wave part with its own corner instead (tried first: a second-order process at
 //! λ_L, free) took the static sinkage's level (dunes a0 +288 %, c0 +42 %), as a longer fixed
 //! λ_max did (20 m: dunes c0 +15 %); the steeper part is high-passed with the rest, so it
-//! cannot. What decided the rest of the shape, the corner and the steps is measured in
+//! cannot. It is not the default: on generated courses of shallow waviness (1.5) or bands
+//! out to 20–50 m it moved f0 by 2–23 % with the truth outside (`examples/coverage`,
+//! `COVERAGE_MIX=1 COVERAGE_STEEP=1`). What decided the rest of the shape, the corner and the steps is measured in
 //! BENCHMARKS.md, "Design of the prediction-error fit" and "Courses of other spectra".
 //!
 //! The rooms, in the order a fit goes through them:

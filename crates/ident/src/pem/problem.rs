@@ -61,6 +61,17 @@ impl SurfaceParam {
         }
     }
 
+    /// Whether `s` estimates it.
+    pub(super) fn is_free(self, s: &SurfaceModel) -> bool {
+        match self {
+            SurfaceParam::Rms => s.rms_free,
+            SurfaceParam::WavelengthMin => s.wavelength_min_free,
+            SurfaceParam::WavelengthMax => s.wavelength_max_free,
+            SurfaceParam::SteepRms => s.steep_rms_free,
+            SurfaceParam::SteepWavelength => s.steep_wavelength_free,
+        }
+    }
+
     pub(super) fn get(self, s: &SurfaceModel) -> f64 {
         match self {
             SurfaceParam::Rms => s.rms,
@@ -120,19 +131,10 @@ impl<'a> PemProblem<'a> {
             .iter()
             .map(|run| prepare(run, pem))
             .collect::<Result<Vec<_>, IdentError>>()?;
-        let extra: Vec<SurfaceParam> = [
-            (pem.surface.rms_free, SurfaceParam::Rms),
-            (pem.surface.wavelength_min_free, SurfaceParam::WavelengthMin),
-            (pem.surface.wavelength_max_free, SurfaceParam::WavelengthMax),
-            (pem.surface.steep_rms_free, SurfaceParam::SteepRms),
-            (
-                pem.surface.steep_wavelength_free,
-                SurfaceParam::SteepWavelength,
-            ),
-        ]
-        .into_iter()
-        .filter_map(|(free, p)| free.then_some(p))
-        .collect();
+        let extra: Vec<SurfaceParam> = SurfaceParam::ALL
+            .into_iter()
+            .filter(|p| p.is_free(&pem.surface))
+            .collect();
         let mut initial = fit.initial.clone();
         let (mut lower, mut upper) = (fit.lower.clone(), fit.upper.clone());
         for p in &extra {

@@ -184,8 +184,13 @@ pub(super) fn pem_at_estimate(pem: &PemSettings, res: &crate::FitResult) -> PemS
             steep_wavelength_free: pem.surface.steep_wavelength_free,
             ..p.model
         };
-        // An estimate at a bound comes back through the log a rounding below it.
-        for param in SurfaceParam::ALL {
+        // An estimate at a bound comes back through the log a rounding below it (a fixed
+        // value, the steeper part's 0 when it is off, stays as configured).
+        let free: Vec<SurfaceParam> = SurfaceParam::ALL
+            .into_iter()
+            .filter(|p| p.is_free(&out.surface))
+            .collect();
+        for param in free {
             let (lo, hi) = param.bounds();
             let v = param.get(&out.surface).clamp(lo, hi);
             param.set(&mut out.surface, v);

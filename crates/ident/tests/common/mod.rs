@@ -181,7 +181,7 @@ pub fn settings_from(truth: &Params, factors: &[f64; 7], max_iters: u64) -> FitS
 
 /// The prediction-error settings of `sandvib fit`'s defaults: every channel in the
 /// likelihood, every noise estimated from the samples, the surface's RMS and shortest
-/// wavelength and its steeper part estimated, its longest fixed at 6 m.
+/// wavelength estimated, its longest fixed at 6 m, no steeper part.
 pub fn pem_defaults() -> PemSettings {
     PemSettings {
         surface: SurfaceModel {
@@ -191,8 +191,8 @@ pub fn pem_defaults() -> PemSettings {
             wavelength_min_free: true,
             wavelength_max: 6.0,
             wavelength_max_free: false,
-            steep_rms: 0.002,
-            steep_rms_free: true,
+            steep_rms: 0.0,
+            steep_rms_free: false,
             steep_wavelength: 6.0,
             steep_wavelength_free: false,
         },
