@@ -25,8 +25,9 @@
 //!
 //! λ_c and σ_h are estimated (properties of the course), λ_max fixed at 6 m (longer waves
 //! stand in for the static sinkage); the steeper part is off unless configured (σ_s = 0),
-//! and σ_s, λ_g are estimated when it is on. A part whose RMS ends at its lower bound is not
-//! on that course: it is held there for the intervals and draws no warning.
+//! and σ_s, λ_g are estimated when it is on, from the n⁻² fit's estimate (`screening_fit`).
+//! A part whose RMS ends at its lower bound is not on that course: it is held there for the
+//! intervals and draws no warning.
 //!
 //! Why the steeper part (issue 32): the in-band slope is confounded with the sinkage lag
 //! e0 (both shape how the surface reaches z_t in distance), so a course steeper than n⁻²
@@ -98,7 +99,7 @@ pub fn fit(
         free: Vec::new(),
         held: candidates.clone(),
     };
-    let mut res = maximize::fit_once(runs, fit, pem, progress.clone(), (Vec::new(), &screen))?;
+    let mut res = screening_fit(runs, (fit, pem), progress.clone(), &screen)?;
     let chosen = vehicle::choose(candidates, &res.vehicle);
     let (fit, pem) = if chosen.free.is_empty() {
         (fit.clone(), pem.clone())
@@ -118,6 +119,38 @@ pub fn fit(
     } else if let Some(line) = LoadLine::of(&fitted, &fit, &res) {
         line.apply(&mut res);
     }
+    Ok(res)
+}
+
+/// The fit with every vehicle value held. With the surface's steeper part free, first
+/// without it, then with it from that estimate (its level from the configured start).
+///
+/// Why: freed from the recovery start together with the sand parameters, on a generated
+/// course of waviness 1.53 with a rising RMS the part grew to a model height of 43 mm RMS
+/// (4–8 mm true) and the fit ended at its 60-iteration limit with f0 −22.8, c0 +20.9,
+/// e0 −23.0 % (BENCHMARKS.md, "Courses of other spectra").
+fn screening_fit(
+    runs: &[FitRun],
+    (fit, pem): (&FitSettings, &PemSettings),
+    progress: Option<ProgressFn>,
+    screen: &VehicleSplit,
+) -> Result<FitResult, IdentError> {
+    if !pem.surface.steep_rms_free {
+        return maximize::fit_once(runs, fit, pem, progress, (Vec::new(), screen));
+    }
+    let mut off = pem.clone();
+    off.surface.steep_rms = 0.0;
+    off.surface.steep_rms_free = false;
+    off.surface.steep_wavelength_free = false;
+    let first = maximize::fit_once(runs, fit, &off, progress.clone(), (Vec::new(), screen))?;
+    let (fit, mut with) = from_estimate(fit, pem, &first);
+    with.surface.steep_rms = pem.surface.steep_rms;
+    with.surface.steep_wavelength = pem.surface.steep_wavelength;
+    let mut res = maximize::fit_once(runs, &fit, &with, progress, (Vec::new(), screen))?;
+    res.cost_initial = first.cost_initial;
+    res.iterations += first.iterations;
+    res.simulations += first.simulations;
+    res.starts = first.starts;
     Ok(res)
 }
 

@@ -26,6 +26,7 @@ pub(super) enum SurfaceParam {
 }
 
 impl SurfaceParam {
+    /// Every surface parameter, in the order the parameter vector takes the free ones.
     pub(super) const ALL: [SurfaceParam; 5] = [
         SurfaceParam::Rms,
         SurfaceParam::WavelengthMin,
