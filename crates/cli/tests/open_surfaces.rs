@@ -4,7 +4,8 @@
 //! the fit reaches there held against `open-surfaces/reached.toml`, so that no change makes
 //! it worse: per variant the largest error of a parameter the fit does not flag (a flagged
 //! one must hold the truth in its interval), the static sinkage at both loads, and the share
-//! of intervals that hold the truth. The table it prints is BENCHMARKS.md's "Courses of other
+//! of intervals that hold the truth; and where a variant says so, the `surface_mismatch`
+//! warning: silent, or naming the parameters it must. The table it prints is BENCHMARKS.md's "Courses of other
 //! spectra".
 
 mod common;
@@ -42,6 +43,32 @@ fn sinkage_errors(f: &Value) -> Vec<f64> {
         let s = &pe["static_sinkage"];
         let w = s["load"].as_f64().unwrap();
         vec![(s["sum"].as_f64().unwrap() / (a0 * w + a1) - 1.0) * 100.0]
+    }
+}
+
+/// Where `fit.json`'s `surface_mismatch` warnings disagree with what is `expected`: none
+/// where it is false; where it is true at least one, and `names` among the parameters they
+/// name.
+fn mismatch_failure(f: &Value, expected: bool, names: &[&str]) -> Option<String> {
+    let warned: Vec<&Value> = f["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|w| w["code"] == "surface_mismatch")
+        .collect();
+    let named: Vec<&str> = warned
+        .iter()
+        .filter_map(|w| w["parameters"].as_array())
+        .flatten()
+        .map(|p| p.as_str().unwrap())
+        .collect();
+    match (expected, warned.is_empty()) {
+        (false, false) => Some(format!("surface_mismatch on {named:?}, expected none")),
+        (true, true) => Some("no surface_mismatch, expected one".to_string()),
+        (true, false) if !names.iter().all(|p| named.contains(p)) => Some(format!(
+            "surface_mismatch on {named:?}, expected {names:?} among them"
+        )),
+        _ => None,
     }
 }
 
@@ -94,6 +121,16 @@ fn courses_of_other_spectra_do_not_get_worse() {
                 failures.push(format!(
                     "{day}: {name} {err:+.2} % off and not flagged (reached: {within} %)"
                 ));
+            }
+        }
+        if let Some(expected) = limits.get("mismatch") {
+            let names: Vec<&str> = limits
+                .get("mismatch_names")
+                .and_then(|n| n.as_array())
+                .map(|n| n.iter().map(|p| p.as_str().unwrap()).collect())
+                .unwrap_or_default();
+            if let Some(failure) = mismatch_failure(&f, expected.as_bool().unwrap(), &names) {
+                failures.push(format!("{day}: {failure}"));
             }
         }
         let sink = sinkage_errors(&f);

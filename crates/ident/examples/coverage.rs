@@ -37,7 +37,7 @@ mod common;
 use sandvib_ident::pem::fit;
 use sandvib_ident::{FitRun, FitSettings};
 use sandvib_ingest::ChannelMap;
-use sandvib_model::{ParamId, Params, Sand, Surface, Vehicle};
+use sandvib_model::{ParamId, Params, Sand, Surface, Vehicle, WarningCode};
 use std::path::Path;
 use std::time::Instant;
 
@@ -177,6 +177,8 @@ fn main() {
     let mut errors: Vec<Vec<f64>> = vec![Vec::new(); free.len()];
     let mut warned = vec![0usize; free.len()];
     let mut times = Vec::new();
+    // Per day: the largest |error| in standard errors, and whether the mismatch warning fired.
+    let mut mismatch: Vec<(f64, bool)> = Vec::new();
     let names: Vec<&str> = free.iter().map(|id| id.info().name).collect();
     println!("day  {}  time", names.join("  "));
     for day in first..first + days {
@@ -264,11 +266,19 @@ fn main() {
                 .collect();
             println!("      refitted there: {}", refit.join(", "));
         }
+        let (z, warn) = mismatch_line(&res, &truth);
         println!(
             "{line}  {:.1} s, {} iterations",
             times.last().unwrap(),
             res.iterations
         );
+        println!("      {warn}");
+        mismatch.push((
+            z,
+            res.warnings
+                .iter()
+                .any(|w| w.code == WarningCode::SurfaceMismatch),
+        ));
         if std::env::var_os("COVERAGE_VERBOSE").is_some() {
             for w in &res.warnings {
                 println!("      {w}");
@@ -313,6 +323,20 @@ fn main() {
             warned[i]
         );
     }
+    let far: Vec<bool> = mismatch.iter().filter(|m| m.0 > 3.0).map(|m| m.1).collect();
+    let near: Vec<bool> = mismatch
+        .iter()
+        .filter(|m| m.0 <= 3.0)
+        .map(|m| m.1)
+        .collect();
+    let count = |v: &[bool]| v.iter().filter(|w| **w).count();
+    println!(
+        "surface_mismatch: on {}/{} days with an estimate > 3 standard errors off, on {}/{} of the others",
+        count(&far),
+        far.len(),
+        count(&near),
+        near.len()
+    );
     times.sort_by(f64::total_cmp);
     if n > 0 {
         println!(
@@ -321,4 +345,36 @@ fn main() {
             times[n - 1]
         );
     }
+}
+
+/// A day's largest |error| in the estimate's standard errors (the likelihood's sandwich,
+/// before any widening: `res.ci95` may hold the loads' line or the step towards a richer
+/// surface model), and a line with it and, per mismatch check, its score and the largest
+/// expected change in standard errors.
+fn mismatch_line(res: &sandvib_ident::FitResult, truth: &[f64]) -> (f64, String) {
+    let (worst, z) = (0..truth.len())
+        .map(|i| (i, (res.estimate[i] - truth[i]).abs() / res.std_error[i]))
+        .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+    let mut line = format!(
+        "largest error {z:.1} standard errors ({});",
+        res.names[worst]
+    );
+    for c in res.pem.iter().flat_map(|p| &p.mismatch) {
+        let (i, m) = c
+            .change_std
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+            .unwrap();
+        line += &format!(
+            " {} score {:.1} step {:+.2}, {} {:+.1} se;",
+            c.alternative, c.score, c.step, res.names[i], m
+        );
+    }
+    let warned = res
+        .warnings
+        .iter()
+        .any(|w| w.code == WarningCode::SurfaceMismatch);
+    line += if warned { " WARNED" } else { "" };
+    (z, line)
 }

@@ -62,6 +62,26 @@ pub struct InnovationStats {
     pub normalized: Vec<f64>,
 }
 
+/// Whether a richer surface model would move the estimate ([`crate::pem::mismatch`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MismatchCheck {
+    /// Which (`steeper_slope`, `longer_waves`).
+    pub alternative: &'static str,
+    /// The robust score statistic, standard normal where the fitted model is the data's;
+    /// positive where the data ask for the alternative.
+    pub score: f64,
+    /// How much lower the step towards it (the Gauss–Newton step, lengthened or shortened
+    /// by a line search on the likelihood) puts the negative log-likelihood, and how far
+    /// that step goes in the alternative's own coordinate (the steeper part's variance over
+    /// the n⁻² part's; the log of the corner); 0 and 0 where the data do not ask for it.
+    pub nll_decrease: f64,
+    pub step: f64,
+    /// Per model parameter, the change that step makes (the parameter's unit) and that
+    /// change in its standard errors.
+    pub change: Vec<f64>,
+    pub change_std: Vec<f64>,
+}
+
 /// What the prediction-error fit adds to a [`FitResult`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct PemReport {
@@ -76,6 +96,8 @@ pub struct PemReport {
     pub nll_initial: f64,
     pub nll_final: f64,
     pub innovations: Vec<InnovationStats>,
+    /// Per richer surface model the fitted one does not have, whether the data ask for it.
+    pub mismatch: Vec<MismatchCheck>,
     /// The Hessian-only (Fisher) standard errors, for comparison with the robust ones.
     pub std_error_fisher: Vec<f64>,
     /// At one static load (or loads too close to split the sinkage): what the data
@@ -210,4 +232,7 @@ pub enum IntervalMethod {
     StaticSplit,
     /// The output-error fit's `σ² (JᵀJ)⁻¹`, inflated for the residuals' autocorrelation.
     Residuals,
+    /// The sandwich's, widened to hold the same interval moved by the step towards a
+    /// richer surface model the data ask for ([`crate::pem::mismatch::widen`]).
+    SurfaceMismatch,
 }

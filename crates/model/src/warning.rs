@@ -14,8 +14,9 @@ use serde::{Deserialize, Serialize};
 )]
 #[serde(rename_all = "snake_case")]
 pub enum WarningCode {
-    /// The innovations (or residuals) of a channel are not white: the model does not
-    /// explain all of the data.
+    /// The innovations (or residuals) of a channel are not white. No longer written (it
+    /// fired on every fit; [`WarningCode::SurfaceMismatch`] says what it could not): kept
+    /// so that older `fit.json` files read.
     NotWhite,
     /// A parameter ended at one of its bounds: the estimate is the bound's.
     AtBound,
@@ -46,6 +47,9 @@ pub enum WarningCode {
     /// A vehicle value the data estimate far (beyond three tolerances) from its file's
     /// value, or one whose file value the logs contradict (the rolling radius).
     VehicleValue,
+    /// A richer surface model the data ask for would move a model parameter beyond its
+    /// standard error: the surface model may not be the course's.
+    SurfaceMismatch,
 }
 
 /// The correlation beyond which two estimates are said to be correlated, and a0 and a1 too
@@ -54,7 +58,7 @@ pub const CORRELATION_LIMIT: f64 = 0.95;
 
 impl WarningCode {
     /// Every code, in declaration order.
-    pub const ALL: [WarningCode; 14] = [
+    pub const ALL: [WarningCode; 15] = [
         WarningCode::NotWhite,
         WarningCode::AtBound,
         WarningCode::Correlated,
@@ -69,6 +73,7 @@ impl WarningCode {
         WarningCode::ClockOffset,
         WarningCode::Unexplained,
         WarningCode::VehicleValue,
+        WarningCode::SurfaceMismatch,
     ];
 
     /// The stable name (`not_white`, …), as serialized.
@@ -88,6 +93,7 @@ impl WarningCode {
             WarningCode::ClockOffset => "clock_offset",
             WarningCode::Unexplained => "unexplained",
             WarningCode::VehicleValue => "vehicle_value",
+            WarningCode::SurfaceMismatch => "surface_mismatch",
         }
     }
 }

@@ -294,10 +294,13 @@ pub fn baseline_from(r: &Reached) -> Baseline {
 
 /// The warnings a written baseline fails on (those the run it is written from has not):
 /// a fit whose estimate is a bound's, whose split or parameter the data do not determine,
-/// whose refit failed, or one of whose runs the model does not explain.
-pub const GATED_WARNINGS: [WarningCode; 4] = [
+/// whose refit failed, one of whose runs the model does not explain, or whose surface
+/// model the data now say is not the course's (silent on every well-specified fit measured,
+/// so new where it appears: BENCHMARKS.md, "A mismatch warning with meaning").
+pub const GATED_WARNINGS: [WarningCode; 5] = [
     WarningCode::AtBound,
     WarningCode::NotDetermined,
     WarningCode::RefitFailed,
     WarningCode::Unexplained,
+    WarningCode::SurfaceMismatch,
 ];

@@ -46,7 +46,9 @@ pub struct ParameterEstimate {
     /// How `ci95` was made: `sandwich` (the likelihood's robust covariance), `loads_line`
     /// (widened to hold the line through the loads' static sinkages), `static_split` (the
     /// split of the static sinkage over its line, or widened to hold the refits at its
-    /// ends), `residuals` (the output-error fit's); none for a fixed parameter.
+    /// ends), `residuals` (the output-error fit's), `surface_mismatch` (the sandwich's,
+    /// widened to hold it moved by the step towards a richer surface model the data ask
+    /// for: `prediction_error.mismatch`); none for a fixed parameter.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schemars(with = "Option<String>")]
     pub interval: Option<IntervalMethod>,
@@ -117,10 +119,34 @@ pub struct InnovationSummary {
     pub white: bool,
 }
 
+/// Whether a richer surface model would move the estimate (`sandvib_ident::pem::mismatch`):
+/// a `surface_mismatch` warning where `score` ≥ 3 and some `change_std` is 1 or more.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct MismatchSummary {
+    /// `steeper_slope` (the surface model's steeper part) or `longer_waves` (a longer
+    /// corner λ_max).
+    pub alternative: String,
+    /// The robust score statistic: standard normal where the fitted model is the data's,
+    /// positive where the data ask for the alternative.
+    pub score: Option<f64>,
+    /// How much lower a Gauss–Newton step towards it puts the negative log-likelihood, and
+    /// the step in the alternative's coordinate (the steeper part's variance over the n⁻²
+    /// part's; the log of the corner).
+    pub nll_decrease: Option<f64>,
+    pub step: Option<f64>,
+    /// Per free model parameter, the change that step makes, in the parameter's unit and
+    /// in its standard errors.
+    pub change: BTreeMap<String, Option<f64>>,
+    pub change_std: BTreeMap<String, Option<f64>>,
+}
+
 /// What a prediction-error fit adds to `fit.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct PredictionErrorReport {
     pub innovations: Vec<InnovationSummary>,
+    /// Per richer surface model the fitted one does not have, whether the data ask for it.
+    #[serde(default)]
+    pub mismatch: Vec<MismatchSummary>,
     /// Without the constant.
     pub negative_log_likelihood: InitialFinal,
     /// The Hessian-only standard errors, beside the robust ones of `parameters`.
@@ -168,8 +194,28 @@ pub struct StaticSinkageReport {
 }
 
 impl PredictionErrorReport {
-    pub fn of(r: &PemReport) -> Self {
+    /// `names` the fit's free model parameters, in the estimate's order.
+    pub fn of(r: &PemReport, names: &[&str]) -> Self {
+        let by_name = |v: &[f64]| -> BTreeMap<String, Option<f64>> {
+            names
+                .iter()
+                .zip(v)
+                .map(|(n, x)| (n.to_string(), finite(*x)))
+                .collect()
+        };
         PredictionErrorReport {
+            mismatch: r
+                .mismatch
+                .iter()
+                .map(|c| MismatchSummary {
+                    alternative: c.alternative.to_string(),
+                    score: finite(c.score),
+                    nll_decrease: finite(c.nll_decrease),
+                    step: finite(c.step),
+                    change: by_name(&c.change),
+                    change_std: by_name(&c.change_std),
+                })
+                .collect(),
             innovations: r
                 .innovations
                 .iter()
@@ -481,7 +527,10 @@ impl FitReport {
             method: res.method,
             parameters,
             pipeline: ctx.pipeline.clone(),
-            prediction_error: res.pem.as_ref().map(PredictionErrorReport::of),
+            prediction_error: res
+                .pem
+                .as_ref()
+                .map(|r| PredictionErrorReport::of(r, &res.names)),
             simulations: res.simulations,
             starts: res
                 .starts

@@ -55,7 +55,7 @@ pub struct Day {
     /// Parameters whose estimate is outside the baseline's band.
     #[serde(default)]
     pub outside_baseline: Vec<String>,
-    /// fit.json's warnings by code (`not_white`, `at_bound`, …): how many of each.
+    /// fit.json's warnings by code (`surface_mismatch`, `at_bound`, …): how many of each.
     #[serde(default)]
     pub warnings: BTreeMap<String, usize>,
 }

@@ -39,6 +39,8 @@ pub(super) struct Intervals {
     pub(super) sandwich: Option<Mat<f64>>,
     pub(super) inverse_information: Option<Mat<f64>>,
     pub(super) held: Option<Propagation>,
+    /// What the intervals are made of: the sandwich plus the held values' part.
+    pub(super) covariance: Option<Mat<f64>>,
 }
 
 /// The estimate's uncertainty from the likelihood at `z` (optimizer coordinates), `j` the
@@ -56,27 +58,7 @@ pub(super) fn intervals(
     jh: Option<&Mat<f64>>,
 ) -> Intervals {
     let n = z.len();
-    let (mut info, mut bmat) = information_and_score(outs, j, w, n, problem.pem.block);
-    for k in problem.prior_rows(j.nrows()) {
-        for a in 0..n {
-            for b in 0..n {
-                let x = j[(k, a)] * j[(k, b)];
-                info[(a, b)] += x;
-                bmat[(a, b)] += x;
-            }
-        }
-    }
-    // A vanished surface part's parameters are held at the estimate: no information to
-    // or from the others, a unit variance in the optimizer's (log) coordinates of their own.
-    for v in problem.vanished(estimate) {
-        for a in 0..n {
-            info[(v, a)] = 0.0;
-            info[(a, v)] = 0.0;
-            bmat[(v, a)] = 0.0;
-            bmat[(a, v)] = 0.0;
-        }
-        info[(v, v)] = 1.0;
-    }
+    let (info, bmat, _) = information(problem, outs, (j, w), estimate);
     let Some(ii) = invert(&info) else {
         return Intervals {
             unc: Uncertainty::unknown(n),
@@ -88,6 +70,7 @@ pub(super) fn intervals(
             sandwich: None,
             inverse_information: None,
             held: None,
+            covariance: None,
         };
     };
     let sw = &ii * &bmat * &ii;
@@ -111,19 +94,55 @@ pub(super) fn intervals(
         sandwich: Some(sandwich),
         inverse_information: Some(ii),
         held,
+        covariance: Some(cov),
     }
+}
+
+/// The Fisher information of `j`'s columns and the score's covariance over blocks
+/// ([`information_and_score`]), with the estimated vehicle values' prior rows and a
+/// vanished surface part held ([`intervals`]), and the number of blocks.
+pub(super) fn information(
+    problem: &PemProblem,
+    outs: &[Vec<Innov>],
+    (j, w): (&Mat<f64>, &[f64]),
+    estimate: &[f64],
+) -> (Mat<f64>, Mat<f64>, usize) {
+    let n = j.ncols();
+    let (mut info, mut bmat, blocks) = information_and_score(outs, j, w, n, problem.pem.block);
+    for k in problem.prior_rows(j.nrows()) {
+        for a in 0..n {
+            for b in 0..n {
+                let x = j[(k, a)] * j[(k, b)];
+                info[(a, b)] += x;
+                bmat[(a, b)] += x;
+            }
+        }
+    }
+    // A vanished surface part's parameters are held at the estimate: no information to
+    // or from the others, a unit variance in the optimizer's (log) coordinates of their own.
+    for v in problem.vanished(estimate) {
+        for a in 0..n {
+            info[(v, a)] = 0.0;
+            info[(a, v)] = 0.0;
+            bmat[(v, a)] = 0.0;
+            bmat[(a, v)] = 0.0;
+        }
+        info[(v, v)] = 1.0;
+    }
+    (info, bmat, blocks)
 }
 
 /// The Fisher information `JᵀJ` of the Jacobian's rows `∂e/√S` and `∂(ln S)/√2`, and the
 /// robust middle `B`: the score of `½(e²/S + ln S)`, `Jᵀw` row pair by row pair, summed over
-/// blocks of `block` seconds within each run, its outer products summed.
+/// blocks of `block` seconds within each run, its outer products summed; and how many
+/// blocks there were.
 fn information_and_score(
     outs: &[Vec<Innov>],
     j: &Mat<f64>,
     w: &[f64],
     n: usize,
     block_s: f64,
-) -> (Mat<f64>, Mat<f64>) {
+) -> (Mat<f64>, Mat<f64>, usize) {
     let mut info = Mat::<f64>::zeros(n, n);
     let mut bmat = Mat::<f64>::zeros(n, n);
     let add_outer = |m: &mut Mat<f64>, g: &[f64; MAX_FREE]| {
@@ -133,7 +152,7 @@ fn information_and_score(
             }
         }
     };
-    let mut offset = 0;
+    let (mut offset, mut blocks) = (0, 0);
     for innov in outs {
         let len = innov.len();
         let mut block = [0.0; MAX_FREE];
@@ -143,6 +162,7 @@ fn information_and_score(
                 add_outer(&mut bmat, &block);
                 block = [0.0; MAX_FREE];
                 block_start = inn.t;
+                blocks += 1;
             }
             let (a, b) = (offset + k, offset + len + k);
             let (mut g1, mut g2) = ([0.0; MAX_FREE], [0.0; MAX_FREE]);
@@ -157,7 +177,7 @@ fn information_and_score(
         add_outer(&mut bmat, &block);
         offset += 2 * len;
     }
-    (info, bmat)
+    (info, bmat, blocks)
 }
 
 /// Per run and channel in the likelihood (with at least [`MIN_INNOVATIONS`]), the
@@ -195,38 +215,6 @@ pub(super) fn innovation_stats(problem: &PemProblem, outs: &[Vec<Innov>]) -> Vec
         }
     }
     innovations
-}
-
-/// One warning for every channel whose innovations are not white at [`WHITENESS_P`].
-pub(super) fn not_white(innovations: &[InnovationStats]) -> Option<Warning> {
-    let coloured: Vec<&InnovationStats> = innovations
-        .iter()
-        .filter(|s| s.p_value < WHITENESS_P)
-        .collect();
-    if coloured.is_empty() {
-        return None;
-    }
-    let named: Vec<String> = coloured
-        .iter()
-        .map(|s| format!("{}/{} (lag-1 {:.2})", s.run, s.channel, s.lag1))
-        .collect();
-    let mut w = Warning::new(
-        WarningCode::NotWhite,
-        format!(
-            "innovations not white (Ljung–Box, 1 %) for {} of {} channels: {}; the model does not explain all of the data, so treat the intervals with care",
-            coloured.len(),
-            innovations.len(),
-            named.join(", ")
-        ),
-    );
-    // One run or one channel named where every coloured channel shares it.
-    if coloured.iter().all(|s| s.run == coloured[0].run) {
-        w = w.run(coloured[0].run.clone());
-    }
-    if coloured.iter().all(|s| s.channel == coloured[0].channel) {
-        w = w.channel(coloured[0].channel.clone());
-    }
-    Some(w)
 }
 
 /// A warning per parameter that ended on one of its bounds (`z` in the solver's

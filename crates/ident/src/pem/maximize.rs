@@ -3,17 +3,21 @@
 //! result assembled at the estimate (intervals, warnings, innovations, fit percents).
 
 use super::covariance::{self, MAX_FREE, at_bounds, width_warning};
+use super::mismatch;
 use super::prepare::PemSettings;
 use super::problem::{PemProblem, SurfaceParam};
 use super::surface::{corner_start, height_rms, height_rms_ratio, window_surfaces};
 use super::vehicle::{self, VehicleSplit};
 use super::vehicle_report::VehicleReport;
 use crate::error::IdentError;
-use crate::estimates::{FitResult, IntervalMethod, PemReport, StartResult, SurfaceModel};
+use crate::estimates::{
+    FitResult, IntervalMethod, MismatchCheck, PemReport, StartResult, SurfaceModel,
+};
 use crate::lm::{LevenbergMarquardt, ProgressObserver, cost_of, solve};
 use crate::output_error::FitProblem;
 use crate::settings::{FitRun, FitSettings, Method, ProgressFn};
 use argmin::core::{Jacobian, Operator};
+use faer::Mat;
 use std::sync::atomic::Ordering;
 
 /// One prediction-error fit; `held` names the parameters a refit holds, for its progress.
@@ -27,26 +31,16 @@ pub(super) fn fit_once(
     progress: Option<ProgressFn>,
     (held, vehicle): (Vec<(&'static str, f64)>, &VehicleSplit),
 ) -> Result<FitResult, IdentError> {
-    let problem = PemProblem::new(runs, fit, pem)?.with_vehicle(vehicle);
-    let names = problem.names();
-    let names: Vec<&str> = names.iter().map(String::as_str).collect();
-    // The start is reported with the result; the problem itself goes to the solver.
-    let mut x0 = checked_start(&problem, &names)?;
-    if held.is_empty() {
-        corner_start(&problem, &mut x0)?;
-    }
-    let z0 = problem.to_opt(&x0);
-    let r0 = problem.apply(&z0).map_err(IdentError::from_solver)?;
-    let nll_initial = cost_of(&r0);
-    let lm = solver(&problem, fit, names.len());
-    let observer = progress.map(|report| ProgressObserver {
-        start: 0,
-        starts: 1,
-        held,
-        report,
-    });
-    let solved = solve(problem, lm, z0, fit.max_iters, observer)?;
-    let (problem, z, iterations) = (solved.problem, solved.z, solved.iterations);
+    // A refit at a held split is judged by the fit it refits: no mismatch checks.
+    let held_refit = !held.is_empty();
+    let Solved {
+        problem,
+        z,
+        iterations,
+        jacobian,
+        x0,
+        nll_initial,
+    } = solve_once(runs, (fit, pem), progress, (held, vehicle))?;
     let estimate = problem.from_opt(&z);
     // One filter run at the estimate gives the innovations and the residuals. The Jacobian
     // is the one the solver ended with there, else differenced on those residuals: nine
@@ -57,7 +51,7 @@ pub(super) fn fit_once(
         .last
         .residuals(&z, |_| Ok(problem.residuals_of(&outs, &estimate)))
         .map_err(IdentError::from_solver)?;
-    let j = match solved.jacobian {
+    let j = match jacobian {
         Some(j) => j,
         None => problem.jacobian(&z).map_err(IdentError::from_solver)?,
     };
@@ -67,24 +61,32 @@ pub(super) fn fit_once(
         false => Some(problem.held_columns(&estimate, &r)?),
     };
     let iv = covariance::intervals(&problem, &outs, (&j, &w), (&z, &estimate), jh.as_ref());
-    let unc = &iv.unc;
     let innovations = covariance::innovation_stats(&problem, &outs);
+    let at = mismatch::AtEstimate {
+        outs: &outs,
+        j: &j,
+        w: &w,
+        r: &r,
+        z: &z,
+        estimate: &estimate,
+    };
+    let cov = iv.covariance.as_ref().filter(|_| !held_refit);
+    let mismatch = mismatch::checks(&problem, &at, cov)?;
     let n_model = fit.free.len();
     let report = VehicleReport::of(&problem, &iv, &estimate);
-    let warnings = warnings_at(&problem, &iv, (&z, &estimate), &innovations, &report);
+    let warnings = warnings_at(&problem, &iv, (&z, &estimate), &mismatch, &report);
     let sm = problem.surface_of(&estimate);
     let fitted_runs = vehicle::apply(runs, &report.values);
     let fit_percent = tracked_fit_percent(&fitted_runs, fit, pem, &estimate[..n_model], &sm)?;
-    let h_scale = height_rms_ratio(&sm);
-    let surface_rms_ci95 = surface_rms_interval(&problem, unc, h_scale, &estimate);
+    let surface_rms_ci95 = surface_rms_interval(&problem, &iv.unc, &sm, &estimate);
     let model = |v: &[f64]| v[..n_model].to_vec();
     let nll_final = cost_of(&r);
-    Ok(FitResult {
+    let mut res = FitResult {
         names: fit.free.iter().map(|id| id.name()).collect(),
         estimate: model(&estimate),
-        std_error: model(&unc.std_error),
-        ci95: unc.ci95[..n_model].to_vec(),
-        correlation: unc.correlation[..n_model]
+        std_error: model(&iv.unc.std_error),
+        ci95: iv.unc.ci95[..n_model].to_vec(),
+        correlation: iv.unc.correlation[..n_model]
             .iter()
             .map(|row| row[..n_model].to_vec())
             .collect(),
@@ -111,24 +113,76 @@ pub(super) fn fit_once(
             nll_initial,
             nll_final,
             innovations,
+            mismatch,
             std_error_fisher: model(&iv.fisher.std_error),
             static_sinkage: None,
             load_sinkages: None,
         }),
         vehicle: report.values,
         uncertainty_parts: report.parts,
+    };
+    mismatch::widen(&mut res, &problem.log[..n_model]);
+    Ok(res)
+}
+
+/// The solver's end: the problem, the estimate in the optimizer's coordinates, the
+/// iterations, the Jacobian it ended with (where it kept one), the checked start and the negative log-likelihood there.
+struct Solved<'a> {
+    problem: PemProblem<'a>,
+    z: Vec<f64>,
+    iterations: u64,
+    jacobian: Option<Mat<f64>>,
+    x0: Vec<f64>,
+    nll_initial: f64,
+}
+
+/// The problem made, its start checked (the corner's start by the likelihood, not for a
+/// refit at a held split) and solved.
+fn solve_once<'a>(
+    runs: &[FitRun],
+    (fit, pem): (&'a FitSettings, &'a PemSettings),
+    progress: Option<ProgressFn>,
+    (held, vehicle): (Vec<(&'static str, f64)>, &VehicleSplit),
+) -> Result<Solved<'a>, IdentError> {
+    let problem = PemProblem::new(runs, fit, pem)?.with_vehicle(vehicle);
+    let names = problem.names();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    // The start is reported with the result; the problem itself goes to the solver.
+    let mut x0 = checked_start(&problem, &names)?;
+    if held.is_empty() {
+        corner_start(&problem, &mut x0)?;
+    }
+    let z0 = problem.to_opt(&x0);
+    let r0 = problem.apply(&z0).map_err(IdentError::from_solver)?;
+    let nll_initial = cost_of(&r0);
+    let lm = solver(&problem, fit, names.len());
+    let observer = progress.map(|report| ProgressObserver {
+        start: 0,
+        starts: 1,
+        held,
+        report,
+    });
+    let solved = solve(problem, lm, z0, fit.max_iters, observer)?;
+    Ok(Solved {
+        problem: solved.problem,
+        z: solved.z,
+        iterations: solved.iterations,
+        jacobian: solved.jacobian,
+        x0,
+        nll_initial,
     })
 }
 
 /// The interval of the band part's contribution to the surface height's RMS, when its RMS
-/// is free and has not vanished (`h_scale` that contribution over the model's `h₁`).
+/// is free and has not vanished (scaled from the model's `h₁` to that contribution).
 fn surface_rms_interval(
     problem: &PemProblem,
     unc: &crate::uncertainty::Uncertainty,
-    h_scale: f64,
+    sm: &SurfaceModel,
     estimate: &[f64],
 ) -> Option<(f64, f64)> {
     let n_model = problem.fit.free.len();
+    let h_scale = height_rms_ratio(sm);
     problem
         .extra
         .iter()
@@ -143,13 +197,13 @@ fn surface_rms_interval(
 /// The fit's warnings at the estimate (`z` in the optimizer's coordinates, `estimate` in
 /// physical values): a singular information, wide intervals (of the model's and the
 /// surface's parameters; a vehicle value's is judged against its tolerance), correlations
-/// (not between two vehicle values: they put no model parameter in doubt), bounds, the
-/// innovations' whiteness, and the vehicle values'.
+/// (not between two vehicle values: they put no model parameter in doubt), bounds, a
+/// richer surface model the data ask for ([`mismatch`]), and the vehicle values'.
 fn warnings_at(
     problem: &PemProblem,
     iv: &covariance::Intervals,
     (z, estimate): (&[f64], &[f64]),
-    innovations: &[crate::estimates::InnovationStats],
+    mismatch: &[MismatchCheck],
     report: &VehicleReport,
 ) -> Vec<sandvib_model::Warning> {
     let names = problem.names();
@@ -175,8 +229,13 @@ fn warnings_at(
         .filter(|w| !names_vanished(w)),
     );
     warnings.extend(at_bounds(problem, z, &names, &unc.correlation));
-    warnings.extend(covariance::not_white(innovations));
-    warnings.extend(report.warnings(&names[..problem.fit.free.len()]));
+    let n_model = problem.fit.free.len();
+    warnings.extend(
+        mismatch
+            .iter()
+            .filter_map(|c| mismatch::warning(c, &names[..n_model], &estimate[..n_model])),
+    );
+    warnings.extend(report.warnings(&names[..n_model]));
     warnings
 }
 

@@ -53,8 +53,10 @@
 //! - [`surface`]: the start of the corner λ_c by the likelihood, the track under a run at
 //!   the estimate (replays and the windowed fit percent drive on it).
 //! - [`maximize`]: one fit by the Levenberg–Marquardt of [`crate::lm`].
-//! - [`covariance`]: the sandwich covariance over blocks, the innovations' whiteness, the
-//!   warnings.
+//! - [`covariance`]: the sandwich covariance over blocks, the innovations' statistics, the
+//!   interval and bound warnings.
+//! - [`mismatch`]: whether a richer surface model would move the estimate beyond its
+//!   intervals (the `surface_mismatch` warning).
 //! - [`split`] and [`refit`]: the static sinkage `a0 F_z + a1` at one load (reported as the
 //!   sum, intervals that hold refits at the split's extremes) and at loads apart (a0's and
 //!   a1's intervals hold the line through the loads' sinkages).
@@ -62,6 +64,7 @@
 pub mod covariance;
 pub mod filter;
 pub mod maximize;
+pub mod mismatch;
 pub mod prepare;
 pub mod problem;
 pub mod refit;
@@ -70,7 +73,9 @@ pub mod surface;
 pub mod vehicle;
 mod vehicle_report;
 
-pub use crate::estimates::{InnovationStats, LoadSinkages, PemReport, StaticSinkage, SurfaceModel};
+pub use crate::estimates::{
+    InnovationStats, LoadSinkages, MismatchCheck, PemReport, StaticSinkage, SurfaceModel,
+};
 pub use covariance::{WHITENESS_P, WIDE_FRACTION};
 pub use filter::{BUTTERWORTH, NX, SurfaceTrack};
 pub use prepare::{CHANNELS, PemSettings, estimate_noise};

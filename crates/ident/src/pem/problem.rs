@@ -270,15 +270,24 @@ impl<'a> PemProblem<'a> {
         values: &[f64],
         over: Option<(&VehicleValue, f64)>,
     ) -> Result<Vec<Vec<Innov>>, IdentError> {
+        self.innovations_on(values, over, &self.surface_of(values))
+    }
+
+    /// [`PemProblem::innovations_with`] on `surface` instead of the one of `values`.
+    pub(super) fn innovations_on(
+        &self,
+        values: &[f64],
+        over: Option<(&VehicleValue, f64)>,
+        surface: &SurfaceModel,
+    ) -> Result<Vec<Vec<Innov>>, IdentError> {
         use rayon::prelude::*;
         self.evaluations.fetch_add(1, Ordering::Relaxed);
-        let surface = self.surface_of(values);
         self.runs
             .par_iter()
             .enumerate()
             .map(|(i, run)| {
                 let p = self.params_for(i, values, over);
-                filter_run(run, &p, &surface, None).map_err(|source| IdentError::Filter {
+                filter_run(run, &p, surface, None).map_err(|source| IdentError::Filter {
                     run: run.name.clone(),
                     parameters: named_values(&self.names(), values),
                     source,
@@ -424,22 +433,51 @@ impl<'a> PemProblem<'a> {
         values: &[f64],
         base: &[f64],
     ) -> Result<Mat<f64>, IdentError> {
+        let h: f64 = 1e-5;
+        self.difference_columns(values, base, &self.held, |vv| {
+            Ok((self.innovations_with(values, Some((vv, h.exp())))?, h))
+        })
+    }
+
+    /// Per surface model of `alternatives`, with the step `h` it lies at in a coordinate of
+    /// its own, the Jacobian column (Fisher-scoring form) of the residuals at `values`
+    /// (`base`, as [`PemProblem::residuals`] gives them there) towards it, `(r(alt) − r)/h`:
+    /// one filter pass each, in parallel.
+    pub(super) fn surface_columns(
+        &self,
+        values: &[f64],
+        base: &[f64],
+        alternatives: &[(SurfaceModel, f64)],
+    ) -> Result<Mat<f64>, IdentError> {
+        self.difference_columns(values, base, alternatives, |(surface, h)| {
+            Ok((self.innovations_on(values, None, surface)?, *h))
+        })
+    }
+
+    /// Per item, a forward-difference Jacobian column in Fisher-scoring form: `pass` gives
+    /// the innovations at the item's point and the step to it from `values` (where `base`
+    /// are the residuals).
+    fn difference_columns<T: Sync>(
+        &self,
+        values: &[f64],
+        base: &[f64],
+        items: &[T],
+        pass: impl Fn(&T) -> Result<(Vec<Vec<Innov>>, f64), IdentError> + Sync,
+    ) -> Result<Mat<f64>, IdentError> {
         use rayon::prelude::*;
         let n = base.len();
         let mut r0 = base.to_vec();
         self.square_the_roots(&mut r0);
-        let cols: Vec<Vec<f64>> = self
-            .held
+        let cols: Vec<Vec<f64>> = items
             .par_iter()
-            .map(|vv| {
-                let h: f64 = 1e-5;
-                let outs = self.innovations_with(values, Some((vv, h.exp())))?;
+            .map(|item| {
+                let (outs, h) = pass(item)?;
                 let mut r = self.residuals_of(&outs, values);
                 self.square_the_roots(&mut r);
                 Ok(r.iter().zip(&r0).map(|(a, b)| (a - b) / h).collect())
             })
             .collect::<Result<_, IdentError>>()?;
-        let mut j = Mat::from_fn(n, self.held.len(), |k, i| cols[i][k]);
+        let mut j = Mat::from_fn(n, items.len(), |k, i| cols[i][k]);
         self.fisher_form(&mut j, base);
         Ok(j)
     }

@@ -577,7 +577,7 @@ pub(super) fn innovations_figure(stats: &[InnovationStats]) -> Figure {
     Figure {
         name: "innovations".into(),
         title: "Innovations of the Kalman filter and their autocorrelation".into(),
-        caption: "Normalized innovations e/√S (measurement minus the filter's prediction, over its predicted standard deviation), one line per fit run. When the model explains the data they are white with unit variance: the autocorrelation falls to zero after lag 0. fit.json gives each channel's Ljung–Box p-value; a channel below 1 % means the intervals must be read with care.".into(),
+        caption: "Normalized innovations e/√S (measurement minus the filter's prediction, over its predicted standard deviation), one line per fit run. When the model explains the data they are white with unit variance: the autocorrelation falls to zero after lag 0. fit.json gives each channel's Ljung–Box p-value (with thousands of samples it rejects trivial colour: information only); the surface_mismatch warning says where a richer surface model would move the estimates beyond their intervals.".into(),
         columns: 3,
         panel_size: (520, 340),
         panels,
