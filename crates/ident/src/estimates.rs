@@ -233,6 +233,6 @@ pub enum IntervalMethod {
     /// The output-error fit's `σ² (JᵀJ)⁻¹`, inflated for the residuals' autocorrelation.
     Residuals,
     /// The sandwich's, widened to hold the same interval moved by the step towards a
-    /// richer surface model the data ask for ([`crate::pem::mismatch::widen`]).
+    /// richer surface model the data ask for (`pem::mismatch::widen`).
     SurfaceMismatch,
 }

@@ -20,7 +20,7 @@
 //! BENCHMARKS.md, "A mismatch warning with meaning".
 //!
 //! Where the data ask for an alternative, every model parameter's interval is widened to
-//! hold itself moved by the step ([`widen`]): the union of what the fitted model and the
+//! hold itself moved by the step (`widen`): the union of what the fitted model and the
 //! nearest richer one say. Over 20 generated days of steeper and longer courses that took
 //! c0 from 16 to 20 days inside its interval and e0 from 15 to 20; on the independent days
 //! the truth inside 81 of 84 intervals, from 77.
