@@ -61,19 +61,17 @@ pub fn parse_a2l(text: &str, origin: &str) -> Result<A2l> {
 }
 
 /// The characteristics of a loaded A2L (`a2lfile::load` reads a file with its `/include`s,
-/// relative to the including file, in the encoding it was written in).
+/// relative to the including file, in the encoding it was written in): its
+/// `CHARACTERISTIC`s, and those its A2L 1.7 `INSTANCE`s make (`Instance`).
 pub fn from_a2l_file(file: &a2lfile::A2lFile, origin: &str) -> A2l {
     let mut characteristics = BTreeMap::new();
     for module in file.project.module.iter() {
         for c in module.characteristic.iter() {
-            let values = match c.characteristic_type {
-                CharacteristicType::Value => 1,
-                _ => match (&c.matrix_dim, &c.number) {
-                    (Some(m), _) => m.dim_list.iter().map(|&d| usize::from(d)).product(),
-                    (None, Some(n)) => usize::from(n.number),
-                    (None, None) => 0,
-                },
-            };
+            let values = count(
+                &c.characteristic_type,
+                c.matrix_dim.as_ref(),
+                c.number.as_ref(),
+            );
             characteristics.insert(
                 c.get_name().to_string(),
                 Characteristic {
@@ -85,10 +83,92 @@ pub fn from_a2l_file(file: &a2lfile::A2lFile, origin: &str) -> A2l {
                 },
             );
         }
+        for i in module.instance.iter().filter(|i| i.matrix_dim.is_none()) {
+            let at = Instance {
+                module,
+                line: i.get_line(),
+            };
+            at.add(i.get_name(), &i.type_ref, 0, &mut characteristics);
+        }
     }
     A2l {
         origin: origin.to_string(),
         characteristics,
+    }
+}
+
+/// The number of values of a characteristic of `kind` with `matrix_dim` or `number`.
+fn count(
+    kind: &CharacteristicType,
+    matrix_dim: Option<&a2lfile::MatrixDim>,
+    number: Option<&a2lfile::Number>,
+) -> usize {
+    match kind {
+        CharacteristicType::Value => 1,
+        _ => match (matrix_dim, number) {
+            (Some(m), _) => m.dim_list.iter().map(|&d| usize::from(d)).product(),
+            (None, Some(n)) => usize::from(n.number),
+            (None, None) => 0,
+        },
+    }
+}
+
+/// How deep structures may nest in an instance: deeper is taken for a cycle.
+const MAX_NESTING: usize = 16;
+
+/// An A2L 1.7 `INSTANCE` being unfolded into the characteristics its type makes: of a
+/// `TYPEDEF_CHARACTERISTIC` one named as the instance, of a `TYPEDEF_STRUCTURE` one per
+/// component that is (or holds) a characteristic, named `instance.component` as INCA and
+/// CANape list them. Components that are arrays (`MATRIX_DIM`) are not unfolded (their
+/// elements' names, `component[i]`, are not what a DCM label holds); measurement
+/// components make none. `line` is the instance's.
+///
+/// Seen in XCPlite's A2L files (`data-samples/ecu-files/a2l/`): what `hello_xcp` declares
+/// as `CHARACTERISTIC params.counter_max`, `c_demo` declares as a component of `params_t`
+/// with `INSTANCE params`; 42 characteristics of four files are instances' (their
+/// `instances.toml`). A name a file declares twice is taken at its first.
+struct Instance<'a> {
+    module: &'a a2lfile::Module,
+    line: u32,
+}
+
+impl Instance<'_> {
+    fn add(
+        &self,
+        name: &str,
+        type_ref: &str,
+        depth: usize,
+        out: &mut BTreeMap<String, Characteristic>,
+    ) {
+        if depth > MAX_NESTING || out.contains_key(name) {
+            return;
+        }
+        if let Some(t) = self.module.typedef_characteristic.get(type_ref) {
+            let values = count(
+                &t.characteristic_type,
+                t.matrix_dim.as_ref(),
+                t.number.as_ref(),
+            );
+            out.insert(
+                name.to_string(),
+                Characteristic {
+                    kind: kind_name(&t.characteristic_type).into(),
+                    values,
+                    lower: t.lower_limit,
+                    upper: t.upper_limit,
+                    line: self.line,
+                },
+            );
+        } else if let Some(s) = self.module.typedef_structure.get(type_ref) {
+            for c in s
+                .structure_component
+                .iter()
+                .filter(|c| c.matrix_dim.is_none())
+            {
+                let inner = format!("{name}.{}", c.get_name());
+                self.add(&inner, &c.component_type, depth + 1, out);
+            }
+        }
     }
 }
 

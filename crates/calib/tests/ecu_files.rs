@@ -228,8 +228,9 @@ fn diff_names_values_and_axis_points() {
 
 /// The A2L files of other tools (`data-samples/ecu-files/a2l/`, XCPlite's, with their
 /// `/include "XCP_104.aml"`): each read by `a2lfile::load` from its own folder, with as many
-/// characteristics as the file has `/begin CHARACTERISTIC` lines (A2L 1.7's
-/// `TYPEDEF_CHARACTERISTIC` instances are not characteristics the check reads).
+/// characteristics as the file has `/begin CHARACTERISTIC` lines and its A2L 1.7
+/// `INSTANCE`s make (`a2l/instances.toml`, read off the files by hand), those listed there
+/// with their kind and limits.
 #[test]
 fn every_a2l_of_other_tools_reads() {
     let dir = dir().join("../a2l");
@@ -245,14 +246,46 @@ fn every_a2l_of_other_tools_reads() {
         files.len(),
         dir.display()
     );
+    let expected: toml::Table = std::fs::read_to_string(dir.join("instances.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
     let mut characteristics = 0;
     for f in &files {
+        let key = f.file_name().unwrap().to_str().unwrap();
+        let Some(want) = expected.get(key) else {
+            panic!("{key}: no entry in a2l/instances.toml");
+        };
         let (file, _) = sandvib_calib::a2lfile::load(f, None, false)
             .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
         let a2l = sandvib_calib::from_a2l_file(&file, &f.display().to_string());
         let text = sandvib_calib::text::decode(&std::fs::read(f).unwrap()).text;
         let declared = text.matches("/begin CHARACTERISTIC").count();
-        assert_eq!(a2l.characteristics.len(), declared, "{}", f.display());
+        let instances = want["instances"].as_integer().unwrap() as usize;
+        assert_eq!(
+            a2l.characteristics.len(),
+            declared + instances,
+            "{}: {declared} CHARACTERISTIC lines and {instances} from INSTANCEs",
+            f.display()
+        );
+        for l in want
+            .get("labels")
+            .and_then(|l| l.as_array())
+            .into_iter()
+            .flatten()
+        {
+            let name = l["name"].as_str().unwrap();
+            let c = a2l
+                .characteristics
+                .get(name)
+                .unwrap_or_else(|| panic!("{key}: no characteristic `{name}`"));
+            let limit = |k: &str| l[k].as_float().unwrap();
+            assert_eq!(
+                (c.kind.as_str(), c.lower, c.upper),
+                (l["kind"].as_str().unwrap(), limit("lower"), limit("upper")),
+                "{key}: {name}"
+            );
+        }
         for (name, c) in &a2l.characteristics {
             assert!(
                 c.line > 0 && c.lower <= c.upper,
