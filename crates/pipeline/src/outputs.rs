@@ -120,7 +120,8 @@ pub struct InnovationSummary {
 }
 
 /// Whether a richer surface model would move the estimate (`sandvib_ident::pem::mismatch`):
-/// a `surface_mismatch` warning where `score` ≥ 3 and some `change_std` is 1 or more.
+/// a `surface_mismatch` warning where `score` ≥ 3, naming the parameters whose
+/// `change_std` is 1 or more.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct MismatchSummary {
     /// `steeper_slope` (the surface model's steeper part) or `longer_waves` (a longer
@@ -129,9 +130,10 @@ pub struct MismatchSummary {
     /// The robust score statistic: standard normal where the fitted model is the data's,
     /// positive where the data ask for the alternative.
     pub score: Option<f64>,
-    /// How much lower a Gauss–Newton step towards it puts the negative log-likelihood, and
-    /// the step in the alternative's coordinate (the steeper part's variance over the n⁻²
-    /// part's; the log of the corner).
+    /// How much lower the step towards it (Gauss–Newton, line-searched on the likelihood)
+    /// puts the negative log-likelihood, and the step in the alternative's coordinate (the
+    /// steeper part's variance over the n⁻² part's; the log of the corner); 0 and 0 where
+    /// the data do not ask for it.
     pub nll_decrease: Option<f64>,
     pub step: Option<f64>,
     /// Per free model parameter, the change that step makes, in the parameter's unit and

@@ -6,17 +6,18 @@
 //! beyond a standard error.
 //!
 //! Why: the Ljung–Box test it replaces fired on every fit, the well-specified ones
-//! included (on the independent `open-surfaces` days the knuckle's statistic was 150–1 000
-//! on every day, the control course's too, and the `steep` days, the most biased, were
-//! among the lowest, 187–411): with thousands of samples it rejects trivial colour, and
+//! included (on the independent `open-surfaces` days 3–6 of 15 run × channel pairs were
+//! coloured on every day; the knuckle's statistic over 20 lags, its largest run's, was
+//! 338–1 068, the control's 452–486, and the `steep` days, the most biased, were among the
+//! lowest, 338 and 411): with thousands of samples it rejects trivial colour, and
 //! colour is not bias. What biases c0 and e0 is a surface the model cannot take (issue
 //! 32), and that is what this asks, one-sided: would the likelihood rise with more of what
 //! the model lacks? Where the fitted model is the course's, the data never ask for more of
-//! it: the score was negative on every one of 20 generated n⁻² days (−2.7 … −10.9) and on
+//! it: the score was negative on every one of 20 generated n⁻² days (−2.7 … −9.7) and on
 //! the independent control, `rough`, `corrugated` and `soft_patch` days (every estimate
 //! within 3.5 %); it was 7.8–10 on the independent `steep` and `dunes` days (c0 and e0
-//! 6–10 % off) and 3.5–11 on 15 of 20 generated days of steeper or longer courses, every
-//! one of them with the truth outside an interval among them. The figures are in
+//! 6–10 % off) and 3.5–11 on 15 of 20 generated days of steeper or longer courses, among
+//! them every day whose f0, c0 or e0 interval missed the truth. The figures are in
 //! BENCHMARKS.md, "A mismatch warning with meaning".
 //!
 //! Where the data ask for an alternative, every model parameter's interval is widened to
@@ -395,7 +396,7 @@ pub(super) fn warning(c: &MismatchCheck, names: &[&str], estimate: &[f64]) -> Op
 /// Why: the step is the likelihood's own estimate of where the parameters go under the
 /// richer model; an interval that holds only the fitted model's claims more than the data
 /// say where they ask for the other. On the independent `steep` days c0 and e0 were 6–9 %
-/// off with their intervals ±5 %, the step moving them 5–6.5 % back.
+/// off with their intervals ±3–6 %, the step moving c0 5–6.5 % back.
 pub(super) fn widen(res: &mut FitResult, log: &[bool]) {
     let Some(checks) = res.pem.as_ref().map(|p| p.mismatch.clone()) else {
         return;
