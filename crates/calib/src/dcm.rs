@@ -7,10 +7,14 @@
 //! `STUETZSTELLENVERTEILUNG`, `TEXTSTRING`; the `FUNKTIONEN` and `VARIANTENKODIERUNG`
 //! blocks; inside an entry `LANGNAME`, `DISPLAYNAME`, `FUNKTION`, `EINHEIT_W`/`_X`/`_Y`,
 //! `WERT`, `TEXT`, `ST/X`, `ST/Y`, `ST_TX/X`, `ST_TX/Y`, `SSTX`, `SSTY`, `VAR`; comment lines
-//! starting with `*`, `!` or `.` (the format's technical note). One pass over the lines and a
-//! hash set for the names: linear in the file. Refused with the line number: a count that
-//! disagrees with the entry's declared size, a value that is not a finite number, a missing
-//! `END`, a keyword outside an entry, an entry kind or keyword the format does not have.
+//! starting with `*`, `!` or `.` (the format's technical note). Another writer's attribute
+//! keywords (synarius writes `EINHEIT`, `LANGNAME_X`, `VAR NAME`) are kept and written back:
+//! refusing them refused every file of that writer, and a misspelt value keyword still
+//! fails the entry's counts, which name it. One pass over the lines and a hash set for the
+//! names: linear in the file. Refused with the line number: a count that disagrees with the
+//! entry's declared size, a value that is not a finite number, a missing `END`, a keyword
+//! outside an entry, an entry kind the format does not have, a line inside an entry that is
+//! no keyword (`[META_ONLY]`).
 
 use crate::{CalibError, Provenance, Result};
 use std::collections::HashSet;
@@ -136,6 +140,11 @@ pub struct Entry {
     pub group: Option<String>,
     /// The axes after the second of a CDFX `CUBOID`, `CUBE_4`, `CUBE_5` (a DCM has none).
     pub more_axes: Vec<Axis>,
+    /// Attribute lines of a keyword the format does not have, as `(keyword, rest of the
+    /// line)`, kept as written and written back (another writer's dialect: synarius'
+    /// `LANGNAME_X`, `LANGNAME_Y`). A misspelt value keyword lands here too, and the entry's
+    /// counts then refuse it, naming the keyword.
+    pub attributes: Vec<(String, String)>,
     /// The line of the entry's keyword (1-based).
     pub line: usize,
     /// The byte range of the entry in the text it was read from, keyword line to `END` line
@@ -402,7 +411,9 @@ impl Reader<'_> {
             "LANGNAME" => e.long_name = first(),
             "DISPLAYNAME" => e.display_name = first(),
             "FUNKTION" => e.functions.extend(words(rest)),
-            "EINHEIT_W" => e.unit = first(),
+            // `EINHEIT` alone (synarius' writer) can only be the values' unit: the axes'
+            // have their own keywords.
+            "EINHEIT_W" | "EINHEIT" => e.unit = first(),
             "EINHEIT_X" => e.unit_x = first(),
             "EINHEIT_Y" => e.unit_y = first(),
             "WERT" => e.values.extend(self.numbers(n, e, kw, rest)?),
@@ -413,7 +424,10 @@ impl Reader<'_> {
             "ST_TX/Y" => e.y_texts.extend(words(rest)),
             "SSTX" => e.x_distribution = first(),
             "SSTY" => e.y_distribution = first(),
-            "VAR" => e.variants.push(rest.to_string()),
+            "VAR" if rest.contains('=') => e.variants.push(rest.to_string()),
+            // `VAR NAME` without a criterion (synarius writes the label's name there) selects
+            // no variant: kept as an attribute, so the entry's key stays its name.
+            "VAR" => e.attributes.push((kw.to_string(), rest.to_string())),
             _ if EntryKind::of(kw).is_some() => {
                 return Err(self.err(
                     n,
@@ -423,7 +437,13 @@ impl Reader<'_> {
                     ),
                 ));
             }
-            other => return Err(self.err(n, format!("{}: unknown keyword `{other}`", e.name))),
+            other if is_keyword(other) => e.attributes.push((other.to_string(), rest.to_string())),
+            other => {
+                return Err(self.err(
+                    n,
+                    format!("{}: `{other}` is not a keyword of the format", e.name),
+                ));
+            }
         }
         Ok(())
     }
@@ -433,12 +453,7 @@ impl Reader<'_> {
         let (nx, ny) = e.size;
         let head = header_line(&e);
         let count = |what: &str, want: usize, got: usize| {
-            (want != got).then(|| {
-                self.err(
-                    e.line,
-                    format!("{head} declares {want} {what} but has {got}"),
-                )
-            })
+            (want != got).then(|| format!("{head} declares {want} {what} but has {got}"))
         };
         let text = !e.texts.is_empty();
         let problem = match e.kind {
@@ -467,8 +482,17 @@ impl Reader<'_> {
                 })
             }
         };
-        if let Some(p) = problem {
-            return Err(p);
+        if let Some(mut p) = problem {
+            if !e.attributes.is_empty() {
+                let unknown: Vec<String> =
+                    e.attributes.iter().map(|(k, _)| format!("`{k}`")).collect();
+                let _ = write!(
+                    p,
+                    " (keywords the format does not have: {})",
+                    unknown.join(", ")
+                );
+            }
+            return Err(self.err(e.line, p));
         }
         if !self.names.insert(e.key()) {
             return Err(self.err(e.line, format!("entry `{}` appears twice", e.key())));
@@ -540,6 +564,15 @@ pub fn parse_dcm(text: &str, origin: &str) -> Result<Dcm> {
         return Err(r.err(1, "no `KONSERVIERUNG_FORMAT` line: not a DCM file".into()));
     }
     Ok(r.dcm)
+}
+
+/// An attribute keyword another writer may use: capitals, digits, `_` and `/`, starting
+/// with a capital (`LANGNAME_X`); anything else inside an entry (`[META_ONLY]`, `_m`, a
+/// number) is a broken line, refused.
+fn is_keyword(s: &str) -> bool {
+    s.starts_with(|c: char| c.is_ascii_uppercase())
+        && s.chars()
+            .all(|c| c.is_ascii_uppercase() || c.is_ascii_digit() || c == '_' || c == '/')
 }
 
 /// A name as a bare word where it is one, else quoted: a name read from a quote with
@@ -641,6 +674,9 @@ pub fn write_entry(e: &Entry) -> String {
     }
     for v in &e.variants {
         let _ = writeln!(out, "   {:<14}{v}", "VAR");
+    }
+    for (kw, rest) in &e.attributes {
+        let _ = writeln!(out, "   {kw:<14}{rest}");
     }
     out + "END\n"
 }

@@ -211,3 +211,82 @@ fn many_labels_read_in_linear_time() {
     assert_eq!(d.get("B9999").unwrap().values, [9999.0, 0.5]);
     assert!(s < 3.0, "10 000 labels took {s:.2} s");
 }
+
+/// A file's `FILE.values.json` (`cdfx/expected.py`, Python's xml.etree): per instance its
+/// numbers and texts.
+fn independent(name: &str) -> serde_json::Map<String, serde_json::Value> {
+    let text = std::fs::read_to_string(dir().join(format!("{name}.values.json"))).unwrap();
+    serde_json::from_str::<serde_json::Value>(&text)
+        .unwrap()
+        .as_object()
+        .unwrap()
+        .clone()
+}
+
+/// An entry's numbers in document order as the independent reader sees them: a
+/// `COM_AXIS` or `RES_AXIS` is a distribution, whose values sandvib reads as its axis; none
+/// of these files has an `SW-AXIS-CONTS`, so for every other entry the numbers are its values.
+fn numbers_and_texts(e: &Entry) -> (Vec<f64>, Vec<String>) {
+    let numbers = if e.kind == EntryKind::Stuetzstellenverteilung {
+        &e.x
+    } else {
+        &e.values
+    };
+    (numbers.clone(), e.texts.clone())
+}
+
+/// synarius-core's two 10 000-label CDF 2.1 files (every category of CDF 2.1 625 times; the
+/// second with a third of the labels removed and a third changed): every instance's values
+/// and texts equal the independent reader's, and `diff` of the two lists exactly the labels
+/// whose values differ there or that only the first has.
+#[test]
+fn ten_thousand_labels_equal_an_independent_readers_and_diff_finds_the_changed() {
+    let mut both = Vec::new();
+    for name in ["synarius-10000.cdfx", "synarius-10000-mixed.cdfx"] {
+        let d = read(name);
+        let want = independent(name);
+        assert_eq!(want.len(), d.entries.len(), "{name}: instance count");
+        for e in &d.entries {
+            let w = &want[&e.name];
+            let nums: Vec<f64> = w["values"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            let texts: Vec<String> = w["texts"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_str().unwrap().to_string())
+                .collect();
+            assert_eq!(numbers_and_texts(e), (nums, texts), "{name}: {}", e.name);
+        }
+        both.push((d, want));
+    }
+    let (a, wa) = &both[0];
+    let (b, wb) = &both[1];
+    let expected: std::collections::BTreeSet<&String> = wa
+        .iter()
+        .filter(|(k, v)| wb.get(*k) != Some(*v))
+        .map(|(k, _)| k)
+        .chain(wb.keys().filter(|k| !wa.contains_key(*k)))
+        .collect();
+    // A distribution's points are an axis to `diff` (`NAME/x`).
+    let changed: std::collections::BTreeSet<String> = diff(a, b)
+        .into_iter()
+        .map(|c| c.name.trim_end_matches("/x").to_string())
+        .collect();
+    let changed_ref: std::collections::BTreeSet<&String> = changed.iter().collect();
+    let missed: Vec<_> = expected.difference(&changed_ref).take(5).collect();
+    let extra: Vec<_> = changed_ref.difference(&expected).take(5).collect();
+    assert!(
+        missed.is_empty() && extra.is_empty(),
+        "not in diff: {missed:?}; in diff only: {extra:?}"
+    );
+    assert!(
+        (3_000..=7_000).contains(&changed.len()),
+        "{} labels differ",
+        changed.len()
+    );
+}

@@ -5,7 +5,7 @@ mod common;
 
 use common::read;
 use sandvib_calib::{
-    Calibration, Provenance, diff, from_dcm, from_json, parse_dcm, to_dcm, to_json,
+    Calibration, Provenance, diff, from_dcm, from_json, parse_dcm, to_dcm, to_json, write_dcm,
 };
 use sandvib_model::sim::Grid;
 use sandvib_model::{Params, Sand, Vehicle};
@@ -105,6 +105,20 @@ fn malformed_dcm_files_give_line_numbers() {
         "missing END",
     );
     check_malformed("FESTWERT X\n WERT 1\nEND\n", 1, "not a DCM file");
+    // Another writer's attribute keyword is kept; a misspelt value keyword is kept too, and
+    // the counts then refuse the entry naming it (synarius' invalid example has `WERTE`);
+    // a line that is no keyword at all is refused where it is (its mutated file's
+    // `[META_ONLY]`).
+    check_malformed(
+        &format!("{head}KENNLINIE X 3\n ST/X 0 1 2\n WERTE 1 2 3\nEND\n"),
+        2,
+        "declares 3 value(s) but has 0 (keywords the format does not have: `WERTE`)",
+    );
+    check_malformed(
+        &format!("{head}FESTWERT X\n LANGNAME \"x\" \n [META_ONLY]\n WERT 1\nEND\n"),
+        4,
+        "X: `[META_ONLY]` is not a keyword of the format",
+    );
     check_malformed(
         &format!("{head}FESTWERT X\n WERT 1\nEND\nFESTWERT X\n WERT 2\nEND\n"),
         5,
@@ -121,6 +135,24 @@ fn malformed_dcm_files_give_line_numbers() {
         msg.contains("partial.dcm") && msg.contains("VIBCTL_OMEGA_P1"),
         "{msg}"
     );
+}
+
+/// synarius' dialect: `EINHEIT` for the values' unit, `LANGNAME_X`, and `VAR NAME` without
+/// a criterion, kept and written back; the key stays the name.
+#[test]
+fn another_writers_attributes_are_kept() {
+    let text = "KONSERVIERUNG_FORMAT 2.0\nKENNLINIE L 2\n LANGNAME \"a curve\"\n EINHEIT Nm\n \
+                LANGNAME_X \"Wheel speed\"\n VAR L\n ST/X 0 1\n WERT 5 6\nEND\n";
+    let d = parse_dcm(text, "synarius.dcm").unwrap();
+    let e = d.get("L").unwrap();
+    assert_eq!((e.key().as_str(), e.unit.as_deref()), ("L", Some("Nm")));
+    let kept = [
+        ("LANGNAME_X".to_string(), "\"Wheel speed\"".to_string()),
+        ("VAR".to_string(), "L".to_string()),
+    ];
+    assert_eq!(e.attributes, kept);
+    let back = parse_dcm(&write_dcm(&d), "written").unwrap();
+    assert_eq!(back.placeless(), d.placeless());
 }
 
 #[test]

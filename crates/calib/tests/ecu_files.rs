@@ -300,3 +300,50 @@ fn every_a2l_of_other_tools_reads() {
         "{characteristics} characteristics in all"
     );
 }
+
+/// The files of other tools that are refused (`data-samples/ecu-files/refused/`), each with
+/// the line and the reason `refused.toml` says, checked there by hand: a defect of the file
+/// is named where it is, not read around.
+#[test]
+fn every_refused_file_is_refused_with_its_reason() {
+    let dir = dir().join("../refused");
+    let expected: toml::Table = std::fs::read_to_string(dir.join("refused.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        let ext = path.extension().and_then(|x| x.to_str()).unwrap_or("");
+        if !["dcm", "cdfx", "a2l"].contains(&ext) {
+            continue;
+        }
+        let want = expected
+            .get(&name)
+            .unwrap_or_else(|| panic!("{name}: no entry in refused/refused.toml"));
+        let text = text_of(&path);
+        let got = match ext {
+            "dcm" => parse_dcm(&text, &name).map(|_| ()),
+            "cdfx" => sandvib_calib::parse_cdfx(&text, &name).map(|_| ()),
+            _ => sandvib_calib::parse_a2l(&text, &name).map(|_| ()),
+        };
+        let Err(e) = got else {
+            panic!("{name}: read, but refused.toml says it is refused")
+        };
+        let msg = e.to_string();
+        let line = want["line"].as_integer().unwrap();
+        assert!(
+            msg.starts_with(&format!("{name}:"))
+                && msg.contains(&format!(":{line}:"))
+                && msg.contains(want["message"].as_str().unwrap()),
+            "{name}: {msg}"
+        );
+        n += 1;
+    }
+    assert_eq!(
+        n,
+        expected.len(),
+        "refused.toml lists files that are not there"
+    );
+}

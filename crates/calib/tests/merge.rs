@@ -268,3 +268,81 @@ fn into_an_ecu_cdfx_of_thousands_of_labels() {
         "outside the replaced elements the file changed"
     );
 }
+
+/// synarius-core's 10 000-label DCM and CDFX (`data-samples/ecu-files/`, another writer's
+/// dialect): the controller's 15 labels added where the sample A2L has them, and replaced
+/// in place when merged again; `diff` lists only them, the file outside the added block is
+/// byte for byte the ECU's, and a value beyond an A2L limit is refused with the label, the
+/// A2L line and the limit.
+#[test]
+fn into_a_real_ecu_file_of_ten_thousand_labels() {
+    let a2l = parse_a2l(
+        &read("../../data-samples/ecu/ev-vibctl.a2l"),
+        "ev-vibctl.a2l",
+    )
+    .unwrap();
+    let strict = parse_a2l(&read("tests/fixtures/a2l/out-of-limit.a2l"), "ecu.a2l").unwrap();
+    for (file, format) in [
+        ("dcm/synarius-10000.dcm", Format::Dcm),
+        ("cdfx/synarius-10000.cdfx", Format::Cdfx),
+    ] {
+        let bytes = std::fs::read(dir(&format!("../../data-samples/ecu-files/{file}"))).unwrap();
+        let parse = |t: &str| match format {
+            Format::Dcm => parse_dcm(t, file).unwrap(),
+            Format::Cdfx => parse_cdfx(t, file).unwrap(),
+        };
+        let base = Base {
+            bytes: &bytes,
+            origin: file,
+            format,
+        };
+        let once = merge(&base, &shipped(), Some(&a2l)).unwrap();
+        assert_eq!((once.replaced.len(), once.added.len()), (0, 15), "{file}");
+        let (a, b) = (text::decode(&bytes).text, text::decode(&once.bytes).text);
+        let (da, db) = (parse(&a), parse(&b));
+        assert_eq!(da.entries.len(), 10_000, "{file}");
+        assert_eq!(db.entries.len(), 10_015, "{file}");
+        let changed: std::collections::BTreeSet<String> =
+            diff(&da, &db).into_iter().map(|c| c.name).collect();
+        let added: std::collections::BTreeSet<String> = once.added.iter().cloned().collect();
+        assert_eq!(changed, added, "{file}");
+        // The added entries are one block (after a blank line in a DCM, one entry per line
+        // in a CDFX); outside it the file is the ECU's.
+        let spans: Vec<_> = db
+            .entries
+            .iter()
+            .filter(|e| added.contains(&e.name))
+            .map(|e| e.span.clone())
+            .collect();
+        let mut start = b[..spans[0].start].rfind('\n').unwrap() + 1;
+        if b[..start].ends_with("\n\n") {
+            start -= 1;
+        }
+        let mut end = spans.last().unwrap().end;
+        if b[end..].starts_with('\n') {
+            end += 1;
+        }
+        let block = start..end;
+        assert!(
+            without(&b, vec![block]) == a,
+            "{file}: outside the added block the file changed"
+        );
+        let again = Base {
+            bytes: &once.bytes,
+            ..base
+        };
+        let twice = merge(&again, &shipped(), Some(&a2l)).unwrap();
+        assert_eq!((twice.replaced.len(), twice.added.len()), (15, 0), "{file}");
+        assert_eq!(
+            twice.bytes, once.bytes,
+            "{file}: merged again, the same bytes"
+        );
+        let msg = merge(&base, &shipped(), Some(&strict))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("is outside LOWER_LIMIT") && msg.contains("ecu.a2l line"),
+            "{file}: {msg}"
+        );
+    }
+}

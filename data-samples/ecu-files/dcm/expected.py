@@ -10,10 +10,12 @@ the sample as dcmReader's writer writes it.
 """
 import json
 import pathlib
+import tempfile
 
 from dcmReader.dcm_reader import DcmReader
 
 here = pathlib.Path(__file__).parent
+tmp = pathlib.Path(tempfile.mkdtemp())
 # A second writer: dcmReader's own, from its sample, in UTF-8 and in ISO-8859-1 (as the
 # Windows tools write), so that the reader meets another writer's layout and encoding.
 for name, encoding in (("dcmreader-written.dcm", "utf-8"), ("dcmreader-written-latin1.dcm", "latin-1")):
@@ -24,8 +26,17 @@ for name, encoding in (("dcmreader-written.dcm", "utf-8"), ("dcmreader-written-l
 # strings): their tests check them by hand.
 for path in sorted(p for p in here.glob("*.dcm") if not p.name.startswith("own-")):
     d = DcmReader()
+    source = path
+    if path.name.startswith("synarius-"):
+        # dcmReader stops at `VAR NAME` without `=` (synarius writes the label's name
+        # there); the line holds no value, so dcmReader is given the file without those
+        # lines, and without its `EINHEIT` lines (dcmReader warns on each, once per entry).
+        source = tmp / path.name
+        kept = [l for l in path.read_text(encoding="utf-8").splitlines(keepends=True)
+                if not (l.split()[:1] in (["VAR"], ["EINHEIT"]) and "=" not in l)]
+        source.write_text("".join(kept), encoding="utf-8")
     # dcmReader reads UTF-8 unless told; the Latin-1 file is read as what it is.
-    d.read(str(path), file_encoding="latin-1" if "latin1" in path.name else "utf-8")
+    d.read(str(source), file_encoding="latin-1" if "latin1" in path.name else "utf-8")
     out = {}
     for p in d.get_parameters():
         out[p.name] = {"values": [] if p.value is None else [p.value],
