@@ -83,12 +83,15 @@ pub fn from_a2l_file(file: &a2lfile::A2lFile, origin: &str) -> A2l {
                 },
             );
         }
-        for i in module.instance.iter().filter(|i| i.matrix_dim.is_none()) {
+        for i in module.instance.iter() {
             let at = Instance {
                 module,
                 line: i.get_line(),
             };
-            at.add(i.get_name(), &i.type_ref, 0, &mut characteristics);
+            for index in indices(i.matrix_dim.as_ref()) {
+                let name = format!("{}{index}", i.get_name());
+                at.add(&name, &i.type_ref, 0, &mut characteristics);
+            }
         }
     }
     A2l {
@@ -116,12 +119,34 @@ fn count(
 /// How deep structures may nest in an instance: deeper is taken for a cycle.
 const MAX_NESTING: usize = 16;
 
+/// The most elements an array instance or component is unfolded into: a larger one
+/// (XCPlite's point cloud has `MATRIX_DIM 1000` of a measurement structure) is not a
+/// calibration label's, and unfolding it would only cost.
+const MAX_ELEMENTS: usize = 4096;
+
+/// The index suffixes of an array of `matrix_dim` (`[0]`, … or `[i][j]`, row-major, as
+/// INCA and CANape name the elements); `[""]` for no array, none for one too large.
+fn indices(matrix_dim: Option<&a2lfile::MatrixDim>) -> Vec<String> {
+    let Some(m) = matrix_dim else {
+        return vec![String::new()];
+    };
+    let dims: Vec<usize> = m.dim_list.iter().map(|&d| usize::from(d)).collect();
+    if dims.iter().product::<usize>() > MAX_ELEMENTS {
+        return Vec::new();
+    }
+    dims.iter().fold(vec![String::new()], |acc, &d| {
+        acc.iter()
+            .flat_map(|p| (0..d).map(move |i| format!("{p}[{i}]")))
+            .collect()
+    })
+}
+
 /// An A2L 1.7 `INSTANCE` being unfolded into the characteristics its type makes: of a
 /// `TYPEDEF_CHARACTERISTIC` one named as the instance, of a `TYPEDEF_STRUCTURE` one per
 /// component that is (or holds) a characteristic, named `instance.component` as INCA and
-/// CANape list them. Components that are arrays (`MATRIX_DIM`) are not unfolded (their
-/// elements' names, `component[i]`, are not what a DCM label holds); measurement
-/// components make none. `line` is the instance's.
+/// CANape list them. An instance or component that is an array (`MATRIX_DIM`) makes one
+/// per element, `instance[i].component[j]` (a dual-motor ECU's `vibctl[1].K`), up to
+/// `MAX_ELEMENTS`; measurement components make none. `line` is the instance's.
 ///
 /// Seen in XCPlite's A2L files (`data-samples/ecu-files/a2l/`): what `hello_xcp` declares
 /// as `CHARACTERISTIC params.counter_max`, `c_demo` declares as a component of `params_t`
@@ -160,13 +185,11 @@ impl Instance<'_> {
                 },
             );
         } else if let Some(s) = self.module.typedef_structure.get(type_ref) {
-            for c in s
-                .structure_component
-                .iter()
-                .filter(|c| c.matrix_dim.is_none())
-            {
-                let inner = format!("{name}.{}", c.get_name());
-                self.add(&inner, &c.component_type, depth + 1, out);
+            for c in s.structure_component.iter() {
+                for index in indices(c.matrix_dim.as_ref()) {
+                    let inner = format!("{name}.{}{index}", c.get_name());
+                    self.add(&inner, &c.component_type, depth + 1, out);
+                }
             }
         }
     }

@@ -129,3 +129,37 @@ fn an_a2l_with_a_byte_order_mark_reads() {
     assert!(!a2l.characteristics.is_empty());
     assert!(parse_a2l(&String::from_utf8(bytes).unwrap(), "raw.a2l").is_err());
 }
+
+/// An array INSTANCE of a TYPEDEF_CHARACTERISTIC makes one characteristic per element,
+/// row-major (`x[0][0]` … `x[1][2]`), each with the typedef's kind and limits; an array too
+/// large to be a calibration label's (5 000 elements) makes none.
+#[test]
+fn array_instances_are_unfolded_per_element() {
+    let a2l = |dims: &str| {
+        parse_a2l(
+            &format!(
+                "ASAP2_VERSION 1 71\n/begin PROJECT p \"\"\n/begin MODULE m \"\"\n\
+                 /begin RECORD_LAYOUT RL FNC_VALUES 1 FLOAT32_IEEE ROW_DIR DIRECT /end RECORD_LAYOUT\n\
+                 /begin TYPEDEF_CHARACTERISTIC T \"\" VALUE RL 0 NO_COMPU_METHOD -1 2 /end TYPEDEF_CHARACTERISTIC\n\
+                 /begin INSTANCE x \"\" T 0x1000 MATRIX_DIM {dims} /end INSTANCE\n\
+                 /end MODULE\n/end PROJECT\n"
+            ),
+            "arrays.a2l",
+        )
+        .unwrap()
+    };
+    let small = a2l("2 3");
+    let names: Vec<&str> = small.characteristics.keys().map(String::as_str).collect();
+    assert_eq!(
+        names,
+        [
+            "x[0][0]", "x[0][1]", "x[0][2]", "x[1][0]", "x[1][1]", "x[1][2]"
+        ]
+    );
+    let c = &small.characteristics["x[1][2]"];
+    assert_eq!(
+        (c.kind.as_str(), c.lower, c.upper, c.line),
+        ("VALUE", -1.0, 2.0, 6)
+    );
+    assert!(a2l("5000").characteristics.is_empty());
+}
