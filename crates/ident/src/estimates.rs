@@ -30,6 +30,24 @@ pub struct SurfaceModel {
 }
 
 impl SurfaceModel {
+    /// The n⁻² model of 4 mm RMS (free) from `wavelength_min` (fixed) to 6 m, without the
+    /// steeper part: the unit tests' surface.
+    #[cfg(test)]
+    pub(crate) fn n2_for_tests(wavelength_min: f64) -> Self {
+        SurfaceModel {
+            rms: 0.004,
+            rms_free: true,
+            wavelength_min,
+            wavelength_min_free: false,
+            wavelength_max: 6.0,
+            wavelength_max_free: false,
+            steep_rms: 0.0,
+            steep_rms_free: false,
+            steep_wavelength: 6.0,
+            steep_wavelength_free: false,
+        }
+    }
+
     /// The steeper part's variance `σ_g²`: its level `steep_rms` at the band's corner moved
     /// to its own, `(λ_g/λ_max)³`, the same n⁻⁴ intensity in the band.
     pub fn steep_variance(&self) -> f64 {

@@ -20,19 +20,153 @@ use argmin::core::{Jacobian, Operator};
 use faer::Mat;
 use std::sync::atomic::Ordering;
 
-/// One prediction-error fit; `held` names the parameters a refit holds, for its progress.
-/// A refit (`held` not empty) starts from the fit's estimate, the surface's corner included,
-/// so it does not search the corner's grid for a start. `vehicle` says which vehicle values
-/// are estimated beside the model's parameters and which are held with their tolerance.
+/// How one fit is run: what a refit holds, which vehicle values it estimates, and what the
+/// fit before it already knows.
+pub(super) struct Stage<'v> {
+    /// The parameters a refit holds, for its progress (a refit at a held split is judged
+    /// by the fit it refits: no mismatch checks).
+    pub(super) held: Vec<(&'static str, f64)>,
+    /// Which vehicle values are estimated beside the model's parameters and which are held
+    /// with their tolerance.
+    pub(super) vehicle: &'v VehicleSplit,
+    /// The fit starts from an earlier fit's estimate, the surface's corner included, so it
+    /// does not search the corner's grid for a start (six filter passes for a start the
+    /// estimate already is).
+    pub(super) from_estimate: bool,
+    /// The fit screens the vehicle values (every candidate held): where the data determine
+    /// some of them ([`vehicle::choose`]), the fit that estimates them supersedes this one,
+    /// so its mismatch checks and fit percents are not computed, and its end is kept
+    /// ([`Screened`]) for that fit's start.
+    pub(super) screening: bool,
+    /// The screening fit this one continues from its estimate: its Jacobian and residuals
+    /// there are this fit's at its start.
+    pub(super) after: Option<&'v Screened>,
+}
+
+impl<'v> Stage<'v> {
+    /// Whether this is a screening fit that the fit estimating the vehicle values its
+    /// `report` says the data determine supersedes.
+    fn superseded(&self, report: &VehicleReport) -> bool {
+        self.screening
+            && !vehicle::choose(self.vehicle.held.clone(), &report.values)
+                .free
+                .is_empty()
+    }
+
+    /// A fit from the configured start.
+    pub(super) fn start(vehicle: &'v VehicleSplit) -> Self {
+        Stage {
+            held: Vec::new(),
+            vehicle,
+            from_estimate: false,
+            screening: false,
+            after: None,
+        }
+    }
+}
+
+/// The end of a screening fit whose result is superseded: the optimizer's point, the
+/// Jacobian there (Fisher form; the model's and the surface's columns), each held vehicle
+/// value's column, and the residuals. At that point the fit that frees vehicle values
+/// starts (their factors at 1, the file values), so these are its Jacobian and residuals
+/// there: one full Jacobian of filter passes (a column per free parameter) and one pass
+/// saved.
+pub(super) struct Screened {
+    z: Vec<f64>,
+    j: Mat<f64>,
+    jh: Mat<f64>,
+    r: Vec<f64>,
+    held: Vec<sandvib_model::ParamId>,
+}
+
+impl Screened {
+    /// The end of `problem`'s fit at `z`, where the residuals are `r`, the Jacobian `j` and
+    /// the held values' columns `jh`.
+    fn at(problem: &PemProblem, (z, r): (Vec<f64>, Vec<f64>), j: Mat<f64>, jh: Mat<f64>) -> Self {
+        Screened {
+            held: problem.held.iter().map(|v| v.id).collect(),
+            z,
+            j,
+            jh,
+            r,
+        }
+    }
+
+    /// Gives `problem`, which frees some of this fit's held vehicle values and starts at
+    /// its estimate (`z0`, `x0`: the model's and the surface's coordinates within rounding
+    /// of this fit's, every freed factor at 1), its Jacobian and residuals there: the model's
+    /// and the surface's columns as they were, a freed value's its held column (the same
+    /// forward difference, step 1e-5 in the log of the factor, that the solver's Jacobian
+    /// takes), and the prior rows differenced as the solver differences them. Anywhere
+    /// else nothing is given, and the solver evaluates them itself.
+    fn seed(&self, problem: &PemProblem, z0: &[f64], x0: &[f64]) -> Result<(), IdentError> {
+        let off = problem.vehicle_offset();
+        let same_point = off == self.j.ncols()
+            && z0.len() == off + problem.vehicle.len()
+            && z0[..off]
+                .iter()
+                .zip(&self.z)
+                .all(|(a, b)| (a - b).abs() <= 1e-12 * b.abs().max(1.0))
+            && x0[off..].iter().all(|f| *f == 1.0);
+        let columns: Option<Vec<usize>> = problem
+            .vehicle
+            .iter()
+            .map(|v| self.held.iter().position(|h| *h == v.id))
+            .collect();
+        let (true, Some(columns)) = (same_point, columns) else {
+            return Ok(());
+        };
+        let rows = self.r.len();
+        let upper = problem.to_opt(&problem.upper);
+        let mut j = Mat::<f64>::zeros(rows + columns.len(), z0.len());
+        for c in 0..off {
+            for k in 0..rows {
+                j[(k, c)] = self.j[(k, c)];
+            }
+        }
+        let mut r = self.r.clone();
+        for (i, &h) in columns.iter().enumerate() {
+            for k in 0..rows {
+                j[(k, off + i)] = self.jh[(k, h)];
+            }
+            let sigma = problem.vehicle[i].sigma;
+            let prior = |z: f64| (z.exp() - 1.0) / sigma;
+            let zi = z0[off + i];
+            let mut step = 1e-5 * zi.abs().max(1.0);
+            if zi + step > upper[off + i] {
+                step = -step;
+            }
+            j[(rows + i, off + i)] = (prior(zi + step) - prior(zi)) / step;
+            r.push((x0[off + i] - 1.0) / sigma);
+        }
+        problem
+            .last
+            .residuals(z0, |_| Ok(r.clone()))
+            .map_err(IdentError::from_solver)?;
+        problem.seed_jacobian(z0, j);
+        Ok(())
+    }
+}
+
+/// One prediction-error fit.
 pub(super) fn fit_once(
     runs: &[FitRun],
     fit: &FitSettings,
     pem: &PemSettings,
     progress: Option<ProgressFn>,
-    (held, vehicle): (Vec<(&'static str, f64)>, &VehicleSplit),
+    stage: &Stage,
 ) -> Result<FitResult, IdentError> {
-    // A refit at a held split is judged by the fit it refits: no mismatch checks.
-    let held_refit = !held.is_empty();
+    Ok(run_stage(runs, (fit, pem), progress, stage)?.0)
+}
+
+/// [`fit_once`], and where it is a screening fit that the estimate of vehicle values
+/// supersedes, its end for that fit's start.
+pub(super) fn run_stage(
+    runs: &[FitRun],
+    (fit, pem): (&FitSettings, &PemSettings),
+    progress: Option<ProgressFn>,
+    stage: &Stage,
+) -> Result<(FitResult, Option<Screened>), IdentError> {
     let Solved {
         problem,
         z,
@@ -40,12 +174,10 @@ pub(super) fn fit_once(
         jacobian,
         x0,
         nll_initial,
-    } = solve_once(runs, (fit, pem), progress, (held, vehicle))?;
+    } = solve_once(runs, (fit, pem), progress, stage)?;
     let estimate = problem.from_opt(&z);
-    // One filter run at the estimate gives the innovations and the residuals. The Jacobian
-    // is the one the solver ended with there, else differenced on those residuals: nine
-    // filter passes fewer (with the solver's first evaluation taken from `r0`, 185 → 175 on
-    // the sample fit when it landed, the result the same bit for bit).
+    // One filter run at the estimate gives the innovations and the residuals; the Jacobian
+    // is the solver's last (nine passes fewer on the sample fit, the result bit for bit).
     let outs = problem.innovations(&estimate)?;
     let r = problem
         .last
@@ -56,10 +188,9 @@ pub(super) fn fit_once(
         None => problem.jacobian(&z).map_err(IdentError::from_solver)?,
     };
     let w = problem.working_residuals(&r);
-    let jh = match problem.held.is_empty() {
-        true => None,
-        false => Some(problem.held_columns(&estimate, &r)?),
-    };
+    let jh = (!problem.held.is_empty())
+        .then(|| problem.held_columns(&estimate, &r))
+        .transpose()?;
     let iv = covariance::intervals(&problem, &outs, (&j, &w), (&z, &estimate), jh.as_ref());
     let innovations = covariance::innovation_stats(&problem, &outs);
     let at = mismatch::AtEstimate {
@@ -70,14 +201,16 @@ pub(super) fn fit_once(
         z: &z,
         estimate: &estimate,
     };
-    let cov = iv.covariance.as_ref().filter(|_| !held_refit);
-    let mismatch = mismatch::checks(&problem, &at, cov)?;
     let n_model = fit.free.len();
     let report = VehicleReport::of(&problem, &iv, &estimate);
-    let warnings = warnings_at(&problem, &iv, (&z, &estimate), &mismatch, &report);
+    let superseded = stage.superseded(&report);
     let sm = problem.surface_of(&estimate);
-    let fitted_runs = vehicle::apply(runs, &report.values);
-    let fit_percent = tracked_fit_percent(&fitted_runs, fit, pem, &estimate[..n_model], &sm)?;
+    let cov = iv.covariance.as_ref().filter(|_| stage.held.is_empty());
+    let (mismatch, fit_percent) = match superseded {
+        true => (Vec::new(), Vec::new()),
+        false => reported_extras(&problem, (&at, cov), (runs, fit, pem), &report, &sm)?,
+    };
+    let warnings = warnings_at(&problem, &iv, (&z, &estimate), &mismatch, &report);
     let surface_rms_ci95 = surface_rms_interval(&problem, &iv.unc, &sm, &estimate);
     let model = |v: &[f64]| v[..n_model].to_vec();
     let nll_final = cost_of(&r);
@@ -122,7 +255,30 @@ pub(super) fn fit_once(
         uncertainty_parts: report.parts,
     };
     mismatch::widen(&mut res, &problem.log[..n_model]);
-    Ok(res)
+    let screened = jh
+        .filter(|_| superseded)
+        .map(|jh| Screened::at(&problem, (z, r), j, jh));
+    Ok((res, screened))
+}
+
+/// The mismatch checks and the fit percents ([`reported_extras`]).
+type Extras = (Vec<MismatchCheck>, Vec<Vec<Option<f64>>>);
+
+/// What only a fit whose result is reported needs, at its estimate: the mismatch checks
+/// (`cov`: none for a refit at a held split, which its fit judges) and the fit percents on
+/// the surface the filter tracked.
+fn reported_extras(
+    problem: &PemProblem,
+    (at, cov): (&mismatch::AtEstimate, Option<&Mat<f64>>),
+    (runs, fit, pem): (&[FitRun], &FitSettings, &PemSettings),
+    report: &VehicleReport,
+    sm: &SurfaceModel,
+) -> Result<Extras, IdentError> {
+    let mismatch = mismatch::checks(problem, at, cov)?;
+    let fitted_runs = vehicle::apply(runs, &report.values);
+    let model = &at.estimate[..fit.free.len()];
+    let fit_percent = tracked_fit_percent(&fitted_runs, fit, pem, model, sm)?;
+    Ok((mismatch, fit_percent))
 }
 
 /// The solver's end: the problem, the estimate in the optimizer's coordinates, the
@@ -142,17 +298,21 @@ fn solve_once<'a>(
     runs: &[FitRun],
     (fit, pem): (&'a FitSettings, &'a PemSettings),
     progress: Option<ProgressFn>,
-    (held, vehicle): (Vec<(&'static str, f64)>, &VehicleSplit),
+    stage: &Stage,
 ) -> Result<Solved<'a>, IdentError> {
-    let problem = PemProblem::new(runs, fit, pem)?.with_vehicle(vehicle);
+    let problem = PemProblem::new(runs, fit, pem)?.with_vehicle(stage.vehicle);
     let names = problem.names();
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
     // The start is reported with the result; the problem itself goes to the solver.
     let mut x0 = checked_start(&problem, &names)?;
-    if held.is_empty() {
+    if !stage.from_estimate && stage.held.is_empty() {
         corner_start(&problem, &mut x0)?;
     }
     let z0 = problem.to_opt(&x0);
+    if let Some(s) = stage.after {
+        s.seed(&problem, &z0, &x0)?;
+    }
+    let held = stage.held.clone();
     let r0 = problem.apply(&z0).map_err(IdentError::from_solver)?;
     let nll_initial = cost_of(&r0);
     let lm = solver(&problem, fit, names.len());
@@ -321,4 +481,153 @@ fn solver(problem: &PemProblem, fit: &FitSettings, n: usize) -> LevenbergMarquar
         })
         .collect();
     lm
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimates::SurfaceModel;
+    use crate::pem::prepare::CHANNELS;
+    use crate::settings::Loss;
+    use sandvib_model::{ParamId, Params, Sand, Tolerances, Vehicle};
+
+    /// The sample set's 150 Nm run with the shipped EV and its default tolerances.
+    fn sample_run() -> FitRun {
+        let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let read = |p: &str| std::fs::read_to_string(root.join(p)).unwrap();
+        let pipeline: toml::Table = read("pipelines/sample.toml").parse().unwrap();
+        let map = sandvib_ingest::ChannelMap::try_from(
+            pipeline["channels"]["testrig"].as_table().unwrap().clone(),
+        )
+        .unwrap();
+        let ing = sandvib_ingest::ingest(
+            "ev-off-150",
+            &root.join("data-samples/logs/ev-off-150.mcap"),
+            "testrig",
+            &map,
+            &sandvib_ingest::IngestOptions::default(),
+        )
+        .unwrap();
+        let (v, _) = Vehicle::from_toml(&read("data-samples/vehicles/ev-csuv.toml"), "ev").unwrap();
+        let (s, _) = Sand::from_toml(&read("data-samples/sand/dry-sand.toml"), "sand").unwrap();
+        FitRun {
+            data: ing.run,
+            params: Params::new(v, s),
+            tolerances: Tolerances::defaults(&v),
+        }
+    }
+
+    /// The Jacobian a fit that frees vehicle values is given at its start from the screening
+    /// fit ([`Screened::seed`]) is the one its solver would difference there, column for
+    /// column (the model's, the surface's, the freed values' with their prior rows), and it
+    /// is given only there.
+    #[test]
+    fn the_seeded_jacobian_is_the_one_the_solver_differences() {
+        let runs = [sample_run()];
+        let p = runs[0].params;
+        let free = vec![ParamId::F0, ParamId::C0];
+        let initial: Vec<f64> = free.iter().map(|id| p.get(*id)).collect();
+        let fit = FitSettings {
+            lower: initial.iter().map(|v| v / 20.0).collect(),
+            upper: initial.iter().map(|v| v * 20.0).collect(),
+            initial,
+            free,
+            window: 4.0,
+            burn_in: 1.5,
+            residual_rate: 100.0,
+            channels: Vec::new(),
+            max_iters: 10,
+            loss: Loss::Linear,
+            loss_scale: 0.1,
+            starts: 1,
+        };
+        let pem = PemSettings {
+            surface: SurfaceModel::n2_for_tests(0.6),
+            channels: CHANNELS.iter().map(|c| c.to_string()).collect(),
+            noise: Vec::new(),
+            block: 1.0,
+            burn_in: 0.2,
+        };
+        let wanted = [
+            ParamId::MotorInertia,
+            ParamId::TireRadius,
+            ParamId::DamperRate,
+        ];
+        let candidates: Vec<_> = vehicle::candidates(&runs, &fit)
+            .into_iter()
+            .filter(|v| wanted.contains(&v.id))
+            .collect();
+        assert_eq!(candidates.len(), 3);
+        let screen = VehicleSplit {
+            free: Vec::new(),
+            held: candidates.clone(),
+        };
+        let problem = PemProblem::new(&runs, &fit, &pem)
+            .unwrap()
+            .with_vehicle(&screen);
+        // As a screening fit ends: the residuals and the held columns at the estimate as the
+        // solver's point gives it.
+        let z = problem.to_opt(&problem.initial);
+        let r = problem.apply(&z).unwrap();
+        let screened = Screened {
+            j: problem.jacobian(&z).unwrap(),
+            jh: problem.held_columns(&problem.from_opt(&z), &r).unwrap(),
+            held: candidates.iter().map(|v| v.id).collect(),
+            z,
+            r,
+        };
+        // Free the tyre radius and the damper, in the other order than screened.
+        let split = VehicleSplit {
+            free: vec![candidates[2].clone(), candidates[1].clone()],
+            held: vec![candidates[0].clone()],
+        };
+        let next = PemProblem::new(&runs, &fit, &pem)
+            .unwrap()
+            .with_vehicle(&split);
+        let x0 = next.initial.clone();
+        let z0 = next.to_opt(&x0);
+        screened.seed(&next, &z0, &x0).unwrap();
+        let seeded = next.jacobian(&z0).unwrap();
+        let passes = next.evaluations.load(Ordering::Relaxed);
+        let fresh = next.jacobian(&z0).unwrap();
+        assert_eq!(passes, 0, "the seed needs no filter pass");
+        assert_eq!(
+            (seeded.nrows(), seeded.ncols()),
+            (fresh.nrows(), fresh.ncols())
+        );
+        assert_eq!(fresh.ncols(), 5, "f0, c0, the surface RMS and two factors");
+        for c in 0..fresh.ncols() {
+            let scale = (0..fresh.nrows())
+                .map(|k| fresh[(k, c)].abs())
+                .fold(0.0, f64::max);
+            let worst = (0..fresh.nrows())
+                .map(|k| (seeded[(k, c)] - fresh[(k, c)]).abs())
+                .fold(0.0, f64::max);
+            let at = (0..fresh.nrows())
+                .max_by(|a, b| {
+                    (seeded[(*a, c)] - fresh[(*a, c)])
+                        .abs()
+                        .total_cmp(&(seeded[(*b, c)] - fresh[(*b, c)]).abs())
+                })
+                .unwrap();
+            assert!(
+                scale > 0.0 && worst <= 1e-12 * scale,
+                "column {c}: {worst} of {scale} at row {at} of {}: {} against {}",
+                fresh.nrows(),
+                seeded[(at, c)],
+                fresh[(at, c)]
+            );
+        }
+        // The residuals there are given too; elsewhere the solver differences itself.
+        assert_eq!(next.apply(&z0).unwrap(), {
+            let mut r = screened.r.clone();
+            r.extend([0.0, 0.0]);
+            r
+        });
+        let mut z1 = z0.clone();
+        z1[0] += 1e-3;
+        let before = next.evaluations.load(Ordering::Relaxed);
+        next.jacobian(&z1).unwrap();
+        assert!(next.evaluations.load(Ordering::Relaxed) > before);
+    }
 }

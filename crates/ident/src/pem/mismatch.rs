@@ -482,18 +482,7 @@ mod tests {
     /// where the fitted model lacks them.
     #[test]
     fn alternatives_apply_where_the_model_lacks_them() {
-        let s = SurfaceModel {
-            rms: 0.004,
-            rms_free: true,
-            wavelength_min: 0.4,
-            wavelength_min_free: false,
-            wavelength_max: 6.0,
-            wavelength_max_free: false,
-            steep_rms: 0.0,
-            steep_rms_free: false,
-            steep_wavelength: 6.0,
-            steep_wavelength_free: false,
-        };
+        let s = SurfaceModel::n2_for_tests(0.4);
         assert!(Alternative::Steeper.applies(&s) && Alternative::LongerWaves.applies(&s));
         let steeper = Alternative::Steeper.at(&s, 0.25);
         assert!((steeper.steep_rms - 0.5 * s.rms).abs() < 1e-15);

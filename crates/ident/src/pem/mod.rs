@@ -85,6 +85,7 @@ pub use surface::{surface_track, window_surfaces};
 use crate::error::IdentError;
 use crate::estimates::FitResult;
 use crate::settings::{FitRun, FitSettings, ProgressFn};
+use maximize::{Screened, Stage};
 use split::{LoadLine, StaticSplit};
 use vehicle::VehicleSplit;
 
@@ -104,14 +105,19 @@ pub fn fit(
         free: Vec::new(),
         held: candidates.clone(),
     };
-    let mut res = screening_fit(runs, (fit, pem), progress.clone(), &screen)?;
+    let (mut res, screened) = screening_fit(runs, (fit, pem), progress.clone(), &screen)?;
     let chosen = vehicle::choose(candidates, &res.vehicle);
     let (fit, pem) = if chosen.free.is_empty() {
         (fit.clone(), pem.clone())
     } else {
         let (fit, pem) = from_estimate(fit, pem, &res);
         let first = res;
-        res = maximize::fit_once(runs, &fit, &pem, progress.clone(), (Vec::new(), &chosen))?;
+        let stage = Stage {
+            from_estimate: true,
+            after: screened.as_ref(),
+            ..Stage::start(&chosen)
+        };
+        res = maximize::fit_once(runs, &fit, &pem, progress.clone(), &stage)?;
         res.cost_initial = first.cost_initial;
         res.iterations += first.iterations;
         res.simulations += first.simulations;
@@ -139,24 +145,32 @@ fn screening_fit(
     (fit, pem): (&FitSettings, &PemSettings),
     progress: Option<ProgressFn>,
     screen: &VehicleSplit,
-) -> Result<FitResult, IdentError> {
+) -> Result<(FitResult, Option<Screened>), IdentError> {
+    let stage = Stage {
+        screening: true,
+        ..Stage::start(screen)
+    };
     if !pem.surface.steep_rms_free {
-        return maximize::fit_once(runs, fit, pem, progress, (Vec::new(), screen));
+        return maximize::run_stage(runs, (fit, pem), progress, &stage);
     }
     let mut off = pem.clone();
     off.surface.steep_rms = 0.0;
     off.surface.steep_rms_free = false;
     off.surface.steep_wavelength_free = false;
-    let first = maximize::fit_once(runs, fit, &off, progress.clone(), (Vec::new(), screen))?;
+    let first = maximize::fit_once(runs, fit, &off, progress.clone(), &Stage::start(screen))?;
     let (fit, mut with) = from_estimate(fit, pem, &first);
     with.surface.steep_rms = pem.surface.steep_rms;
     with.surface.steep_wavelength = pem.surface.steep_wavelength;
-    let mut res = maximize::fit_once(runs, &fit, &with, progress, (Vec::new(), screen))?;
+    let stage = Stage {
+        from_estimate: true,
+        ..stage
+    };
+    let (mut res, screened) = maximize::run_stage(runs, (&fit, &with), progress, &stage)?;
     res.cost_initial = first.cost_initial;
     res.iterations += first.iterations;
     res.simulations += first.simulations;
     res.starts = first.starts;
-    Ok(res)
+    Ok((res, screened))
 }
 
 /// The settings of a refit from `res`'s estimate: the model parameters and the surface's

@@ -114,6 +114,9 @@ pub struct PemProblem<'a> {
     /// those held at their file's value whose tolerance goes into the intervals.
     pub(super) vehicle: Vec<VehicleValue>,
     pub(super) held: Vec<VehicleValue>,
+    /// A Jacobian known at a point before the solver asks for it there (a fit that
+    /// continues a screening fit's estimate, [`super::maximize::Stage::after`]).
+    seeded: std::sync::Mutex<Option<(Vec<f64>, Mat<f64>)>>,
 }
 
 impl std::fmt::Debug for PemProblem<'_> {
@@ -166,7 +169,13 @@ impl<'a> PemProblem<'a> {
             last: ResidualCache::default(),
             vehicle: Vec::new(),
             held: Vec::new(),
+            seeded: std::sync::Mutex::new(None),
         })
+    }
+
+    /// Remembers `j` as the Jacobian at `z`, for the solver's first request there.
+    pub(super) fn seed_jacobian(&self, z: &[f64], j: Mat<f64>) {
+        *self.seeded.lock().expect("no panic holds this lock") = Some((z.to_vec(), j));
     }
 
     /// The problem with the vehicle values `free` estimated (each as a factor on the file
@@ -517,6 +526,12 @@ impl Jacobian for PemProblem<'_> {
     type Param = Vec<f64>;
     type Jacobian = Mat<f64>;
     fn jacobian(&self, z: &Vec<f64>) -> Result<Mat<f64>, Error> {
+        {
+            let mut seeded = self.seeded.lock().expect("no panic holds this lock");
+            if seeded.as_ref().is_some_and(|(at, _)| at == z) {
+                return Ok(seeded.take().expect("checked").1);
+            }
+        }
         let upper = self.to_opt(&self.upper);
         let r0 = self
             .last

@@ -1,7 +1,7 @@
 //! The refits of a static split: the other parameters fitted again with the split of the
 //! static sinkage held at either end of its line, so that their intervals hold both.
 
-use super::maximize::fit_once;
+use super::maximize::{Stage, fit_once};
 use super::prepare::PemSettings;
 use super::surface::pem_at_estimate;
 use super::vehicle::VehicleSplit;
@@ -73,7 +73,12 @@ pub(super) fn refit_at_ends(
         let shown = vec![(n0, a0), (n1, a1)];
         // A refit that fails (the filter can diverge at an end of the line) leaves the
         // fit's own result and says which end its intervals do not hold.
-        let end = match fit_once(&held, &sub, &sub_pem, progress.clone(), (shown, vehicle)) {
+        let stage = Stage {
+            held: shown,
+            from_estimate: true,
+            ..Stage::start(vehicle)
+        };
+        let end = match fit_once(&held, &sub, &sub_pem, progress.clone(), &stage) {
             Ok(end) => end,
             Err(e) => {
                 out.failed.push(
