@@ -38,6 +38,9 @@ pub(super) struct Stage<'v> {
     /// so its mismatch checks and fit percents are not computed, and its end is kept
     /// ([`Screened`]) for that fit's start.
     pub(super) screening: bool,
+    /// The fit only gives another its start (the n⁻² stage before the steeper part is
+    /// freed): no mismatch checks, no fit percents.
+    pub(super) start_only: bool,
     /// The screening fit this one continues from its estimate: its Jacobian and residuals
     /// there are this fit's at its start.
     pub(super) after: Option<&'v Screened>,
@@ -47,10 +50,11 @@ impl<'v> Stage<'v> {
     /// Whether this is a screening fit that the fit estimating the vehicle values its
     /// `report` says the data determine supersedes.
     fn superseded(&self, report: &VehicleReport) -> bool {
-        self.screening
-            && !vehicle::choose(self.vehicle.held.clone(), &report.values)
-                .free
-                .is_empty()
+        self.start_only
+            || self.screening
+                && !vehicle::choose(self.vehicle.held.clone(), &report.values)
+                    .free
+                    .is_empty()
     }
 
     /// A fit from the configured start.
@@ -60,6 +64,7 @@ impl<'v> Stage<'v> {
             vehicle,
             from_estimate: false,
             screening: false,
+            start_only: false,
             after: None,
         }
     }
