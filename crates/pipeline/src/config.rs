@@ -325,9 +325,9 @@ pub struct SurfaceConfig {
     /// The steeper in-band part, for courses steeper than n⁻²: its starting level (its RMS
     /// were its corner at `wavelength_max`), m, estimated when `steep_rms_free = true`, and
     /// its corner, m, estimated when `steep_wavelength_free = true`. Off by default: on the
-    /// independent steep and dune days it removes the c0/e0 bias, but on generated courses of
-    /// shallow waviness or long bands it moved f0 by 2–23 % (BENCHMARKS.md, "Courses of
-    /// other spectra").
+    /// independent steep and dune days it takes every parameter within 5 %, but on generated
+    /// long-band courses f0 left its interval on 4 of 20 days, 3 of them without a mismatch
+    /// warning (BENCHMARKS.md, "The steeper part with the mismatch checks").
     #[serde(default)]
     pub steep_rms: f64,
     #[serde(default)]
