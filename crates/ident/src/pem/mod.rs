@@ -41,8 +41,9 @@
 //! (1.5) or bands out to 20–50 m it moved f0 by 2–23 % with the truth outside; freed from
 //! the n⁻² fit (as now) f0 still left its interval on 4 of the mix's 20 days, by 1.6–3.8 %,
 //! 3 of them without a mismatch warning (`examples/coverage`, `COVERAGE_MIX=1
-//! COVERAGE_STEEP=1`; BENCHMARKS.md, "The steeper part with the mismatch checks"). What decided the rest of the shape, the corner and the steps is measured in
-//! BENCHMARKS.md, "Design of the prediction-error fit" and "Courses of other spectra".
+//! COVERAGE_STEEP=1`; BENCHMARKS.md, "The steeper part with the mismatch checks"). What
+//! decided the rest of the shape, the corner and the steps is measured in BENCHMARKS.md,
+//! "Design of the prediction-error fit" and "Courses of other spectra".
 //!
 //! The rooms, in the order a fit goes through them:
 //! - [`prepare`]: a run's measurements in time order, each channel's noise (given, or
