@@ -483,9 +483,14 @@ impl Reader<'_> {
             }
         };
         if let Some(mut p) = problem {
-            if !e.attributes.is_empty() {
-                let unknown: Vec<String> =
-                    e.attributes.iter().map(|(k, _)| format!("`{k}`")).collect();
+            // `VAR NAME` is kept as an attribute too, but it is the format's keyword.
+            let unknown: Vec<String> = e
+                .attributes
+                .iter()
+                .filter(|(k, _)| k != "VAR")
+                .map(|(k, _)| format!("`{k}`"))
+                .collect();
+            if !unknown.is_empty() {
                 let _ = write!(
                     p,
                     " (keywords the format does not have: {})",

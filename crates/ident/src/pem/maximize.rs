@@ -298,7 +298,7 @@ struct Solved<'a> {
 }
 
 /// The problem made, its start checked (the corner's start by the likelihood, not for a
-/// refit at a held split) and solved.
+/// fit from an estimate) and solved.
 fn solve_once<'a>(
     runs: &[FitRun],
     (fit, pem): (&'a FitSettings, &'a PemSettings),
@@ -310,7 +310,7 @@ fn solve_once<'a>(
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
     // The start is reported with the result; the problem itself goes to the solver.
     let mut x0 = checked_start(&problem, &names)?;
-    if !stage.from_estimate && stage.held.is_empty() {
+    if !stage.from_estimate {
         corner_start(&problem, &mut x0)?;
     }
     let z0 = problem.to_opt(&x0);

@@ -16,8 +16,8 @@
 //! 2. The values whose ratio is at least [`DETERMINED_RATIO`] are estimated beside the
 //!    model's parameters, maximum a posteriori with the tolerance as the prior's σ (a prior
 //!    residual each), starting from the first fit's estimate, with its Jacobian and
-//!    residuals there (`maximize::Screened`: the refit's first Jacobian is one pass per
-//!    free parameter, 29 of the open set's 235 passes).
+//!    residuals there (`maximize::Screened`; with the corner's grid not searched again and
+//!    no checks on the superseded screening fit, the open set's 235 passes became 206).
 //! 3. The others stay at their file's value; the sensitivity of the estimate to each,
 //!    `−I⁻¹ I_φh` (the Fisher information's regression), times its tolerance, adds
 //!    `S σ² Sᵀ` to the covariance of the free parameters (`propagate`).
