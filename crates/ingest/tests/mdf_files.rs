@@ -1,10 +1,11 @@
 //! MF4 files of other writers (`data-samples/mdf-files/`: CANedge loggers, CANape, INCA-era
 //! and asammdf files from asammdf's test data): every file is inspected; its channel groups,
 //! channel names and sample counts equal those PyPI asammdf reads (`FILE.channels.json`,
-//! `expected.py`); and the defects found on them stay fixed: a structure member named after
-//! another structure keeps its name as in the file, a channel of bytes is refused as not
-//! numeric, the variable-length signal-data groups are not listed as unnamed empty groups,
-//! and a name in several groups is refused with the groups named. A new file is a new case.
+//! `expected.py`), and so do the values and unit strings of its numeric channels; and the
+//! defects found on them stay fixed: a structure member named after another structure keeps
+//! its name as in the file, a channel of bytes is refused as not numeric, the variable-length
+//! signal-data groups are not listed as unnamed empty groups, and a name in several groups is
+//! refused with the groups named. A new file is a new case.
 
 mod common;
 
@@ -72,6 +73,11 @@ fn every_file_reads_as_asammdf_reads_it() {
 /// The sample MDF map with every signal on channel `name` (in `group` when given), so that
 /// the first signal read meets it.
 fn every_signal_on(name: &str, group: Option<&str>) -> ChannelMap {
+    every_signal_on_in(name, group, None)
+}
+
+/// As [`every_signal_on`], the map saying `unit` (the unit the file gives the channel).
+fn every_signal_on_in(name: &str, group: Option<&str>, unit: Option<&str>) -> ChannelMap {
     let text = std::fs::read_to_string(common::root().join("data-samples/mdf/mdf.toml")).unwrap();
     let table: toml::Table = text.parse().unwrap();
     let mut map = table["channels"]["mcu_logger"].as_table().unwrap().clone();
@@ -82,6 +88,9 @@ fn every_signal_on(name: &str, group: Option<&str>) -> ChannelMap {
         spec.insert("channel".into(), name.into());
         if let Some(g) = group {
             spec.insert("group".into(), g.into());
+        }
+        if let Some(u) = unit {
+            spec.insert("unit".into(), u.into());
         }
     }
     ChannelMap::try_from(map).unwrap()
@@ -140,19 +149,21 @@ fn the_defects_found_on_real_files_stay_fixed() {
     );
 }
 
-/// The values of every numeric channel without a unit that asammdf names uniquely
-/// (`FILE.channels.json` `values`: count, first, last, sum) read through a channel map as
-/// `sandvib run` reads them (`mdf_read::read`, before the SI conversion).
+/// The values of every numeric channel that asammdf names uniquely (`FILE.channels.json`
+/// `values`: unit, count, first, last, sum) read through a channel map that says the unit
+/// asammdf decoded, as `sandvib run` reads them (`mdf_read::read`, before the SI
+/// conversion): the values and the unit string both readers decode must agree.
 #[test]
 fn values_equal_asammdfs() {
-    let mut compared = 0;
+    let (mut compared, mut with_unit, mut not_finite) = (0, 0, 0);
     for f in files() {
         let name = f.file_name().unwrap().to_string_lossy().into_owned();
         let json = dir().join(format!("{name}.channels.json"));
         let want: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         for (channel, w) in want["values"].as_object().unwrap() {
-            let map = every_signal_on(channel, w["group"].as_str());
+            let unit = w["unit"].as_str().unwrap();
+            let map = every_signal_on_in(channel, w["group"].as_str(), Some(unit));
             let read = sandvib_ingest::mdf_read::read(&f, &map)
                 .unwrap_or_else(|e| panic!("{name}: {channel}: {e}"));
             let v = &read.values().next().unwrap().values;
@@ -174,7 +185,33 @@ fn values_equal_asammdfs() {
                 num("sum")
             );
             compared += 1;
+            with_unit += usize::from(!unit.is_empty());
+        }
+        // Where the conversion gives an infinite value (a rational conversion dividing by
+        // zero), both readers give it at the same samples: the same count of them and the
+        // same sum of the others (the quality checks then mask them as invalid).
+        for (channel, w) in want["non_finite"].as_object().unwrap() {
+            let map = every_signal_on_in(channel, w["group"].as_str(), w["unit"].as_str());
+            let read = sandvib_ingest::mdf_read::read(&f, &map)
+                .unwrap_or_else(|e| panic!("{name}: {channel}: {e}"));
+            let v = &read.values().next().unwrap().values;
+            let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+            let want_sum = w["sum_finite"].as_f64().unwrap();
+            let sum: f64 = finite.iter().sum();
+            assert_eq!(
+                (v.len() as u64, (v.len() - finite.len()) as u64),
+                (w["n"].as_u64().unwrap(), w["not_finite"].as_u64().unwrap()),
+                "{name}: {channel}: count, not finite"
+            );
+            assert!(
+                (sum - want_sum).abs() <= 1e-9 * want_sum.abs().max(1.0),
+                "{name}: {channel}: sum {sum} against {want_sum}"
+            );
+            not_finite += 1;
         }
     }
-    assert!(compared >= 30, "{compared} channels compared");
+    assert!(
+        compared >= 90 && with_unit >= 50 && not_finite >= 1,
+        "{compared} channels compared, {with_unit} with a unit, {not_finite} with values not finite"
+    );
 }
