@@ -428,7 +428,9 @@ impl Reader<'_> {
             // `VAR NAME` without a criterion (synarius writes the label's name there) selects
             // no variant: kept as an attribute, so the entry's key stays its name.
             "VAR" => e.attributes.push((kw.to_string(), rest.to_string())),
-            _ if EntryKind::of(kw).is_some() => {
+            // A file-level keyword cannot be an entry's attribute (found by the `dcm_read`
+            // fuzz target: a file pasted into an entry had its `KONSERVIERUNG_FORMAT` kept).
+            _ if EntryKind::of(kw).is_some() || FILE_KEYWORDS.contains(&kw) => {
                 return Err(self.err(
                     n,
                     format!(
@@ -574,6 +576,14 @@ pub fn parse_dcm(text: &str, origin: &str) -> Result<Dcm> {
 /// An attribute keyword another writer may use: capitals, digits, `_` and `/`, starting
 /// with a capital (`LANGNAME_X`); anything else inside an entry (`[META_ONLY]`, `_m`, a
 /// number) is a broken line, refused.
+/// The keywords of the file outside its entries.
+const FILE_KEYWORDS: [&str; 4] = [
+    "KONSERVIERUNG_FORMAT",
+    "FUNKTIONEN",
+    "VARIANTENKODIERUNG",
+    "MODULKOPF",
+];
+
 fn is_keyword(s: &str) -> bool {
     s.starts_with(|c: char| c.is_ascii_uppercase())
         && s.chars()
@@ -680,8 +690,10 @@ pub fn write_entry(e: &Entry) -> String {
     for v in &e.variants {
         let _ = writeln!(out, "   {:<14}{v}", "VAR");
     }
+    // Another writer's keyword may be longer than the column: a space after it always
+    // (found by the `dcm_read` fuzz target; the same columns as the others' below 14).
     for (kw, rest) in &e.attributes {
-        let _ = writeln!(out, "   {kw:<14}{rest}");
+        let _ = writeln!(out, "   {kw:<13} {rest}");
     }
     out + "END\n"
 }

@@ -104,6 +104,12 @@ fn malformed_dcm_files_give_line_numbers() {
         4,
         "missing END",
     );
+    // A file-level keyword inside an entry: a file pasted into it, not an attribute.
+    check_malformed(
+        &format!("{head}FESTWERT X\n WERT 1\nKONSERVIERUNG_FORMAT 2.0\nEND\n"),
+        4,
+        "`KONSERVIERUNG_FORMAT` inside `X` (opened at line 2): missing END",
+    );
     check_malformed("FESTWERT X\n WERT 1\nEND\n", 1, "not a DCM file");
     // Another writer's attribute keyword is kept; a misspelt value keyword is kept too, and
     // the counts then refuse the entry naming it (synarius' invalid example has `WERTE`);
