@@ -136,6 +136,10 @@ impl Reader<'_> {
     /// `e`'s values and size from the `SW-VALUE-CONT` of `holder` (an instance or a variant).
     fn value_cont(&self, holder: Node, e: &mut Entry) -> Result<()> {
         let Some(cont) = child(holder, "SW-VALUE-CONT") else {
+            // No values: the size of an empty one, as `write_cdfx` writes it back (found by
+            // the `cdfx_read` fuzz target: a variant with axes but no SW-VALUE-CONT read as
+            // 0 × 0, written with SW-ARRAYSIZE 0, read back as 0 × 1).
+            e.size = (0, 1);
             return Ok(());
         };
         e.unit = child(cont, "UNIT-DISPLAY-NAME").map(text_of);
