@@ -26,7 +26,9 @@
 //! instead of the band of sinusoids, so that what is left of a bias is the filter's),
 //! `COVERAGE_STEEP=1` (the surface model's steeper part estimated),
 //! `COVERAGE_MIX=1` (each day's course from issue 32's mix of spectra: waviness 1.5–3, bands
-//! out to 50 m, washboards, a rising RMS; see `mix_course`),
+//! out to 50 m, washboards, a rising RMS; see `mix_course`), with `COVERAGE_REALISTIC=1`
+//! drawn as the independent `open-surfaces` generator draws its courses (1 500 sinusoids
+//! uniform in wavenumber from 0.2 m, complex-Gaussian amplitudes, a 0.2 m tyre envelope),
 //! `COVERAGE_NOISE_TRUE=1` (the logger's noise levels given instead of estimated),
 //! `COVERAGE_VERBOSE=1` (every warning, the surface and the noise and innovations per
 //! channel).
@@ -76,17 +78,31 @@ fn mix_course(day: u64, seed: u64) -> sandvib_model::SurfaceSpec {
     let mut rng = sandvib_model::rng::SplitMix64::new(day ^ 0x006d_6978);
     let waviness = 1.5 + 1.5 * rng.uniform_from_zero();
     let wavelength_max = [6.0, 20.0, 50.0][(day % 3) as usize];
-    // Share of the variance in 0.4–6 m of log-spaced components with amplitude² ∝ k^(1−w)
-    // over 0.4 m … λ_max: the variance per ln k goes as k^(1−w).
+    // As the independent generator: sinusoids uniform in wavenumber from 0.2 m (most of them
+    // short), complex-Gaussian amplitudes, the height averaged over a 0.2 m contact.
+    let realistic = std::env::var_os("COVERAGE_REALISTIC").is_some();
+    let wavelength_min = if realistic { 0.2 } else { 0.4 };
+    // Share of the variance in 0.4–6 m of a PSD ∝ k^−w over λ_min … λ_max (before the
+    // envelope): the variance up to k goes as k^(1−w).
     let per_ln_k = |l: f64| (std::f64::consts::TAU / l).powf(1.0 - waviness) / (1.0 - waviness);
-    let share = (per_ln_k(0.4) - per_ln_k(6.0)) / (per_ln_k(0.4) - per_ln_k(wavelength_max));
+    let share =
+        (per_ln_k(0.4) - per_ln_k(6.0)) / (per_ln_k(wavelength_min) - per_ln_k(wavelength_max));
     let rms = 0.004 / share.sqrt();
+    let band = sandvib_model::SurfaceSpec::band(rms, wavelength_min, wavelength_max, seed);
     sandvib_model::SurfaceSpec {
         waviness,
         corrugation_amplitude: if day % 4 == 1 { 0.002 } else { 0.0 },
         rms_end: (day % 4 == 3).then_some(2.0 * rms),
         rms_ramp: 100.0,
-        ..sandvib_model::SurfaceSpec::band(rms, 0.4, wavelength_max, seed)
+        components: if realistic { 1500 } else { band.components },
+        spacing: if realistic {
+            sandvib_model::Spacing::Uniform
+        } else {
+            band.spacing
+        },
+        random_amplitudes: realistic,
+        envelope_length: if realistic { 0.2 } else { 0.0 },
+        ..band
     }
 }
 
@@ -185,8 +201,9 @@ fn main() {
         if std::env::var_os("COVERAGE_MIX").is_some() {
             let c = mix_course(day, 0);
             println!(
-                "      course: waviness {:.2}, 0.4–{} m, {:.1} mm RMS{}{}",
+                "      course: waviness {:.2}, {}–{} m, {:.1} mm RMS{}{}{}",
                 c.waviness,
+                c.wavelength_min,
                 c.wavelength_max,
                 1e3 * c.rms,
                 if c.corrugation_amplitude > 0.0 {
@@ -196,6 +213,11 @@ fn main() {
                 },
                 if c.rms_end.is_some() {
                     ", RMS doubling over 100 m"
+                } else {
+                    ""
+                },
+                if c.random_amplitudes {
+                    ", uniform random sinusoids, 0.2 m envelope"
                 } else {
                     ""
                 }

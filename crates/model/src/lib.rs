@@ -30,6 +30,6 @@ pub use error::{ModelError, Result};
 pub use linear::{Factored, Gp, Mode, Region};
 pub use params::{ParamId, Params, Sand, Vehicle};
 pub use sim::{Aux, Plant, Simulator, State, Trajectory};
-pub use surface::{Surface, SurfaceSpec};
+pub use surface::{Spacing, Surface, SurfaceSpec};
 pub use tolerance::{ToleranceOrigin, Tolerances};
 pub use warning::{Warning, WarningCode};

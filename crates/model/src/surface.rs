@@ -12,6 +12,16 @@
 //! Every wavenumber is a whole multiple of `2π / length`, so the surface is exactly periodic
 //! with that length and repeats seamlessly beyond it.
 //!
+//! As the independent `open-surfaces` generator draws a course (issue 32), the band can
+//! instead have many sinusoids spaced uniformly in wavenumber (`spacing = "uniform"`,
+//! amplitude² ∝ n⁻ʷ each), complex-Gaussian amplitudes around the spectrum (Rayleigh
+//! magnitudes: one realization's band RMS spreads as a real one's does, where fixed
+//! amplitudes give every realization nearly the same), and a tyre envelope: the height
+//! averaged over the contact length, exact on a sum of sinusoids as a `sinc(k L / 2)` gain on
+//! each. Why: where our generator and the independent one disagreed about what is hard
+//! (the steeper surface part moved f0 out of its interval on our long bands, not on the
+//! independent `dunes`), these are what differed; the defaults keep every bit as it was.
+//!
 //! Two things real courses have that a stationary band does not (issue 32; the independent
 //! `open-surfaces` days have both): a corrugation (washboard), a sinusoid whose phase wanders
 //! as a random walk (`Var[φ(x + d) − φ(x)] = D·d`, tied back to its start at `length` so the
@@ -66,6 +76,48 @@ pub struct SurfaceSpec {
     pub rms_end: Option<f64>,
     #[serde(default = "default_rms_ramp")]
     pub rms_ramp: f64,
+    /// How the band's sinusoids are drawn: their number, spaced log-uniformly (the default,
+    /// 48) or uniformly in wavenumber, with amplitudes fixed by the spectrum (the default)
+    /// or complex-Gaussian around it (`random_amplitudes`: Rayleigh magnitudes, the
+    /// expected RMS the band's).
+    #[serde(
+        default = "default_components",
+        skip_serializing_if = "is_default_components"
+    )]
+    pub components: usize,
+    #[serde(default, skip_serializing_if = "is_log")]
+    pub spacing: Spacing,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub random_amplitudes: bool,
+    /// The tyre's contact length, m (0: none): the height applied is the profile averaged
+    /// over it, centred on the contact point, a `sinc(k L / 2)` low-pass on every sinusoid.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub envelope_length: f64,
+}
+
+/// How the band's wavenumbers are spread.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Spacing {
+    /// Log-uniform (stratified): as many per decade at every wavelength.
+    #[default]
+    Log,
+    /// Uniform in wavenumber (stratified), as a discrete spectrum of a long course has them:
+    /// most of them at short wavelengths, few long ones.
+    Uniform,
+}
+
+fn default_components() -> usize {
+    COMPONENTS
+}
+fn is_default_components(n: &usize) -> bool {
+    *n == COMPONENTS
+}
+fn is_log(s: &Spacing) -> bool {
+    *s == Spacing::Log
+}
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// The open-surfaces course's washboard: 0.6 m, its phase diffusing by 1 rad² per 20 m.
@@ -108,6 +160,10 @@ impl SurfaceSpec {
             corrugation_phase_diffusion: default_phase_diffusion(),
             rms_end: None,
             rms_ramp: default_rms_ramp(),
+            components: COMPONENTS,
+            spacing: Spacing::Log,
+            random_amplitudes: false,
+            envelope_length: 0.0,
         }
     }
 }
@@ -124,6 +180,9 @@ fn default_length() -> f64 {
 
 /// Number of sinusoids: enough that the height looks random, few enough to tabulate quickly.
 const COMPONENTS: usize = 48;
+
+/// The most sinusoids a band may have: 5 000 over 1 000 m at 2 cm tabulate in about 2 s.
+const MAX_COMPONENTS: usize = 5000;
 
 /// The band's and the texture's options in range.
 fn check_band(spec: &SurfaceSpec) -> Result<()> {
@@ -158,6 +217,20 @@ fn check_band(spec: &SurfaceSpec) -> Result<()> {
     }
     if !(spec.waviness.is_finite() && (0.0..=4.0).contains(&spec.waviness)) {
         return Err(bad("waviness", spec.waviness, "must be in [0, 4]"));
+    }
+    if !(1..=MAX_COMPONENTS).contains(&spec.components) {
+        return Err(bad(
+            "components",
+            spec.components as f64,
+            &format!("must be in [1, {MAX_COMPONENTS}]"),
+        ));
+    }
+    if !(spec.envelope_length.is_finite() && (0.0..=1.0).contains(&spec.envelope_length)) {
+        return Err(bad(
+            "envelope_length",
+            spec.envelope_length,
+            "must be in [0, 1] m",
+        ));
     }
     if !(spec.texture_rms.is_finite() && (0.0..0.5).contains(&spec.texture_rms)) {
         return Err(bad(
@@ -267,7 +340,9 @@ impl Corrugation {
             *p -= drift * j as f64;
         }
         Corrugation {
-            amplitude: spec.corrugation_amplitude,
+            // The envelope at its mean wavenumber (its phase walks slowly beside the
+            // contact length: 2 m steps against 0.2 m).
+            amplitude: spec.corrugation_amplitude * envelope_gain(k, spec.envelope_length),
             k,
             phase,
             step,
@@ -330,34 +405,84 @@ pub struct Surface {
     ends: bool,
 }
 
+/// How one band's sinusoids are drawn ([`SurfaceSpec::components`] and the options beside it).
+#[derive(Debug, Clone, Copy)]
+struct Draw {
+    components: usize,
+    spacing: Spacing,
+    random_amplitudes: bool,
+}
+
+impl Draw {
+    /// The generator's first draw: 48 log-spaced sinusoids of fixed amplitudes.
+    const FIXED: Draw = Draw {
+        components: COMPONENTS,
+        spacing: Spacing::Log,
+        random_amplitudes: false,
+    };
+
+    fn of(spec: &SurfaceSpec) -> Draw {
+        Draw {
+            components: spec.components,
+            spacing: spec.spacing,
+            random_amplitudes: spec.random_amplitudes,
+        }
+    }
+}
+
 /// The sinusoids of one band: `(wavenumber, phase, amplitude)`, amplitudes for a spectrum
-/// `∝ n⁻ʷ` scaled so that the band's RMS is `rms`.
+/// `∝ n⁻ʷ` scaled so that the band's (expected) RMS is `rms`.
 fn band_components(
     rng: &mut SplitMix64,
     k0: f64,
     (wl_min, wl_max): (f64, f64),
-    rms: f64,
-    waviness: f64,
+    (rms, waviness): (f64, f64),
+    draw: Draw,
 ) -> Vec<(f64, f64, f64)> {
     let (lmin, lmax) = (wl_min.ln(), wl_max.ln());
-    let mut comps: Vec<(f64, f64, f64)> = (0..COMPONENTS)
+    let (kmin, kmax) = (
+        std::f64::consts::TAU / wl_max,
+        std::f64::consts::TAU / wl_min,
+    );
+    let n = draw.components;
+    let mut comps: Vec<(f64, f64, f64)> = (0..n)
         .map(|i| {
-            // Stratified log-uniform wavelengths avoid both gaps and a periodic pattern.
-            let u = (i as f64 + rng.uniform_from_zero()) / COMPONENTS as f64;
-            let k = std::f64::consts::TAU / (lmin + u * (lmax - lmin)).exp();
+            // Stratified wavelengths avoid both gaps and a periodic pattern.
+            let u = (i as f64 + rng.uniform_from_zero()) / n as f64;
+            let (k, amp) = match draw.spacing {
+                // Density ∝ 1/k: amplitude² ∝ k^(1−w) per component for a PSD ∝ k^−w.
+                Spacing::Log => {
+                    let k = std::f64::consts::TAU / (lmin + u * (lmax - lmin)).exp();
+                    (k, 0.5 * (1.0 - waviness))
+                }
+                // Uniform density: amplitude² ∝ k^−w.
+                Spacing::Uniform => (kmin + u * (kmax - kmin), -0.5 * waviness),
+            };
             // A whole number of periods over the length makes the repetition seamless.
             let k = (k / k0).round().max(1.0) * k0;
             let phase = std::f64::consts::TAU * rng.uniform_from_zero();
-            (k, phase, k.powf(0.5 * (1.0 - waviness)))
+            (k, phase, k.powf(amp))
         })
         .collect();
-    // Each sinusoid contributes a²/2 to the variance.
+    // Each sinusoid contributes a²/2 to the variance: scaled on the expected variance, so
+    // that random amplitudes keep the spread a real course's band has.
     let var: f64 = comps.iter().map(|c| 0.5 * c.2 * c.2).sum();
     let scale = if var > 0.0 { rms / var.sqrt() } else { 0.0 };
     for c in &mut comps {
         c.2 *= scale;
+        if draw.random_amplitudes {
+            // The magnitude of a complex Gaussian of that mean square: √(−ln u), E = 1.
+            c.2 *= (-(1.0 - rng.uniform_from_zero()).ln()).sqrt();
+        }
     }
     comps
+}
+
+/// The tyre envelope's gain on a sinusoid of wavenumber `k`: its average over the contact
+/// length `l` centred on the point, `sin(k l / 2) / (k l / 2)` (1 where `l` is 0).
+fn envelope_gain(k: f64, l: f64) -> f64 {
+    let u = 0.5 * k * l;
+    if u.abs() < 1e-9 { 1.0 } else { u.sin() / u }
 }
 
 impl Surface {
@@ -371,17 +496,20 @@ impl Surface {
             &mut rng,
             k0,
             (spec.wavelength_min, spec.wavelength_max),
-            spec.rms,
-            spec.waviness,
+            (spec.rms, spec.waviness),
+            Draw::of(spec),
         );
         if spec.texture_rms > 0.0 {
             comps.extend(band_components(
                 &mut rng,
                 k0,
                 (spec.texture_wavelength_min, spec.texture_wavelength_max),
-                spec.texture_rms,
-                1.0,
+                (spec.texture_rms, 1.0),
+                Draw::FIXED,
             ));
+        }
+        for c in &mut comps {
+            c.2 *= envelope_gain(c.0, spec.envelope_length);
         }
         let mut shortest = if spec.texture_rms > 0.0 {
             spec.wavelength_min.min(spec.texture_wavelength_min)

@@ -366,3 +366,104 @@ fn a_ramped_surface_changes_its_rms_along_the_course() {
         "{bad}"
     );
 }
+
+/// The tyre envelope: a washboard of 0.6 m under a 0.2 m contact keeps sinc(π/3) = 0.827 of
+/// its amplitude (the open-surfaces README: 0.83 at 0.6 m), a band's long waves pass, and
+/// without it every bit is as it was.
+#[test]
+fn the_tyre_envelope_averages_over_the_contact_length() {
+    let washboard = SurfaceSpec {
+        corrugation_amplitude: 0.002,
+        corrugation_phase_diffusion: 0.0,
+        length: 400.0,
+        ..SurfaceSpec::band(0.0, 0.4, 6.0, 3)
+    };
+    let bare = Surface::new(&washboard).unwrap();
+    let enveloped = Surface::new(&SurfaceSpec {
+        envelope_length: 0.2,
+        ..washboard
+    })
+    .unwrap();
+    let gain = rms_over(&enveloped, 0.0, 400.0) / rms_over(&bare, 0.0, 400.0);
+    let u = std::f64::consts::PI / 3.0;
+    assert!((gain - u.sin() / u).abs() < 1e-3, "gain {gain}");
+    // A band of 2–20 m loses less than 2 % of its RMS.
+    let long = SurfaceSpec::band(0.004, 2.0, 20.0, 5);
+    let gain = rms_over(
+        &Surface::new(&SurfaceSpec {
+            envelope_length: 0.2,
+            ..long
+        })
+        .unwrap(),
+        0.0,
+        1000.0,
+    ) / rms_over(&Surface::new(&long).unwrap(), 0.0, 1000.0);
+    assert!(gain > 0.98 && gain <= 1.0, "gain {gain}");
+    let bad = Surface::new(&SurfaceSpec {
+        envelope_length: -0.1,
+        ..long
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(bad.contains("surface.envelope_length") && bad.contains("-0.1"));
+}
+
+/// Uniformly spaced sinusoids with random amplitudes, as an independent generator draws a
+/// long course's spectrum: the expected RMS over realizations, each realization's own
+/// (the spread a real band has), and the spectrum's slope: of a band n⁻² over 0.4–40 m, the
+/// part beyond 6 m holds the share the PSD gives it.
+#[test]
+fn uniformly_spaced_random_amplitudes_keep_the_spectrum() {
+    let spec = |seed| SurfaceSpec {
+        components: 1000,
+        spacing: sandvib_model::Spacing::Uniform,
+        random_amplitudes: true,
+        length: 500.0,
+        ..SurfaceSpec::band(0.01, 0.4, 40.0, seed)
+    };
+    let rms: Vec<f64> = (0..8)
+        .map(|seed| rms_over(&Surface::new(&spec(seed)).unwrap(), 0.0, 500.0))
+        .collect();
+    let mean_square = rms.iter().map(|r| r * r).sum::<f64>() / rms.len() as f64;
+    assert!(
+        (mean_square.sqrt() - 0.01).abs() < 0.0015,
+        "RMS over realizations {rms:?}"
+    );
+    assert!(
+        rms.iter().any(|&r| (r - rms[0]).abs() > 1e-4),
+        "no spread: {rms:?}"
+    );
+    // PSD ∝ n⁻² (fixed amplitudes, so that the realization is the spectrum): the variance
+    // beyond 6 m over the whole, (1/0.025 − 1/(1/6)) / (1/0.025 − 1/2.5) = 85.9 %. The surface
+    // is periodic over its 500 m, so its Fourier coefficients at j / 500 m are exact.
+    let fixed = Surface::new(&SurfaceSpec {
+        random_amplitudes: false,
+        ..spec(1)
+    })
+    .unwrap();
+    let n = 50_000;
+    let h: Vec<f64> = (0..n).map(|i| fixed.eval(i as f64 * 0.01).0).collect();
+    let total = h.iter().map(|v| v * v).sum::<f64>() / n as f64;
+    let long: f64 = (1..=83)
+        .map(|j| {
+            let k = std::f64::consts::TAU * j as f64 / 500.0;
+            let (c, s) = h.iter().enumerate().fold((0.0, 0.0), |(c, s), (i, v)| {
+                let (sn, cs) = (k * i as f64 * 0.01).sin_cos();
+                (c + v * cs, s + v * sn)
+            });
+            2.0 * (c * c + s * s) / (n as f64 * n as f64)
+        })
+        .sum();
+    assert!(
+        (long / total - 0.859).abs() < 0.03,
+        "share beyond 6 m {}",
+        long / total
+    );
+    let bad = Surface::new(&SurfaceSpec {
+        components: 0,
+        ..spec(1)
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(bad.contains("surface.components"), "{bad}");
+}
