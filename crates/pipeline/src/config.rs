@@ -323,14 +323,17 @@ pub struct SurfaceConfig {
     #[serde(default)]
     pub wavelength_max_free: bool,
     /// The steeper in-band part, for courses steeper than n⁻²: its starting level (its RMS
-    /// were its corner at `wavelength_max`), m, estimated when `steep_rms_free = true`, and
-    /// its corner, m, estimated when `steep_wavelength_free = true`. Off by default: on the
-    /// independent steep and dune days it takes every parameter within 5 %, but on generated
-    /// long-band courses f0 left its interval on 4 of 20 days, 3 of them without a mismatch
-    /// warning (BENCHMARKS.md, "The steeper part with the mismatch checks").
-    #[serde(default)]
+    /// were its corner at `wavelength_max`), m, estimated unless `steep_rms_free = false`
+    /// (`steep_rms = 0` and `steep_rms_free = false`: the n⁻² model alone), and its corner,
+    /// m, estimated when `steep_wavelength_free = true`. On by default since the generator
+    /// draws courses as the independent one does: there it halved the c0, e0, a0 and a1
+    /// errors over 20 mixed days (c0 median 3.9 → 1.2 %, every interval holding the truth on
+    /// 19 or 20 of them), as on the independent steep and dune days, where it takes every
+    /// parameter within 5 %; where the course has none it ends at its lower bound and the
+    /// estimates stay (BENCHMARKS.md, "The steeper part as the default").
+    #[serde(default = "default_steep_rms")]
     pub steep_rms: f64,
-    #[serde(default)]
+    #[serde(default = "default_true")]
     pub steep_rms_free: bool,
     #[serde(default = "default_wl_max")]
     pub steep_wavelength: f64,
@@ -346,6 +349,11 @@ impl Default for SurfaceConfig {
 
 fn default_surface_rms() -> f64 {
     0.004
+}
+/// The steeper part's start, m: half the n⁻² part's default RMS (as measured on the
+/// independent steep and dune days and the generated mix).
+fn default_steep_rms() -> f64 {
+    0.002
 }
 fn default_true() -> bool {
     true

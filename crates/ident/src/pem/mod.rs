@@ -24,8 +24,9 @@
 //! ```
 //!
 //! λ_c and σ_h are estimated (properties of the course), λ_max fixed at 6 m (longer waves
-//! stand in for the static sinkage); the steeper part is off unless configured (σ_s = 0),
-//! and σ_s, λ_g are estimated when it is on, from the n⁻² fit's estimate (`screening_fit`).
+//! stand in for the static sinkage); the steeper part is on in `sandvib fit`'s defaults and
+//! off in [`PemSettings`] built by hand unless configured (σ_s = 0); σ_s, λ_g are estimated
+//! when it is on, from the n⁻² fit's estimate (`screening_fit`).
 //! A part whose RMS ends at its lower bound is not on that course: it is held there for the
 //! intervals and draws no warning.
 //!
@@ -37,11 +38,14 @@
 //! A long-wave part with its own corner instead (tried first: a second-order process at
 //! λ_L, free) took the static sinkage's level (dunes a0 +288 %, c0 +42 %), as a longer fixed
 //! λ_max did (20 m: dunes c0 +15 %); the steeper part is high-passed with the rest, so it
-//! cannot. It is not the default: freed at once on generated courses of shallow waviness
-//! (1.5) or bands out to 20–50 m it moved f0 by 2–23 % with the truth outside; freed from
-//! the n⁻² fit (as now) f0 still left its interval on 4 of the mix's 20 days, by 1.6–3.8 %,
-//! 3 of them without a mismatch warning (`examples/coverage`, `COVERAGE_MIX=1
-//! COVERAGE_STEEP=1`; BENCHMARKS.md, "The steeper part with the mismatch checks"). What
+//! cannot. Freed at once on generated courses of shallow waviness (1.5) or bands out to
+//! 20–50 m it moved f0 by 2–23 % with the truth outside, so it is freed from the n⁻² fit.
+//! On our generator's first draw (48 log-spaced sinusoids of fixed amplitude, no tyre) f0
+//! still left its interval on 4 of 20 mixed days; drawn as the independent generator draws
+//! courses (uniform random sinusoids, a 0.2 m tyre envelope) it held on 20 of 20, and c0's
+//! median error fell from 3.9 to 1.2 %, e0's from 2.7 to 0.6 % (`examples/coverage`,
+//! `COVERAGE_MIX=1 COVERAGE_REALISTIC=1 [COVERAGE_STEEP=1]`; BENCHMARKS.md, "The steeper
+//! part as the default"), so `sandvib fit` has it on. What
 //! decided the rest of the shape, the corner and the steps is measured in BENCHMARKS.md,
 //! "Design of the prediction-error fit" and "Courses of other spectra".
 //!
