@@ -1006,10 +1006,19 @@ fn merge_cal_puts_the_controller_into_an_ecu_calibration() {
         assert!(
             !r.status.success()
                 && err.contains("nothing is merged")
-                && err.contains("label `VIBCTL_OMEGA_P1` = 1.785318799107523e1 is outside LOWER_LIMIT 6.2832e0 … UPPER_LIMIT 1.5e1")
+                && err.contains("is outside LOWER_LIMIT 6.2832e0 … UPPER_LIMIT 1.5e1")
                 && err.contains("out-of-limit.a2l line 19"),
             "{err}"
         );
+        // The label and the value it has in the calibration (the fit's, so not written here
+        // to its last digit: about 17.85 rad/s, above the limit of 15).
+        let value: f64 = err
+            .split("label `VIBCTL_OMEGA_P1` = ")
+            .nth(1)
+            .and_then(|rest| rest.split_whitespace().next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no value of VIBCTL_OMEGA_P1 in: {err}"));
+        assert!((value - 17.853).abs() < 0.05, "{err}");
         assert!(
             !refused.exists(),
             "a refused merge wrote {}",
