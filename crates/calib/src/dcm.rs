@@ -573,10 +573,7 @@ pub fn parse_dcm(text: &str, origin: &str) -> Result<Dcm> {
     Ok(r.dcm)
 }
 
-/// An attribute keyword another writer may use: capitals, digits, `_` and `/`, starting
-/// with a capital (`LANGNAME_X`); anything else inside an entry (`[META_ONLY]`, `_m`, a
-/// number) is a broken line, refused.
-/// The keywords of the file outside its entries.
+/// The keywords of the file outside its entries (the ones `Reader::top` reads).
 const FILE_KEYWORDS: [&str; 4] = [
     "KONSERVIERUNG_FORMAT",
     "FUNKTIONEN",
@@ -584,6 +581,9 @@ const FILE_KEYWORDS: [&str; 4] = [
     "MODULKOPF",
 ];
 
+/// An attribute keyword another writer may use: capitals, digits, `_` and `/`, starting
+/// with a capital (`LANGNAME_X`); anything else inside an entry (`[META_ONLY]`, `_m`, a
+/// number) is a broken line, refused.
 fn is_keyword(s: &str) -> bool {
     s.starts_with(|c: char| c.is_ascii_uppercase())
         && s.chars()

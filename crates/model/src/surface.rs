@@ -181,7 +181,8 @@ fn default_length() -> f64 {
 /// Number of sinusoids: enough that the height looks random, few enough to tabulate quickly.
 const COMPONENTS: usize = 48;
 
-/// The most sinusoids a band may have: 5 000 over 1 000 m at 2 cm tabulate in about 2 s.
+/// The most sinusoids a band may have: 5 000 over 1 000 m at 2 cm tabulate in about 8 s
+/// (7.4–8.0 s measured here), one `sin_cos` per sinusoid and grid point.
 const MAX_COMPONENTS: usize = 5000;
 
 /// The band's and the texture's options in range.

@@ -429,9 +429,28 @@ fn uniformly_spaced_random_amplitudes_keep_the_spectrum() {
         (mean_square.sqrt() - 0.01).abs() < 0.0015,
         "RMS over realizations {rms:?}"
     );
+    // With sinusoids apart by several multiples of 2π / length (no two round to one
+    // wavenumber), fixed amplitudes give every realization the same RMS over the period,
+    // the phases notwithstanding; random ones spread it (about 1/√(2n) of it).
+    let spread = |random: bool| {
+        let r: Vec<f64> = (0..8)
+            .map(|seed| {
+                let spec = SurfaceSpec {
+                    components: 200,
+                    waviness: 0.0,
+                    random_amplitudes: random,
+                    ..spec(seed)
+                };
+                rms_over(&Surface::new(&spec).unwrap(), 0.0, 500.0)
+            })
+            .collect();
+        let m = r.iter().sum::<f64>() / r.len() as f64;
+        (r.iter().map(|x| (x - m).powi(2)).sum::<f64>() / r.len() as f64).sqrt() / m
+    };
+    let (random, fixed) = (spread(true), spread(false));
     assert!(
-        rms.iter().any(|&r| (r - rms[0]).abs() > 1e-4),
-        "no spread: {rms:?}"
+        random > 0.01 && fixed < 0.1 * random,
+        "relative spread of the RMS: random {random}, fixed {fixed}"
     );
     // PSD ∝ n⁻² (fixed amplitudes, so that the realization is the spectrum): the variance
     // beyond 6 m over the whole, (1/0.025 − 1/(1/6)) / (1/0.025 − 1/2.5) = 85.9 %. The surface
