@@ -161,12 +161,16 @@ fn values_equal_asammdfs() {
         let json = dir().join(format!("{name}.channels.json"));
         let want: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-        for (channel, w) in want["values"].as_object().unwrap() {
-            let unit = w["unit"].as_str().unwrap();
-            let map = every_signal_on_in(channel, w["group"].as_str(), Some(unit));
+        // The channel's values as the first signal of a map on it reads them.
+        let values_of = |channel: &str, w: &serde_json::Value| -> Vec<f64> {
+            let map = every_signal_on_in(channel, w["group"].as_str(), w["unit"].as_str());
             let read = sandvib_ingest::mdf_read::read(&f, &map)
                 .unwrap_or_else(|e| panic!("{name}: {channel}: {e}"));
-            let v = &read.values().next().unwrap().values;
+            read.values().next().unwrap().values.clone()
+        };
+        for (channel, w) in want["values"].as_object().unwrap() {
+            let unit = w["unit"].as_str().unwrap();
+            let v = values_of(channel, w);
             let num = |k: &str| w[k].as_f64().unwrap();
             let sum: f64 = v.iter().sum();
             assert_eq!(
@@ -189,12 +193,9 @@ fn values_equal_asammdfs() {
         }
         // Where the conversion gives an infinite value (a rational conversion dividing by
         // zero), both readers give it at the same samples: the same count of them and the
-        // same sum of the others (the quality checks then mask them as invalid).
+        // same sum of the others.
         for (channel, w) in want["non_finite"].as_object().unwrap() {
-            let map = every_signal_on_in(channel, w["group"].as_str(), w["unit"].as_str());
-            let read = sandvib_ingest::mdf_read::read(&f, &map)
-                .unwrap_or_else(|e| panic!("{name}: {channel}: {e}"));
-            let v = &read.values().next().unwrap().values;
+            let v = values_of(channel, w);
             let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
             let want_sum = w["sum_finite"].as_f64().unwrap();
             let sum: f64 = finite.iter().sum();
