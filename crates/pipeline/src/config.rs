@@ -326,9 +326,9 @@ pub struct SurfaceConfig {
     /// were its corner at `wavelength_max`), m, estimated unless `steep_rms_free = false`
     /// (`steep_rms = 0` and `steep_rms_free = false`: the n⁻² model alone), and its corner,
     /// m, estimated when `steep_wavelength_free = true`. On by default since the generator
-    /// draws courses as the independent one does: there it halved the c0, e0, a0 and a1
-    /// errors over 20 mixed days (c0 median 3.9 → 1.2 %, every interval holding the truth on
-    /// 19 or 20 of them), as on the independent steep and dune days, where it takes every
+    /// draws courses as the independent one does: there it cut the c0, e0, a0 and a1
+    /// errors over 20 mixed days (medians c0 3.9 → 1.2, e0 2.7 → 0.6, a0 17 → 8.8, a1
+    /// 35 → 20 %; every interval holding the truth on 19 or 20 of them), as on the independent steep and dune days, where it takes every
     /// parameter within 5 %; where the course has none it ends at its lower bound and the
     /// estimates stay (BENCHMARKS.md, "The steeper part as the default").
     #[serde(default = "default_steep_rms")]
@@ -350,8 +350,8 @@ impl Default for SurfaceConfig {
 fn default_surface_rms() -> f64 {
     0.004
 }
-/// The steeper part's start, m: half the n⁻² part's default RMS (as measured on the
-/// independent steep and dune days and the generated mix).
+/// The steeper part's start, m: half the n⁻² part's default RMS, the start of every
+/// measurement of the part (BENCHMARKS.md, issue 32's sections).
 fn default_steep_rms() -> f64 {
     0.002
 }
