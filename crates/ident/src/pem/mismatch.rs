@@ -28,7 +28,14 @@
 //!
 //! The alternatives, each one-sided: the steeper in-band part of the surface model (its
 //! variance a fraction of the n⁻² part's, 0 at the fit) where it is not already in the
-//! model, and a longer corner λ_max (in its log) where that is fixed.
+//! model, and a longer corner λ_max (in its log) where that is fixed, the steeper part's
+//! variance and corner kept. Why kept: that part's level is given at λ_max, so the corner
+//! moved alone took the part's in-band intensity down by e⁻³ᵗ with it, and on long bands
+//! the data did not ask for that pair. On 20 generated mixed days (the steeper part in the
+//! model, `examples/coverage`, `COVERAGE_MIX=1 COVERAGE_REALISTIC=1 COVERAGE_STEEP=1`) the
+//! warning was missing on 3 of the 7 days with an estimate beyond 3 standard errors (a1 on
+//! two days of bands to 50 and 20 m, scores then below 3; now 3.2 and 3.1); with the part
+//! kept, on 1 (BENCHMARKS.md, "The longer corner with the steeper part kept").
 
 use super::covariance::{self, MAX_FREE, width_warning};
 use super::filter::Innov;
@@ -95,7 +102,15 @@ impl Alternative {
                 a.steep_rms = s.rms * t.max(0.0).sqrt();
                 a.steep_wavelength = s.wavelength_max;
             }
-            Alternative::LongerWaves => a.wavelength_max = s.wavelength_max * t.exp(),
+            Alternative::LongerWaves => {
+                a.wavelength_max = s.wavelength_max * t.exp();
+                // The steeper part's level is given at the band's corner (its variance
+                // `steep_rms² (λ_g/λ_max)³`), so the corner alone moved would take its
+                // in-band intensity down by e^−3t: the alternative would be longer waves
+                // and less of the steeper part at once, which the data on a long band do
+                // not ask for. Its variance is kept, so only the n⁻² part reaches longer.
+                a.steep_rms = s.steep_rms * (1.5 * t).exp();
+            }
         }
         a
     }
@@ -490,6 +505,19 @@ mod tests {
         assert!(!Alternative::Steeper.applies(&steeper));
         let longer = Alternative::LongerWaves.at(&s, 1.0);
         assert!((longer.wavelength_max / s.wavelength_max - 1f64.exp()).abs() < 1e-12);
+        // With the steeper part in the model, a longer corner leaves that part as it was.
+        let with_steep = SurfaceModel {
+            steep_rms: 0.002,
+            steep_rms_free: true,
+            ..s
+        };
+        let longer = Alternative::LongerWaves.at(&with_steep, 0.7);
+        let kept = longer.steep_variance() / with_steep.steep_variance() - 1.0;
+        assert!(
+            kept.abs() < 1e-12,
+            "the steeper part's variance moved by {kept}"
+        );
+        assert_eq!(longer.steep_wavelength, with_steep.steep_wavelength);
         let free = SurfaceModel {
             wavelength_max_free: true,
             steep_rms_free: true,
