@@ -83,7 +83,7 @@ pub struct InnovationStats {
 /// Whether a richer surface model would move the estimate ([`crate::pem::mismatch`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MismatchCheck {
-    /// Which (`steeper_slope`, `longer_waves`).
+    /// Which (`steeper_slope`, `longer_waves`, `shorter_steep_corner`).
     pub alternative: &'static str,
     /// The robust score statistic, standard normal where the fitted model is the data's;
     /// positive where the data ask for the alternative.

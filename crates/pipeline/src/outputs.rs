@@ -124,8 +124,9 @@ pub struct InnovationSummary {
 /// `change_std` is 1 or more.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct MismatchSummary {
-    /// `steeper_slope` (the surface model's steeper part) or `longer_waves` (a longer
-    /// corner λ_max).
+    /// `steeper_slope` (the surface model's steeper part), `longer_waves` (a longer
+    /// corner λ_max) or `shorter_steep_corner` (the steeper part's corner shorter: a knee
+    /// in the band's slope).
     pub alternative: String,
     /// The robust score statistic: standard normal where the fitted model is the data's,
     /// positive where the data ask for the alternative.

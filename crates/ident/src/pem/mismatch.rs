@@ -36,10 +36,20 @@
 //! warning was missing on 3 of the 7 days with an estimate beyond 3 standard errors (a1 on
 //! two days of bands to 50 and 20 m, scores then below 3; now 3.2 and 3.1); with the part
 //! kept, on 1 (BENCHMARKS.md, "The longer corner with the steeper part kept").
+//!
+//! And, where the steeper part is on the course (not at its lower bound) with its corner
+//! fixed, a shorter corner of that part (in its log, its in-band level kept): a knee in the
+//! band's slope. Why: on the one mixed day left unwarned (0.2–6 m at waviness 2.85, a0 3.3
+//! standard errors off) its score was 4.3, and on the independent `steep` day 1 (c0 −4.5, e0
+//! +4.2, tau_kt −0.6 %, all three outside their intervals, unwarned) 11.7, the step moving
+//! c0 +2.0, e0 −1.9, f0 −1.3 standard errors, each back towards the truth; the fit with
+//! that corner estimated had found it at 3.3 m with f0, c0, e0 within 0.4 %. Where the part
+//! ended at its lower bound (every well-specified day, the open set, the sample) it does
+//! not apply (BENCHMARKS.md, "A knee in the steeper part").
 
 use super::covariance::{self, MAX_FREE, width_warning};
 use super::filter::Innov;
-use super::problem::PemProblem;
+use super::problem::{PemProblem, SurfaceParam};
 use crate::error::IdentError;
 use crate::estimates::{FitResult, IntervalMethod, MismatchCheck, SurfaceModel};
 use crate::lm::cost_of;
@@ -63,34 +73,46 @@ pub enum Alternative {
     Steeper,
     /// A longer corner λ_max (long undulations).
     LongerWaves,
+    /// A shorter corner of the steeper part (a knee in the band's slope), its in-band level
+    /// kept.
+    ShorterSteepCorner,
 }
 
 impl Alternative {
-    pub const ALL: [Alternative; 2] = [Alternative::Steeper, Alternative::LongerWaves];
+    pub const ALL: [Alternative; 3] = [
+        Alternative::Steeper,
+        Alternative::LongerWaves,
+        Alternative::ShorterSteepCorner,
+    ];
 
     /// The stable name in `fit.json`.
     pub fn key(self) -> &'static str {
         match self {
             Alternative::Steeper => "steeper_slope",
             Alternative::LongerWaves => "longer_waves",
+            Alternative::ShorterSteepCorner => "shorter_steep_corner",
         }
     }
 
-    /// Whether the fitted model `s` lacks it.
-    fn applies(self, s: &SurfaceModel) -> bool {
+    /// Whether the fitted model `s` lacks it (`steep_vanished`: the steeper part is at its
+    /// lower bound, so its corner has no meaning).
+    fn applies(self, s: &SurfaceModel, steep_vanished: bool) -> bool {
         match self {
             Alternative::Steeper => !s.steep_rms_free && s.steep_rms == 0.0,
             Alternative::LongerWaves => !s.wavelength_max_free,
+            Alternative::ShorterSteepCorner => {
+                s.steep_rms > 0.0 && !steep_vanished && !s.steep_wavelength_free
+            }
         }
     }
 
     /// The difference step of its Jacobian column: for the steeper part 5 % of the n⁻²
     /// part's variance (small enough that the likelihood is linear in it, far above the
-    /// filter's rounding), for the corner 10 % in its log.
+    /// filter's rounding), for the corners 10 % in their log.
     fn h(self) -> f64 {
         match self {
             Alternative::Steeper => 0.05,
-            Alternative::LongerWaves => 0.1,
+            Alternative::LongerWaves | Alternative::ShorterSteepCorner => 0.1,
         }
     }
 
@@ -111,6 +133,11 @@ impl Alternative {
                 // not ask for. Its variance is kept, so only the n⁻² part reaches longer.
                 a.steep_rms = s.steep_rms * (1.5 * t).exp();
             }
+            // `steep_rms` is the part's level in the band whatever its corner, so moving the
+            // corner alone keeps it.
+            Alternative::ShorterSteepCorner => {
+                a.steep_wavelength = s.steep_wavelength * (-t).exp();
+            }
         }
         a
     }
@@ -125,6 +152,10 @@ impl Alternative {
             Alternative::LongerWaves => (
                 "undulations longer than the surface model's corner",
                 "the static sinkage (a0, a1) takes up their height",
+            ),
+            Alternative::ShorterSteepCorner => (
+                "a knee in the surface's slope inside its band (the steeper part's corner shorter)",
+                "`[fit.surface] steep_wavelength_free = true` estimates that corner",
             ),
         }
     }
@@ -156,9 +187,14 @@ pub(super) fn checks(
         return Ok(Vec::new());
     };
     let surface = problem.surface_of(at.estimate);
+    let n_model = problem.fit.free.len();
+    let steep_vanished = problem
+        .vanished(at.estimate)
+        .iter()
+        .any(|&i| problem.extra[i - n_model] == SurfaceParam::SteepRms);
     let which: Vec<Alternative> = Alternative::ALL
         .into_iter()
-        .filter(|a| a.applies(&surface))
+        .filter(|a| a.applies(&surface, steep_vanished))
         .collect();
     if which.is_empty() {
         return Ok(Vec::new());
@@ -498,11 +534,23 @@ mod tests {
     #[test]
     fn alternatives_apply_where_the_model_lacks_them() {
         let s = SurfaceModel::n2_for_tests(0.4);
-        assert!(Alternative::Steeper.applies(&s) && Alternative::LongerWaves.applies(&s));
+        assert!(
+            Alternative::Steeper.applies(&s, false) && Alternative::LongerWaves.applies(&s, false)
+        );
+        assert!(!Alternative::ShorterSteepCorner.applies(&s, false));
         let steeper = Alternative::Steeper.at(&s, 0.25);
         assert!((steeper.steep_rms - 0.5 * s.rms).abs() < 1e-15);
         assert_eq!(steeper.steep_wavelength, s.wavelength_max);
-        assert!(!Alternative::Steeper.applies(&steeper));
+        assert!(!Alternative::Steeper.applies(&steeper, false));
+        // The steeper part's corner shorter, its level kept; not where the part vanished.
+        assert!(Alternative::ShorterSteepCorner.applies(&steeper, false));
+        assert!(!Alternative::ShorterSteepCorner.applies(&steeper, true));
+        let knee = Alternative::ShorterSteepCorner.at(&steeper, 0.5);
+        assert!((knee.steep_wavelength / steeper.steep_wavelength - (-0.5f64).exp()).abs() < 1e-12);
+        assert_eq!(
+            (knee.steep_rms, knee.rms, knee.wavelength_max),
+            (steeper.steep_rms, steeper.rms, steeper.wavelength_max)
+        );
         let longer = Alternative::LongerWaves.at(&s, 1.0);
         assert!((longer.wavelength_max / s.wavelength_max - 1f64.exp()).abs() < 1e-12);
         // With the steeper part in the model, a longer corner leaves that part as it was.
@@ -520,9 +568,11 @@ mod tests {
         assert_eq!(longer.steep_wavelength, with_steep.steep_wavelength);
         let free = SurfaceModel {
             wavelength_max_free: true,
+            steep_rms: 0.002,
             steep_rms_free: true,
+            steep_wavelength_free: true,
             ..s
         };
-        assert!(!Alternative::Steeper.applies(&free) && !Alternative::LongerWaves.applies(&free));
+        assert!(Alternative::ALL.iter().all(|a| !a.applies(&free, false)));
     }
 }
