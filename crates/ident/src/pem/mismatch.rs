@@ -40,12 +40,13 @@
 //! And, where the steeper part is on the course (not at its lower bound) with its corner
 //! fixed, a shorter corner of that part (in its log, its in-band level kept): a knee in the
 //! band's slope. Why: on the one mixed day left unwarned (0.2–6 m at waviness 2.85, a0 3.3
-//! standard errors off) its score was 4.3 (the warning then on 7 of the 7 such days), and on the independent `steep` day 1 (c0 −4.5, e0
-//! +4.2, tau_kt −0.6 %, all three outside their intervals, unwarned) 11.7, the step moving
-//! c0 +2.0, e0 −1.9, f0 −1.3 standard errors, each back towards the truth; the fit with
-//! that corner estimated had found it at 3.3 m with f0, c0, e0 within 0.4 %. Where the part
-//! ended at its lower bound (every well-specified day, the open set, the sample) it does
-//! not apply (BENCHMARKS.md, "A knee in the steeper part").
+//! standard errors off) its score was 4.3 (the warning then on 7 of the 7 such days), and
+//! on the independent `steep` day 1 (c0 −4.5, e0 +4.2, tau_kt −0.6 %, all three outside
+//! their intervals, unwarned) 11.7, the step moving c0 +2.0, e0 −1.9, f0 −1.3 standard
+//! errors, each back towards the truth; the fit with that corner estimated had found it at
+//! 3.3 m with f0, c0, e0 within 0.4 % (BENCHMARKS.md, "Courses of other spectra"). Where the
+//! part ended at its lower bound (every well-specified day, the open set, the sample) it
+//! does not apply (BENCHMARKS.md, "A knee in the steeper part").
 
 use super::covariance::{self, MAX_FREE, width_warning};
 use super::filter::Innov;
