@@ -24,7 +24,8 @@
 //! (also refit with a0, a1 held at the truth and print the likelihood difference),
 //! `COVERAGE_SURFACE_MODEL=1` (each run's surface drawn from the filter's own surface model
 //! instead of the band of sinusoids, so that what is left of a bias is the filter's),
-//! `COVERAGE_STEEP=1` (the surface model's steeper part estimated),
+//! `COVERAGE_STEEP=1` (the surface model's steeper part estimated), `COVERAGE_GROWTH=1`
+//! (the surface's RMS growth along a run estimated),
 //! `COVERAGE_MIX=1` (each day's course from issue 32's mix of spectra: waviness 1.5–3, bands
 //! out to 50 m, washboards, a rising RMS; see `mix_course`), with `COVERAGE_REALISTIC=1`
 //! drawn as the independent `open-surfaces` generator draws its courses (1 500 sinusoids
@@ -175,6 +176,8 @@ fn main() {
         pem.surface.steep_rms = 0.002;
         pem.surface.steep_rms_free = true;
     }
+    // `[fit.surface] rms_growth_free = true`.
+    pem.surface.rms_growth_free = std::env::var_os("COVERAGE_GROWTH").is_some();
     if std::env::var_os("COVERAGE_NOISE_TRUE").is_some() {
         // The sample logger's noise (ingest::generate), in SI units.
         let g = 9.80665;
@@ -307,8 +310,8 @@ fn main() {
             }
             let pr = res.pem.as_ref().unwrap();
             println!(
-                "      surface rms {:.5} m, corner {:.3} m",
-                pr.surface_rms, pr.model.wavelength_min
+                "      surface rms {:.5} m, corner {:.3} m, growth {:.3} per 100 m",
+                pr.surface_rms, pr.model.wavelength_min, pr.model.rms_growth
             );
             for s in &pr.innovations {
                 println!(

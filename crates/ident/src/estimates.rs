@@ -27,6 +27,11 @@ pub struct SurfaceModel {
     /// The steeper part's corner wavelength, m.
     pub steep_wavelength: f64,
     pub steep_wavelength_free: bool,
+    /// The RMS's factor per 100 m along a run (1: a stationary course): the surface's
+    /// intensity at distance `x` from the run's start is that at its start times
+    /// `rms_growth^(2x / 100 m)`, both parts alike ([`crate::pem`] module docs).
+    pub rms_growth: f64,
+    pub rms_growth_free: bool,
 }
 
 impl SurfaceModel {
@@ -45,6 +50,8 @@ impl SurfaceModel {
             steep_rms_free: false,
             steep_wavelength: 6.0,
             steep_wavelength_free: false,
+            rms_growth: 1.0,
+            rms_growth_free: false,
         }
     }
 

@@ -339,6 +339,17 @@ pub struct SurfaceConfig {
     pub steep_wavelength: f64,
     #[serde(default)]
     pub steep_wavelength_free: bool,
+    /// The RMS's factor per 100 m along a run (1: stationary), for a course whose roughness
+    /// changes along it (a soft patch); estimated when `rms_growth_free = true`. Off by
+    /// default: on stationary courses the fit takes it to 0.66–0.92 (something in the model
+    /// that changes with the speed, which rises along every run, reads as a falling RMS),
+    /// and there it moved f0 on the open set by 0.5 points, widened f0's interval threefold
+    /// (through the vehicle mass) and sent one of 20 generated mixed days to a1 +205 %
+    /// (BENCHMARKS.md, "A growing RMS along the run").
+    #[serde(default = "default_one")]
+    pub rms_growth: f64,
+    #[serde(default)]
+    pub rms_growth_free: bool,
 }
 
 impl Default for SurfaceConfig {
@@ -354,6 +365,9 @@ fn default_surface_rms() -> f64 {
 /// measurement of the part (BENCHMARKS.md, issue 32's sections).
 fn default_steep_rms() -> f64 {
     0.002
+}
+fn default_one() -> f64 {
+    1.0
 }
 fn default_true() -> bool {
     true

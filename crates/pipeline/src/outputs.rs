@@ -93,6 +93,9 @@ pub struct SurfaceEstimate {
     /// low-pass, m (0: none), and its corner wavelength, m.
     pub steep_rms: f64,
     pub steep_wavelength: f64,
+    /// The RMS's factor per 100 m along a run (1: a stationary course); `rms` is the
+    /// height's RMS at a run's start.
+    pub rms_growth: f64,
 }
 
 /// How white one channel's innovations are in one run.
@@ -249,6 +252,7 @@ impl PredictionErrorReport {
                 wavelength_min: r.model.wavelength_min,
                 steep_rms: r.model.steep_rms,
                 steep_wavelength: r.model.steep_wavelength,
+                rms_growth: r.model.rms_growth,
             },
             torque_noise: r.torque_noise,
             static_sinkage: r.static_sinkage.as_ref().map(|s| StaticSinkageReport {

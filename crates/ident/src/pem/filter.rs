@@ -66,6 +66,8 @@ struct Filt<'p> {
     /// The steeper part's corner and the variance of `g₁` (twice that of `g₂`).
     alpha_g: f64,
     sigma2_g1: f64,
+    /// `2 ln(rms_growth) / 100 m`: the intensities' rate of change along the run, 1/m.
+    growth_rate: f64,
 }
 
 impl Filt<'_> {
@@ -214,6 +216,7 @@ fn filter_pass(
         sigma2: surface.rms * surface.rms,
         alpha_g: 2.0 * std::f64::consts::PI / surface.steep_wavelength,
         sigma2_g1: 2.0 * surface.steep_variance(),
+        growth_rate: 2.0 * surface.rms_growth.ln() / 100.0,
     };
     let mut w = Working::start(run, params, &filt);
     let mut innov = Vec::with_capacity(run.meas.len() - run.first.min(run.meas.len()));
@@ -223,7 +226,7 @@ fn filter_pass(
         // Propagate to the measurement in intervals of at most 2 ms, each with its own A.
         while m.t > t + 1e-12 {
             let dt = (m.t - t).min(MAX_DT);
-            distance += w.propagate(&filt, run, t, dt);
+            distance += w.propagate(&filt, run, t, dt, distance);
             t += dt;
             if !w.s.iter().all(|v| v.is_finite()) {
                 return Err(FilterError::StateNotFinite { t });
@@ -323,14 +326,20 @@ impl Working {
     }
 
     /// One step of `dt` from `t`: the covariance by [`kalman::propagate`] with `A` at the
-    /// step's start, the mean by RK4. Returns the distance travelled (trapezoid in speed).
+    /// step's start, the mean by RK4, the surface's intensities at `distance` from the run's
+    /// start. Returns the distance travelled (trapezoid in speed).
     #[inline(always)]
-    fn propagate(&mut self, filt: &Filt, run: &PreparedRun, t: f64, dt: f64) -> f64 {
+    fn propagate(&mut self, filt: &Filt, run: &PreparedRun, t: f64, dt: f64, distance: f64) -> f64 {
         let s = &mut self.s;
+        let growth = if filt.growth_rate == 0.0 {
+            1.0
+        } else {
+            (filt.growth_rate * distance).exp()
+        };
         filt.jac_f(s, run.input.at(t), self.sparse.values_mut());
         self.sparse.refresh();
-        self.q[OU_HEIGHT] = 2.0 * filt.alpha * s[idx::V].abs() * filt.sigma2;
-        self.q[STEEP_OU] = 2.0 * filt.alpha_g * s[idx::V].abs() * filt.sigma2_g1;
+        self.q[OU_HEIGHT] = 2.0 * filt.alpha * s[idx::V].abs() * filt.sigma2 * growth;
+        self.q[STEEP_OU] = 2.0 * filt.alpha_g * s[idx::V].abs() * filt.sigma2_g1 * growth;
         let gi = ((t * run.grid_rate) as usize).min(run.q_input.len().saturating_sub(1));
         self.q[idx::OMEGA_M] = run.q_motor + run.q_input.get(gi).copied().unwrap_or(0.0);
         kalman::propagate(&mut self.p, &self.sparse, &self.q, dt, &mut self.scratch);
@@ -403,5 +412,70 @@ impl SurfaceTrack {
                 self.x[k - 1] + w * (self.x[k] - self.x[k - 1])
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pem::fixtures::sample_run;
+    use crate::pem::prepare::{CHANNELS, PemSettings, prepare};
+    use crate::settings::FitRun;
+
+    /// The knuckle accelerometer's innovation variances (`accel_tire`, channel 4) over the
+    /// run's first and last seconds, and the distance the run covers.
+    fn knuckle_variances(run: &FitRun, surface: &SurfaceModel) -> (f64, f64, f64) {
+        let pem = PemSettings {
+            surface: *surface,
+            channels: CHANNELS.iter().map(|c| c.to_string()).collect(),
+            noise: Vec::new(),
+            block: 1.0,
+            burn_in: 0.2,
+        };
+        let prepared = prepare(run, &pem).unwrap();
+        let mut track = SurfaceTrack::default();
+        let innov = filter_run(&prepared, &run.params, surface, Some(&mut track)).unwrap();
+        let end = innov.last().unwrap().t;
+        let mean = |from: f64, to: f64| {
+            let s: Vec<f64> = innov
+                .iter()
+                .filter(|i| i.ch == 4 && i.t >= from && i.t < to)
+                .map(|i| i.s)
+                .collect();
+            s.iter().sum::<f64>() / s.len() as f64
+        };
+        (
+            mean(0.5, 1.5),
+            mean(end - 1.0, end),
+            *track.x.last().unwrap(),
+        )
+    }
+
+    /// The RMS growth scales the surface's intensity by `growth^(2x/100 m)` along the run:
+    /// nothing at its start; where the run has gone 88 m, ×3.4 for a growth of 2 and ×1/3.4
+    /// for 0.5. The knuckle accelerometer's innovation variance follows it in part (the
+    /// measurement noise and what the filter already knows of the surface take the rest):
+    /// measured ×1.67 in the last second for 2, ×0.65 for 0.5.
+    #[test]
+    fn the_rms_growth_raises_the_surface_intensity_along_the_run() {
+        let run = sample_run();
+        let still = SurfaceModel::n2_for_tests(0.6);
+        let with = |g: f64| SurfaceModel {
+            rms_growth: g,
+            ..still
+        };
+        let (start_1, end_1, distance) = knuckle_variances(&run, &still);
+        assert!(distance > 50.0, "the run covers {distance} m");
+        let ratios = |g: f64| {
+            let (start_g, end_g, _) = knuckle_variances(&run, &with(g));
+            (start_g / start_1, end_g / end_1)
+        };
+        let (start_up, end_up) = ratios(2.0);
+        let (start_down, end_down) = ratios(0.5);
+        for (g, r) in [(2.0, start_up), (0.5, start_down)] {
+            assert!((r - 1.0).abs() < 0.1, "growth {g}, first second: ×{r}");
+        }
+        assert!(end_up > 1.4, "growth 2, last second: ×{end_up}");
+        assert!(end_down < 0.75, "growth 0.5, last second: ×{end_down}");
     }
 }

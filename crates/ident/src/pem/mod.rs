@@ -28,7 +28,19 @@
 //! off in [`PemSettings`] built by hand unless configured (σ_s = 0); σ_s, λ_g are estimated
 //! when it is on, from the n⁻² fit's estimate (`screening_fit`).
 //! A part whose RMS ends at its lower bound is not on that course: it is held there for the
-//! intervals and draws no warning.
+//! intervals and draws no warning. Where asked (`rms_growth_free`), both parts' intensities
+//! change along a run by `g^(2x/100 m)` (`g` the RMS's factor per 100 m, `x` the distance
+//! from the run's start): the noise of `h₁` and `g₁` above times that factor.
+//!
+//! Why the growth is not on by default: on the independent `soft_patch` days (the RMS rising
+//! 3 → 7 mm over 180 m) it takes the static sinkage from −5.1 … −6.7 % to −2.5 … −3.4 %
+//! (g 1.28, 1.32), but on every stationary course it ends at 0.66–0.92, ours and the
+//! independent ones alike (well specified: 0.83–0.86): something in the model that changes
+//! with the speed, which rises along every run, reads as a falling RMS. Freed there it moved
+//! the open set's f0 by +0.54 points, made the vehicle mass's tolerance 92 % of f0's variance
+//! (f0's interval ±2.4 → ±7.5 %), and on the generated mix cut a0's and a1's median errors
+//! (8.75 → 5.32, 20.4 → 16.1 %) but sent one day to a1 +205 % and f0 out on 2 of 20
+//! (BENCHMARKS.md, "A growing RMS along the run").
 //!
 //! Why the steeper part (issue 32): the in-band slope is confounded with the sinkage lag
 //! e0 (both shape how the surface reaches z_t in distance), so a course steeper than n⁻²
@@ -70,6 +82,8 @@
 
 pub mod covariance;
 pub mod filter;
+#[cfg(test)]
+mod fixtures;
 pub mod maximize;
 pub mod mismatch;
 pub mod prepare;
@@ -164,6 +178,8 @@ fn screening_fit(
     off.surface.steep_rms = 0.0;
     off.surface.steep_rms_free = false;
     off.surface.steep_wavelength_free = false;
+    off.surface.rms_growth = 1.0;
+    off.surface.rms_growth_free = false;
     // Its vehicle values held without their columns: they do not move its estimate, and
     // the stage after screens them (13 filter passes fewer on the open set).
     let none = VehicleSplit::default();
@@ -175,6 +191,7 @@ fn screening_fit(
     let (fit, mut with) = from_estimate(fit, pem, &first);
     with.surface.steep_rms = pem.surface.steep_rms;
     with.surface.steep_wavelength = pem.surface.steep_wavelength;
+    with.surface.rms_growth = pem.surface.rms_growth;
     let stage = Stage {
         from_estimate: true,
         ..stage

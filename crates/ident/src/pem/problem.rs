@@ -23,16 +23,18 @@ pub(super) enum SurfaceParam {
     WavelengthMax,
     SteepRms,
     SteepWavelength,
+    RmsGrowth,
 }
 
 impl SurfaceParam {
     /// Every surface parameter, in the order the parameter vector takes the free ones.
-    pub(super) const ALL: [SurfaceParam; 5] = [
+    pub(super) const ALL: [SurfaceParam; 6] = [
         SurfaceParam::Rms,
         SurfaceParam::WavelengthMin,
         SurfaceParam::WavelengthMax,
         SurfaceParam::SteepRms,
         SurfaceParam::SteepWavelength,
+        SurfaceParam::RmsGrowth,
     ];
 
     pub(super) fn name(self) -> &'static str {
@@ -42,6 +44,7 @@ impl SurfaceParam {
             SurfaceParam::WavelengthMax => "surface_wavelength_max",
             SurfaceParam::SteepRms => "surface_steep_rms",
             SurfaceParam::SteepWavelength => "surface_steep_wavelength",
+            SurfaceParam::RmsGrowth => "surface_rms_growth",
         }
     }
 
@@ -59,6 +62,7 @@ impl SurfaceParam {
             SurfaceParam::WavelengthMax => (0.5, 200.0),
             SurfaceParam::SteepRms => (1e-5, 0.1),
             SurfaceParam::SteepWavelength => (0.3, 12.0),
+            SurfaceParam::RmsGrowth => (0.1, 10.0),
         }
     }
 
@@ -70,6 +74,7 @@ impl SurfaceParam {
             SurfaceParam::WavelengthMax => s.wavelength_max_free,
             SurfaceParam::SteepRms => s.steep_rms_free,
             SurfaceParam::SteepWavelength => s.steep_wavelength_free,
+            SurfaceParam::RmsGrowth => s.rms_growth_free,
         }
     }
 
@@ -80,6 +85,7 @@ impl SurfaceParam {
             SurfaceParam::WavelengthMax => s.wavelength_max,
             SurfaceParam::SteepRms => s.steep_rms,
             SurfaceParam::SteepWavelength => s.steep_wavelength,
+            SurfaceParam::RmsGrowth => s.rms_growth,
         }
     }
 
@@ -90,6 +96,7 @@ impl SurfaceParam {
             SurfaceParam::WavelengthMax => s.wavelength_max = v,
             SurfaceParam::SteepRms => s.steep_rms = v,
             SurfaceParam::SteepWavelength => s.steep_wavelength = v,
+            SurfaceParam::RmsGrowth => s.rms_growth = v,
         }
     }
 }

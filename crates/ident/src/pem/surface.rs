@@ -182,6 +182,7 @@ pub(super) fn pem_at_estimate(pem: &PemSettings, res: &crate::FitResult) -> PemS
             wavelength_max_free: pem.surface.wavelength_max_free,
             steep_rms_free: pem.surface.steep_rms_free,
             steep_wavelength_free: pem.surface.steep_wavelength_free,
+            rms_growth_free: pem.surface.rms_growth_free,
             ..p.model
         };
         // An estimate at a bound comes back through the log a rounding below it (a fixed
@@ -218,6 +219,8 @@ mod tests {
             steep_rms_free: false,
             steep_wavelength: 6.0,
             steep_wavelength_free: false,
+            rms_growth: 1.0,
+            rms_growth_free: false,
         };
         let r = height_rms_ratio(&s);
         assert!((r - 0.5f64.sqrt()).abs() < 1e-4, "{r}");

@@ -195,6 +195,8 @@ pub fn pem_defaults() -> PemSettings {
             steep_rms_free: false,
             steep_wavelength: 6.0,
             steep_wavelength_free: false,
+            rms_growth: 1.0,
+            rms_growth_free: false,
         },
         channels: CHANNELS.iter().map(|c| c.to_string()).collect(),
         noise: Vec::new(),

@@ -162,6 +162,8 @@ pub fn pem_settings(
             steep_rms_free: sf.steep_rms_free,
             steep_wavelength: sf.steep_wavelength,
             steep_wavelength_free: sf.steep_wavelength_free,
+            rms_growth: sf.rms_growth,
+            rms_growth_free: sf.rms_growth_free,
         },
         channels: cfg.likelihood_channels.clone(),
         noise,
