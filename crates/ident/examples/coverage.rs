@@ -61,7 +61,7 @@ fn params(vehicle: &str) -> Params {
 /// One run on its own surface ([`common::generated_run`]).
 fn run(dir: &Path, map: &ChannelMap, run: &common::DayRun) -> FitRun {
     let surface = if std::env::var_os("COVERAGE_SURFACE_MODEL").is_some() {
-        model_surface(run.seed)
+        common::model_surface(run.seed)
     } else if std::env::var_os("COVERAGE_MIX").is_some() {
         Surface::new(&mix_course(run.seed / 1000, run.seed)).unwrap()
     } else {
@@ -105,43 +105,6 @@ fn mix_course(day: u64, seed: u64) -> sandvib_model::SurfaceSpec {
         envelope_length: if realistic { 0.2 } else { 0.0 },
         ..band
     }
-}
-
-/// A surface drawn from the filter's own surface model (`pem` module docs): the OU process
-/// in distance (corner 6 m) through the fourth-order Butterworth low-pass at 0.6 m, less
-/// its first-order high-passed slow part, integrated in steps of 1 mm over 400 m and
-/// scaled to 4 mm RMS. With it the filter's surface model is exactly right, so what is
-/// left of a bias is the filter's, not the spectrum's.
-fn model_surface(seed: u64) -> Surface {
-    let mut rng = sandvib_model::rng::SplitMix64::new(seed ^ 0xabcd);
-    let (alpha, beta) = (std::f64::consts::TAU / 6.0, std::f64::consts::TAU / 0.6);
-    let zeta = sandvib_ident::pem::BUTTERWORTH;
-    let dx = 1e-3;
-    let n = 400_000;
-    // Start near stationarity: run 200 m first and drop it.
-    let (mut h1, mut y1, mut u1, mut y2, mut u2, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    let mut xs = Vec::with_capacity(n);
-    let mut hs = Vec::with_capacity(n);
-    for k in 0..n + 200_000 {
-        h1 += -alpha * h1 * dx + (2.0 * alpha * dx).sqrt() * rng.normal();
-        let du1 = beta * beta * (h1 - y1) - 2.0 * zeta[0] * beta * u1;
-        y1 += u1 * dx;
-        u1 += du1 * dx;
-        let du2 = beta * beta * (y1 - y2) - 2.0 * zeta[1] * beta * u2;
-        y2 += u2 * dx;
-        u2 += du2 * dx;
-        m += alpha * (y2 - m) * dx;
-        if k >= 200_000 {
-            xs.push((k - 200_000) as f64 * dx);
-            hs.push(y2 - m);
-        }
-    }
-    let mean = hs.iter().sum::<f64>() / n as f64;
-    let rms = (hs.iter().map(|h| (h - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
-    for h in &mut hs {
-        *h *= 0.004 / rms;
-    }
-    Surface::from_profile(&xs, &hs, 0.01).unwrap()
 }
 
 fn main() {
@@ -231,7 +194,13 @@ fn main() {
         let res = match fit(&runs, &fs, &pem, None) {
             Ok(r) => r,
             Err(e) => {
-                println!("{day:3}  fit failed: {e}");
+                let mut chain = e.to_string();
+                let mut source = std::error::Error::source(&e);
+                while let Some(s) = source {
+                    chain.push_str(&format!(": {s}"));
+                    source = s.source();
+                }
+                println!("{day:3}  fit failed: {chain}");
                 continue;
             }
         };

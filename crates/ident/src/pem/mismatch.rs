@@ -143,6 +143,20 @@ impl Alternative {
         a
     }
 
+    /// The furthest the alternative goes from `s`: its surface parameter at that
+    /// parameter's bound ([`SurfaceParam::bounds`]), where the filter is still defined.
+    fn t_max(self, s: &SurfaceModel) -> f64 {
+        match self {
+            Alternative::Steeper => f64::INFINITY,
+            Alternative::LongerWaves => {
+                (SurfaceParam::WavelengthMax.bounds().1 / s.wavelength_max).ln()
+            }
+            Alternative::ShorterSteepCorner => {
+                (s.steep_wavelength / SurfaceParam::SteepWavelength.bounds().0).ln()
+            }
+        }
+    }
+
     /// What the data would ask for, and what the user can do about it.
     fn what(self) -> (&'static str, &'static str) {
         match self {
@@ -211,7 +225,7 @@ pub(super) fn checks(
             continue;
         };
         let (t, nll_decrease) = match step.t > 0.0 {
-            true => line_search(problem, at, alt, &step)?,
+            true => line_search(problem, at, alt, &step),
             false => (0.0, 0.0),
         };
         out.push(step.check(problem, at, cov, (t, nll_decrease)));
@@ -261,19 +275,21 @@ impl Step {
 
 /// How far along the Gauss–Newton step the likelihood keeps falling: the step doubled up
 /// to 16 times its length (each one filter pass) while the negative log-likelihood falls,
-/// or, where the step itself does not lower it, halved down to an eighth until it does.
-/// The step and how much lower the likelihood is there.
+/// or, where the step itself does not lower it, halved down to an eighth until it does;
+/// never beyond the alternative's bound ([`Alternative::t_max`]), and a point where the
+/// filter fails ends the search as one where the likelihood rises. The step and how much
+/// lower the likelihood is there.
+///
+/// Why the bound and the failure: on a generated course from the filter's own surface
+/// model the steeper part ended at its 0.1 m bound and the knee's step asked for a corner
+/// of 44 nm, where the filter's state is not finite at once; the fit failed there, in a
+/// check, with its estimate in hand.
 ///
 /// Why: the likelihood is far from quadratic in the steeper part's variance (steepest at
 /// none of it), so the step from there falls short. On the independent `steep` days it
 /// moved c0 by 1.2–1.5 of its standard errors, where the fit with the part estimated moved
 /// it by 13.7 % (about 7).
-fn line_search(
-    problem: &PemProblem,
-    at: &AtEstimate,
-    alt: Alternative,
-    step: &Step,
-) -> Result<(f64, f64), IdentError> {
+fn line_search(problem: &PemProblem, at: &AtEstimate, alt: Alternative, step: &Step) -> (f64, f64) {
     let (lower, upper) = (
         problem.to_opt(&problem.lower),
         problem.to_opt(&problem.upper),
@@ -289,23 +305,30 @@ fn line_search(
         Ok(cost_of(&problem.residuals_of(&outs, &values)))
     };
     let base = cost_of(at.r);
+    let t_max = alt.t_max(&problem.surface_of(at.estimate));
     let (mut best, mut best_nll) = (0.0, base);
+    if t_max <= 0.0 {
+        return (best, 0.0);
+    }
     // Longer while it falls; where the step itself rises, shorter until it falls.
     for factor in [2.0, 0.5] {
-        let mut t = if factor > 1.0 { step.t } else { 0.5 * step.t };
+        let mut t = if factor > 1.0 { step.t } else { 0.5 * step.t }.min(t_max);
         for _ in 0..if factor > 1.0 { 5 } else { 3 } {
-            let nll = nll_at(t)?;
+            let nll = nll_at(t).unwrap_or(f64::INFINITY);
             if nll.is_nan() || nll >= best_nll {
                 break;
             }
             (best, best_nll) = (t, nll);
-            t *= factor;
+            if t >= t_max {
+                break;
+            }
+            t = (t * factor).min(t_max);
         }
         if best > 0.0 {
             break;
         }
     }
-    Ok((best, base - best_nll))
+    (best, base - best_nll)
 }
 
 /// The Gauss–Newton step towards `alt`, `col` its Jacobian column; none where the
@@ -575,5 +598,21 @@ mod tests {
             ..s
         };
         assert!(Alternative::ALL.iter().all(|a| !a.applies(&free, false)));
+    }
+
+    /// The line search goes no further than the alternative's surface parameter's bound.
+    #[test]
+    fn an_alternative_ends_at_its_bound() {
+        let s = SurfaceModel {
+            steep_rms: 0.002,
+            ..SurfaceModel::n2_for_tests(0.4)
+        };
+        let knee = Alternative::ShorterSteepCorner;
+        let at_bound = knee.at(&s, knee.t_max(&s)).steep_wavelength;
+        assert!((at_bound - SurfaceParam::SteepWavelength.bounds().0).abs() < 1e-12);
+        let longer = Alternative::LongerWaves;
+        let at_bound = longer.at(&s, longer.t_max(&s)).wavelength_max;
+        assert!((at_bound - SurfaceParam::WavelengthMax.bounds().1).abs() < 1e-9);
+        assert_eq!(Alternative::Steeper.t_max(&s), f64::INFINITY);
     }
 }
