@@ -341,8 +341,10 @@ pub struct SurfaceConfig {
     pub steep_wavelength_free: bool,
     /// The RMS's factor per 100 m along a run (1: stationary), for a course whose roughness
     /// changes along it (a soft patch); estimated when `rms_growth_free = true`. Off by
-    /// default: on stationary courses the fit takes it to 0.66–0.92 (something in the model
-    /// that changes with the speed, which rises along every run, reads as a falling RMS),
+    /// default: on stationary courses the fit takes it to 0.66–0.92 (an error that grows
+    /// with the speed, which rises along every run, reads as a falling RMS; part of it the
+    /// filter's covariance step, BENCHMARKS.md "The covariance step's error grows with the
+    /// speed"),
     /// and there it moved f0 on the open set by 0.5 points, widened f0's interval threefold
     /// (through the vehicle mass) and sent one of 20 generated mixed days to a1 +205 %
     /// (BENCHMARKS.md, "A growing RMS along the run").
