@@ -46,6 +46,21 @@ fn sinkage_errors(f: &Value) -> Vec<f64> {
     }
 }
 
+/// What is wrong with parameter `name` on `day` against `truth`: flagged as hardly
+/// determined with an interval that misses the truth, or not flagged and more than `within`
+/// % off.
+fn parameter_failure(f: &Value, day: &str, name: &str, truth: f64, within: f64) -> Option<String> {
+    let (err, (lo, hi), holds) = against_truth(f, name, truth);
+    if flagged(f, name) {
+        (!holds).then(|| {
+            format!("{day}: {name} flagged, but its interval [{lo:.4e}, {hi:.4e}] misses {truth:e}")
+        })
+    } else {
+        (err.abs() > within)
+            .then(|| format!("{day}: {name} {err:+.2} % off and not flagged (reached: {within} %)"))
+    }
+}
+
 /// Where `fit.json`'s `surface_mismatch` warnings disagree with what is `expected`: none
 /// where it is false; where it is true at least one, and `names` among the parameters they
 /// name.
@@ -104,7 +119,7 @@ fn courses_of_other_spectra_do_not_get_worse() {
         let f = fit(p, &out.join(day));
         let mut row = format!("| `{day}` |");
         for (name, truth) in TRUTH {
-            let (err, (lo, hi), holds) = against_truth(&f, name, truth);
+            let (err, _, holds) = against_truth(&f, name, truth);
             let flag = flagged(&f, name);
             pairs += 1;
             inside += usize::from(holds);
@@ -113,15 +128,7 @@ fn courses_of_other_spectra_do_not_get_worse() {
                 if holds { "in" } else { "**out**" },
                 if flag { " (flagged)" } else { "" }
             ));
-            if flag && !holds {
-                failures.push(format!(
-                    "{day}: {name} flagged, but its interval [{lo:.4e}, {hi:.4e}] misses {truth:e}"
-                ));
-            } else if !flag && err.abs() > within {
-                failures.push(format!(
-                    "{day}: {name} {err:+.2} % off and not flagged (reached: {within} %)"
-                ));
-            }
+            failures.extend(parameter_failure(&f, day, name, truth, within));
         }
         if let Some(expected) = limits.get("mismatch") {
             let names: Vec<&str> = limits
@@ -216,14 +223,7 @@ fn a_growing_rms_where_asked_takes_the_soft_patch_sinkage_within_5_percent() {
             ));
         }
         for (name, truth) in TRUTH {
-            let (err, (lo, hi), holds) = against_truth(&f, name, truth);
-            if flagged(&f, name) && !holds {
-                failures.push(format!(
-                    "{day}: {name} flagged, but its interval [{lo:.4e}, {hi:.4e}] misses {truth:e}"
-                ));
-            } else if !flagged(&f, name) && err.abs() > 5.0 {
-                failures.push(format!("{day}: {name} {err:+.2} % off and not flagged"));
-            }
+            failures.extend(parameter_failure(&f, day, name, truth, 5.0));
         }
         let sink = sinkage_errors(&f);
         eprintln!("{day}: rms_growth {growth:.3}, static sinkage {sink:+.1?} %");

@@ -194,8 +194,8 @@ pub fn propagate(p: &mut Mx, a: &SparseA, q: &Vx, dt: f64, scratch: &mut Scratch
 ///
 /// Not the whole third-order term: `(A²Q + QA²ᵀ)Δ³/6` is left out, so the noise is
 /// second-order accurate, and with Φ's truncation the step's error grows with the speed
-/// (β V Δ ≈ 0.3 at 15 m/s): the RMS growth ends at 0.94 per 100 m on the filter's own
-/// surface model. Adding the term alone turns it to 1.05 (BENCHMARKS.md, "The covariance
+/// (β V Δ ≈ 0.4 where the sample's 180 Nm run ends, at 18.7 m/s): the RMS growth ends at
+/// 0.94 per 100 m on the filter's own surface model. Adding the term alone turns it to 1.05 (BENCHMARKS.md, "The covariance
 /// step's error grows with the speed"); the cure is a step the speed sets or the surface
 /// block discretized exactly, not yet made.
 #[inline(always)]

@@ -225,7 +225,7 @@ pub(super) fn checks(
             continue;
         };
         let (t, nll_decrease) = match step.t > 0.0 {
-            true => line_search(problem, at, alt, &step),
+            true => line_search(problem, at, (alt, &surface), &step),
             false => (0.0, 0.0),
         };
         out.push(step.check(problem, at, cov, (t, nll_decrease)));
@@ -289,7 +289,12 @@ impl Step {
 /// none of it), so the step from there falls short. On the independent `steep` days it
 /// moved c0 by 1.2–1.5 of its standard errors, where the fit with the part estimated moved
 /// it by 13.7 % (about 7).
-fn line_search(problem: &PemProblem, at: &AtEstimate, alt: Alternative, step: &Step) -> (f64, f64) {
+fn line_search(
+    problem: &PemProblem,
+    at: &AtEstimate,
+    (alt, surface): (Alternative, &SurfaceModel),
+    step: &Step,
+) -> (f64, f64) {
     let (lower, upper) = (
         problem.to_opt(&problem.lower),
         problem.to_opt(&problem.upper),
@@ -305,7 +310,7 @@ fn line_search(problem: &PemProblem, at: &AtEstimate, alt: Alternative, step: &S
         Ok(cost_of(&problem.residuals_of(&outs, &values)))
     };
     let base = cost_of(at.r);
-    let t_max = alt.t_max(&problem.surface_of(at.estimate));
+    let t_max = alt.t_max(surface);
     let (mut best, mut best_nll) = (0.0, base);
     if t_max <= 0.0 {
         return (best, 0.0);
