@@ -1,8 +1,10 @@
 //! Time per call of the prediction-error filter's covariance kernels ([`sandvib_ident::kalman`])
 //! on a state Jacobian of the open set's run 01 (`data/state-jacobian-run01.txt`):
-//! `SparseA::refresh` (finding the nonzeros), `propagate` (one 2 ms covariance step) and
-//! `update` (one scalar measurement, alternately a speed channel's one-hot row and an
-//! accelerometer's dense one).
+//! `SparseA::refresh` (finding the nonzeros), `propagate` (one 2 ms covariance step), the
+//! same with the surface block discretized exactly (`BlockSeries::fill` and `propagate`
+//! with its `ExactBlock`, the block's `B` taken from the Jacobian at the speed of the
+//! independent runs' end, 27 m/s) and `update` (one scalar measurement, alternately a speed
+//! channel's one-hot row and an accelerometer's dense one).
 //!
 //! Why: a whole fit on this shared machine varies by ±15 % from one run to the next, which
 //! hides a kernel change of a few per cent; the minimum over many short batches of one
@@ -11,18 +13,27 @@
 //!
 //! `cargo run --release -p sandvib-ident --example kalman_kernels [batches]`
 
-use sandvib_ident::kalman::{self, Mx, NX, Scratch, SparseA};
+use sandvib_ident::kalman::{self, BLOCK, BlockSeries, ExactBlock, Mx, NB, NX, Scratch, SparseA};
 use std::time::Instant;
 
 /// Calls per timed batch.
 const CALLS: usize = 20_000;
 
-fn read_jacobian() -> Result<Mx, String> {
+/// The Jacobian and the speed it was taken at (its `# V = ` line).
+fn read_jacobian() -> Result<(Mx, f64), String> {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/examples/data/state-jacobian-run01.txt"
     );
     let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
+    let speed = text
+        .lines()
+        .find_map(|l| l.strip_prefix("# V = "))
+        .ok_or_else(|| format!("{path}: no `# V = ` line"))?;
+    let speed: f64 = speed
+        .trim()
+        .parse()
+        .map_err(|e| format!("{path}: `# V = {speed}`: {e}"))?;
     let mut a = [[0.0; NX]; NX];
     let rows: Vec<&str> = text
         .lines()
@@ -47,19 +58,22 @@ fn read_jacobian() -> Result<Mx, String> {
         }
         a[i].copy_from_slice(&v);
     }
-    Ok(a)
+    Ok((a, speed))
 }
 
 #[derive(Clone, Copy)]
 enum Kernel {
     Refresh,
     Propagate,
+    PropagateExact,
+    Fill,
     Update,
 }
 
 struct Batch<'a> {
     kernel: Kernel,
     a: &'a Mx,
+    speed: f64,
 }
 
 impl pulp::WithSimd for Batch<'_> {
@@ -92,6 +106,18 @@ impl pulp::WithSimd for Batch<'_> {
         };
         let mut s = [0.0; NX];
         let mut work = SparseA::default();
+        // The Jacobian's surface block per unit speed; its series summed to as many terms as
+        // where the independent runs end (27 m/s, a 0.6 m corner), the most a step sums.
+        let b: [[f64; NB]; NB] = std::array::from_fn(|i| {
+            std::array::from_fn(|j| self.a[BLOCK + i][BLOCK + j] / self.speed)
+        });
+        let mut q0 = [0.0; NB];
+        q0[0] = 1e-6 / self.speed;
+        let series = BlockSeries::new(&b, &q0, 2.0 * std::f64::consts::PI / 0.6);
+        let speed = 27.0;
+        let mut exact = ExactBlock::default();
+        let (mut q_rest, none) = (q, ExactBlock::default());
+        q_rest[BLOCK] = 0.0;
         let start = Instant::now();
         for k in 0..CALLS {
             match self.kernel {
@@ -113,12 +139,31 @@ impl pulp::WithSimd for Batch<'_> {
                         &sparse,
                         &q,
                         2e-3,
+                        &none,
                         &mut scratch,
                     );
                     // Keep P bounded over the batch.
                     for i in 0..NX {
                         p[i][i] = p[i][i].min(10.0);
                     }
+                }
+                Kernel::PropagateExact => {
+                    series.fill(speed * 2e-3, 1.0, &mut exact);
+                    kalman::propagate(
+                        std::hint::black_box(&mut p),
+                        &sparse,
+                        &q_rest,
+                        2e-3,
+                        &exact,
+                        &mut scratch,
+                    );
+                    for i in 0..NX {
+                        p[i][i] = p[i][i].min(10.0);
+                    }
+                }
+                Kernel::Fill => {
+                    series.fill(std::hint::black_box(speed * 2e-3), 1.0, &mut exact);
+                    std::hint::black_box(&exact);
                 }
                 Kernel::Update => {
                     let h = if k % 2 == 0 { &one_hot } else { &dense };
@@ -143,7 +188,7 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let a = match read_jacobian() {
+    let (a, speed) = match read_jacobian() {
         Ok(a) => a,
         Err(e) => {
             eprintln!("error: {e}");
@@ -153,21 +198,24 @@ fn main() {
     let kernels = [
         ("SparseA::refresh", Kernel::Refresh),
         ("propagate", Kernel::Propagate),
+        ("propagate, exact block", Kernel::PropagateExact),
+        ("BlockSeries::fill", Kernel::Fill),
         ("update", Kernel::Update),
     ];
-    let mut best = [f64::INFINITY; 3];
+    let mut best = [f64::INFINITY; 5];
     // Interleaved, so that a slow moment of the machine hits every kernel alike.
     for _ in 0..batches {
         for (b, (_, kernel)) in best.iter_mut().zip(&kernels) {
             let t = pulp::Arch::new().dispatch(Batch {
                 kernel: *kernel,
                 a: &a,
+                speed,
             });
             *b = b.min(t);
         }
     }
     println!("minimum over {batches} batches of {CALLS} calls:");
     for ((name, _), b) in kernels.iter().zip(&best) {
-        println!("  {name:<18} {b:7.0} ns");
+        println!("  {name:<24} {b:7.0} ns");
     }
 }

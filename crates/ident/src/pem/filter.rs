@@ -68,9 +68,68 @@ struct Filt<'p> {
     sigma2_g1: f64,
     /// `2 ln(rms_growth) / 100 m`: the intensities' rate of change along the run, 1/m.
     growth_rate: f64,
+    /// The surface chain's exact discretization ([`kalman::BlockSeries`]).
+    series: kalman::BlockSeries,
 }
 
-impl Filt<'_> {
+/// The surface chain's `A` per unit speed (its rows of [`Filt::f`] are `|V|` times a linear
+/// map of its states) and its noise intensity per unit speed, in the block's order
+/// ([`kalman::BLOCK`] on): the input of [`kalman::BlockSeries`].
+fn surface_block(
+    alpha: f64,
+    beta: f64,
+    alpha_g: f64,
+    sigma2: f64,
+    sigma2_g1: f64,
+) -> ([[f64; kalman::NB]; kalman::NB], [f64; kalman::NB]) {
+    let at = |i: usize| i - kalman::BLOCK;
+    let mut b = [[0.0; kalman::NB]; kalman::NB];
+    let b2 = beta * beta;
+    b[at(OU_HEIGHT)][at(OU_HEIGHT)] = -alpha;
+    b[at(LP1_HEIGHT)][at(LP1_SLOPE)] = 1.0;
+    b[at(LP1_SLOPE)][at(OU_HEIGHT)] = b2;
+    b[at(LP1_SLOPE)][at(STEEP_HEIGHT)] = b2;
+    b[at(LP1_SLOPE)][at(LP1_HEIGHT)] = -b2;
+    b[at(LP1_SLOPE)][at(LP1_SLOPE)] = -2.0 * BUTTERWORTH[0] * beta;
+    b[at(LP2_HEIGHT)][at(LP2_SLOPE)] = 1.0;
+    b[at(LP2_SLOPE)][at(LP1_HEIGHT)] = b2;
+    b[at(LP2_SLOPE)][at(LP2_HEIGHT)] = -b2;
+    b[at(LP2_SLOPE)][at(LP2_SLOPE)] = -2.0 * BUTTERWORTH[1] * beta;
+    b[at(SLOW_HEIGHT)][at(LP2_HEIGHT)] = alpha;
+    b[at(SLOW_HEIGHT)][at(SLOW_HEIGHT)] = -alpha;
+    b[at(STEEP_OU)][at(STEEP_OU)] = -alpha_g;
+    b[at(STEEP_HEIGHT)][at(STEEP_OU)] = alpha_g;
+    b[at(STEEP_HEIGHT)][at(STEEP_HEIGHT)] = -alpha_g;
+    let mut q0 = [0.0; kalman::NB];
+    q0[at(OU_HEIGHT)] = 2.0 * alpha * sigma2;
+    q0[at(STEEP_OU)] = 2.0 * alpha_g * sigma2_g1;
+    (b, q0)
+}
+
+impl<'p> Filt<'p> {
+    fn new(plant: &'p Plant, surface: &SurfaceModel) -> Self {
+        let tau = 2.0 * std::f64::consts::PI;
+        let (alpha, beta, alpha_g) = (
+            tau / surface.wavelength_max,
+            tau / surface.wavelength_min,
+            tau / surface.steep_wavelength,
+        );
+        let (sigma2, sigma2_g1) = (surface.rms * surface.rms, 2.0 * surface.steep_variance());
+        let (b, q0) = surface_block(alpha, beta, alpha_g, sigma2, sigma2_g1);
+        // B's eigenvalues: −α (twice), −α_g (twice) and the Butterworth sections' β e^{±iθ}.
+        let rate = alpha.max(beta).max(alpha_g);
+        Filt {
+            plant,
+            alpha,
+            beta,
+            sigma2,
+            alpha_g,
+            sigma2_g1,
+            growth_rate: 2.0 * surface.rms_growth.ln() / 100.0,
+            series: kalman::BlockSeries::new(&b, &q0, rate),
+        }
+    }
+
     /// The augmented right-hand side.
     #[inline(always)]
     fn f<T: Scalar>(&self, s: &[T; NX], t_m: f64) -> [T; NX] {
@@ -209,15 +268,7 @@ fn filter_pass(
     mut track: Option<&mut SurfaceTrack>,
 ) -> Result<Vec<Innov>, FilterError> {
     let plant = Plant::new(params);
-    let filt = Filt {
-        plant: &plant,
-        alpha: 2.0 * std::f64::consts::PI / surface.wavelength_max,
-        beta: 2.0 * std::f64::consts::PI / surface.wavelength_min,
-        sigma2: surface.rms * surface.rms,
-        alpha_g: 2.0 * std::f64::consts::PI / surface.steep_wavelength,
-        sigma2_g1: 2.0 * surface.steep_variance(),
-        growth_rate: 2.0 * surface.rms_growth.ln() / 100.0,
-    };
+    let filt = Filt::new(&plant, surface);
     let mut w = Working::start(run, params, &filt);
     let mut innov = Vec::with_capacity(run.meas.len() - run.first.min(run.meas.len()));
     let mut t = 0.0;
@@ -262,6 +313,7 @@ struct Working {
     q: Vx,
     scratch: kalman::Scratch,
     sparse: kalman::SparseA,
+    block: kalman::ExactBlock,
 }
 
 impl Working {
@@ -322,6 +374,7 @@ impl Working {
             q,
             scratch: kalman::Scratch::default(),
             sparse: kalman::SparseA::default(),
+            block: kalman::ExactBlock::default(),
         }
     }
 
@@ -338,11 +391,19 @@ impl Working {
         };
         filt.jac_f(s, run.input.at(t), self.sparse.values_mut());
         self.sparse.refresh();
-        self.q[OU_HEIGHT] = 2.0 * filt.alpha * s[idx::V].abs() * filt.sigma2 * growth;
-        self.q[STEEP_OU] = 2.0 * filt.alpha_g * s[idx::V].abs() * filt.sigma2_g1 * growth;
+        // The surface's noise is the exact block's (`q` holds the motor's alone).
+        filt.series
+            .fill(s[idx::V].abs() * dt, growth, &mut self.block);
         let gi = ((t * run.grid_rate) as usize).min(run.q_input.len().saturating_sub(1));
         self.q[idx::OMEGA_M] = run.q_motor + run.q_input.get(gi).copied().unwrap_or(0.0);
-        kalman::propagate(&mut self.p, &self.sparse, &self.q, dt, &mut self.scratch);
+        kalman::propagate(
+            &mut self.p,
+            &self.sparse,
+            &self.q,
+            dt,
+            &self.block,
+            &mut self.scratch,
+        );
         let v_before = s[idx::V];
         filt.advance_mean(s, t, dt, &run.input);
         0.5 * (v_before + s[idx::V]) * dt
@@ -451,11 +512,59 @@ mod tests {
         )
     }
 
+    /// The exact block's `B` is the surface chain's rows of the state Jacobian per unit
+    /// speed, to the last bit but for rounding in the product with `|V|`, with the steeper
+    /// part on: a change to [`Filt::f`] that `surface_block` did not follow fails here.
+    #[test]
+    fn the_surface_block_is_the_jacobian_per_unit_speed() {
+        let run = sample_run();
+        let plant = Plant::new(&run.params);
+        let surface = SurfaceModel {
+            steep_rms: 0.002,
+            steep_wavelength: 2.5,
+            ..SurfaceModel::n2_for_tests(0.6)
+        };
+        let filt = Filt::new(&plant, &surface);
+        let v = 12.3;
+        let vehicle = &run.params.vehicle;
+        let x0 = plant.window_state(
+            v / vehicle.tire_radius * vehicle.gear_ratio,
+            v / vehicle.tire_radius,
+            v,
+        );
+        let mut s = [0.0; NX];
+        s[..8].copy_from_slice(&x0[..8]);
+        for (k, x) in s[kalman::BLOCK..].iter_mut().enumerate() {
+            *x = 1e-3 * (k as f64 - 3.5);
+        }
+        let mut a = [[0.0; NX]; NX];
+        filt.jac_f(&s, 120.0, &mut a);
+        let (b, _) = surface_block(
+            filt.alpha,
+            filt.beta,
+            filt.alpha_g,
+            filt.sigma2,
+            filt.sigma2_g1,
+        );
+        for i in 0..kalman::NB {
+            for j in 0..kalman::NB {
+                let (want, got) = (v * b[i][j], a[kalman::BLOCK + i][kalman::BLOCK + j]);
+                assert!(
+                    (got - want).abs() <= 1e-12 * want.abs(),
+                    "A[{}][{}] = {got}, |V| B = {want}",
+                    kalman::BLOCK + i,
+                    kalman::BLOCK + j
+                );
+            }
+        }
+    }
+
     /// The RMS growth scales the surface's intensity by `growth^(2x/100 m)` along the run:
     /// nothing at its start; where the run has gone 88 m, ×3.4 for a growth of 2 and ×1/3.4
     /// for 0.5. The knuckle accelerometer's innovation variance follows it in part (the
     /// measurement noise and what the filter already knows of the surface take the rest):
-    /// measured ×1.67 in the last second for 2, ×0.65 for 0.5.
+    /// measured ×1.63 in the last second for 2, ×0.66 for 0.5 (×1.67 and ×0.65 before the
+    /// surface block was discretized exactly).
     #[test]
     fn the_rms_growth_raises_the_surface_intensity_along_the_run() {
         let run = sample_run();
