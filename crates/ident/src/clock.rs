@@ -36,6 +36,13 @@ pub const PROFILE_SPAN: f64 = 6.0;
 pub const MIN_HALF_WIDTH: f64 = 0.002;
 /// The precision of the search, s.
 const PRECISION: f64 = 2.5e-4;
+/// A source asked for, or compensated already, is compensated (again) when its offset is
+/// beyond this, s: the search's precision. Twice it (0.5 ms) left the open fault set's
+/// knuckle, stamped 25 ms late, 0.41 ms off after its first compensation (24.6 ms, at the
+/// estimate fitted on the offset data), and the same run's body IMU, sampled at the same
+/// instants, with a Ljung–Box statistic 26 times the other runs' (`explained`); compensated
+/// again, it is aligned to 25.0 ms.
+const REFINE_BEYOND: f64 = PRECISION;
 
 /// How the offsets are checked.
 #[derive(Debug, Clone)]
@@ -136,7 +143,7 @@ pub fn offsets(
                 compensate: !at_limit
                     && offset.abs()
                         > if asked {
-                            PRECISION * 2.0
+                            REFINE_BEYOND
                         } else {
                             settings.tolerance
                         },
