@@ -341,13 +341,14 @@ pub struct SurfaceConfig {
     pub steep_wavelength_free: bool,
     /// The RMS's factor per 100 m along a run (1: stationary), for a course whose roughness
     /// changes along it (a soft patch); estimated when `rms_growth_free = true`. Off by
-    /// default: on stationary courses the fit takes it to 0.66–0.92 (an error that grows
-    /// with the speed, which rises along every run, reads as a falling RMS; part of it the
-    /// filter's covariance step, BENCHMARKS.md "The covariance step's error grows with the
-    /// speed"),
-    /// and there it moved f0 on the open set by 0.5 points, widened f0's interval threefold
-    /// (through the vehicle mass) and sent one of 20 generated mixed days to a1 +205 %
-    /// (BENCHMARKS.md, "A growing RMS along the run").
+    /// default: on the ten stationary independent days the fit takes it to 0.83–0.99
+    /// (something that changes with the speed, which rises along every run, reads as a
+    /// falling RMS; on the filter's own surface model it ends at 0.98–0.99 since the
+    /// covariance step is exact for the surface chain, so the rest is the surface model's:
+    /// BENCHMARKS.md "The surface block discretized exactly"), and, measured before that, it
+    /// moved f0 on the open set by 0.5 points, widened f0's interval threefold (through the
+    /// vehicle mass) and sent one of 20 generated mixed days to a1 +205 % (BENCHMARKS.md, "A
+    /// growing RMS along the run").
     #[serde(default = "default_one")]
     pub rms_growth: f64,
     #[serde(default)]

@@ -34,10 +34,13 @@
 //!
 //! Why the growth is not on by default: on the independent `soft_patch` days (the RMS rising
 //! 3 → 7 mm over 180 m) it takes the static sinkage from −5.1 … −6.7 % to −2.5 … −3.4 %
-//! (g 1.28, 1.32), but on every stationary course it ends at 0.66–0.92, ours and the
-//! independent ones alike (well specified: 0.83–0.86): an error that grows with the speed,
-//! which rises along every run, reads as a falling RMS; on the filter's own surface model
-//! (0.94) it is the covariance step's (`kalman`'s `add_process_noise` docs). Freed there it moved
+//! (g 1.28, 1.32; 1.31, 1.35 since the surface block is discretized exactly), but on every
+//! stationary course it ends below 1, ours and the independent ones alike (well specified:
+//! 0.83–0.86; the ten stationary independent days 0.81–0.92, 0.83–0.99 with the exact block):
+//! something that changes with the speed, which rises along every run, reads as a falling
+//! RMS. On the filter's own surface model (0.94) that was the covariance step's error, which
+//! grew with the speed; with the surface block exact ([`crate::kalman::BlockSeries`]) it ends
+//! at 0.98–0.99 there, so what is left on the other courses is the surface model's. Freed it moved
 //! the open set's f0 by +0.54 points, made the vehicle mass's tolerance 92 % of f0's variance
 //! (f0's interval ±2.4 → ±7.5 %), and on the generated mix cut a0's and a1's median errors
 //! (8.75 → 5.32, 20.4 → 16.1 %) but sent one day to a1 +205 % and f0 out on 2 of 20
