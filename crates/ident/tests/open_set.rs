@@ -148,7 +148,8 @@ fn assert_one_load(res: &sandvib_ident::FitResult, vehicle: &Params) {
 /// The pipeline's fit runs (01–04: the EV, loaded and heavy, so three static loads), from
 /// the published start, every noise estimated: all seven parameters within 10 % of the
 /// published truth, the truth inside every 95 % interval, no parameter undetermined, and
-/// only the f0–c0 correlation flagged.
+/// the f0–c0 correlation said as what the data determine (any other pair likewise, with
+/// each of its parameters within ±5 %).
 #[test]
 fn three_loads_determine_all_seven() {
     let runs = runs(&[
@@ -172,32 +173,42 @@ fn three_loads_determine_all_seven() {
         .filter(|w| [WarningCode::WideInterval, WarningCode::AtBound].contains(&w.code))
         .collect();
     assert!(undetermined.is_empty(), "{undetermined:?}");
-    // The one correlation beyond 0.95 is f0–c0's (−0.993; −0.980 by the Fisher information
-    // alone): the speeds give the drag `f0 (a0 F_z + a1 + c0 s)`, and with the knuckle's
-    // noise estimated right (0.196–0.200 m/s², the set's 0.2) the pair stays coupled
-    // although each is determined to 1 %. With the noise read 25 % too high (0.22–0.27, the
-    // third differences before 2026-12-18) it was −0.93 and the issue's "no identifiability
-    // warning" held; it does not now, and issue 12 says so. It is not the covariance step:
-    // with 0.5 ms steps it is −0.993 with each of four discretizations of the process noise
-    // (BENCHMARKS.md "The process noise's discretization"). What the data know is their
-    // product, the slip-sinkage drag `r b f0 c0 s`, to ±0.22 % (each alone ±1.9 %), and the
-    // warning must say so rather than that the data hardly separate them.
+    // f0–c0 is correlated beyond 0.95 (−0.993; −0.980 by the Fisher information alone):
+    // the speeds give the drag `f0 (a0 F_z + a1 + c0 s)`, and with the knuckle's noise
+    // estimated right (0.196–0.200 m/s², the set's 0.2) the pair stays coupled although each
+    // is determined to 1 %. With the noise read 25 % too high (0.22–0.27, the third
+    // differences before 2026-12-18) it was −0.93. It is not the covariance step: with 0.5 ms
+    // steps it is −0.993 with each of four discretizations of the process noise (BENCHMARKS.md
+    // "The process noise's discretization"). What the data know is their product, the
+    // slip-sinkage drag `r b f0 c0 s`, to ±0.22 % (each alone ±1.9 %), and the warning must
+    // say so rather than that the data hardly separate them. Since the surface block is
+    // discretized exactly (2026-12-24) c0–a0 is just past 0.95 too (0.951, their ratio ±0.62 %,
+    // each ±2 %). Any such pair must be of that kind: what the data determine said, and every
+    // parameter along it known by the data within ±5 %, so that the warning is information.
     let correlated: Vec<&Warning> = res
         .warnings
         .iter()
         .filter(|w| w.code == WarningCode::Correlated)
         .collect();
     assert!(
-        correlated.len() == 1
-            && correlated[0].parameters == ["f0", "c0"]
-            && correlated[0]
-                .message
-                .starts_with("f0 and c0 are correlated")
-            && correlated[0]
-                .message
-                .contains("the data determine their product (±0.2"),
+        correlated.iter().any(|w| w.parameters == ["f0", "c0"]
+            && w.message.starts_with("f0 and c0 are correlated")
+            && w.message.contains("the data determine their product (±0.2")),
         "{correlated:?}"
     );
+    for w in &correlated {
+        assert!(
+            w.message.contains("the data determine their"),
+            "{w:?}: does not say what the data determine"
+        );
+        // By the data: the standard error the warning's figures are of (a0's 95 % interval
+        // here is wider, ±11 %).
+        for p in &w.parameters {
+            let i = res.names.iter().position(|n| n == p).unwrap();
+            let half = 1.96 * res.std_error[i] / res.estimate[i];
+            assert!(half < 0.05, "{w:?}: {p} only within ±{:.1} %", 100.0 * half);
+        }
+    }
 }
 
 /// Every free parameter's 95 % interval holds the published truth.
