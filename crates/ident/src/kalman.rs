@@ -144,9 +144,9 @@ pub const BLOCK: usize = 8;
 pub const NB: usize = NX - BLOCK;
 type Mb = [[f64; NB]; NB];
 
-/// The highest power of the block's series ([`BlockSeries`]): its terms fall below 1e-15 of
-/// the sum for a rate times distance up to 3.5; the filter's largest is about 1.2 (a 0.3 m
-/// corner at 40 m/s over 2 ms).
+/// The highest power of the block's series ([`BlockSeries`]): its last term `x³¹/31!` is
+/// below 1e-17 for a rate times distance `x` up to 3.5; the filter's largest is 1.7 (the
+/// steeper part's 0.3 m corner at 40 m/s over 2 ms), 3.4 in the noise's series (twice it).
 const MAX_ORDER: usize = 30;
 
 /// The exact discretization of a linear block `ẋ_b = r B x_b + w`, `w` white of intensity
@@ -284,8 +284,8 @@ impl BlockSeries {
     }
 
     /// The highest power to sum for `x` (rate × distance): the first whose term `xᵏ/k!` is
-    /// below 1e-13 of the series' first. Against 1e-10 the open set's likelihood at its
-    /// optimum moved by 2e-8 and no estimate by a digit printed.
+    /// below 1e-13 of the series' first. Summed to 1e-16 and to 1e-10 the open set's
+    /// likelihood at its optimum differed by 2e-8 and no estimate by a digit printed.
     #[inline(always)]
     fn terms(x: f64) -> usize {
         let (mut n, mut term) = (0, 1.0);
