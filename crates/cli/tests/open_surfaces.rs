@@ -5,7 +5,8 @@
 //! it worse: per variant the largest error of a parameter the fit does not flag (a flagged
 //! one must hold the truth in its interval), the static sinkage at both loads, and the share
 //! of intervals that hold the truth; and where a variant says so, the `surface_mismatch`
-//! warning: silent, or naming the parameters it must. The table it prints is BENCHMARKS.md's "Courses of other
+//! warning (silent, or naming the parameters it must) and the richer surface models the fit
+//! estimated because the data asked for them. The table it prints is BENCHMARKS.md's "Courses of other
 //! spectra".
 
 mod common;
@@ -87,6 +88,21 @@ fn mismatch_failure(f: &Value, expected: bool, names: &[&str]) -> Option<String>
     }
 }
 
+/// Where the fit did not estimate every alternative in `wanted` (a mismatch check marked
+/// `estimated` in `prediction_error.mismatch`: the data asked for it and the fit then
+/// estimated it, `[fit.surface] estimate_asked`), which it did estimate.
+fn estimated_failure(f: &Value, wanted: &[&str]) -> Option<String> {
+    let estimated: Vec<&str> = f["prediction_error"]["mismatch"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["estimated"].as_bool() == Some(true))
+        .map(|c| c["alternative"].as_str().unwrap())
+        .collect();
+    (!wanted.iter().all(|a| estimated.contains(a)))
+        .then(|| format!("estimated {estimated:?}, expected {wanted:?} among them"))
+}
+
 #[test]
 fn courses_of_other_spectra_do_not_get_worse() {
     let reached: toml::Table =
@@ -140,6 +156,12 @@ fn courses_of_other_spectra_do_not_get_worse() {
                 failures.push(format!("{day}: {failure}"));
             }
         }
+        if let Some(wanted) = limits.get("estimated").and_then(|e| e.as_array()) {
+            let wanted: Vec<&str> = wanted.iter().map(|a| a.as_str().unwrap()).collect();
+            if let Some(failure) = estimated_failure(&f, &wanted) {
+                failures.push(format!("{day}: {failure}"));
+            }
+        }
         let sink = sinkage_errors(&f);
         row.push_str(&format!(
             " {} |",
@@ -173,63 +195,4 @@ fn courses_of_other_spectra_do_not_get_worse() {
         failures.join("\n"),
         table.join("\n")
     );
-}
-
-/// `pipeline` with its paths made absolute and `[fit.surface] rms_growth_free = true`,
-/// written into `dir`.
-fn with_growth_free(pipeline: &std::path::Path, dir: &std::path::Path) -> std::path::PathBuf {
-    let base = pipeline.parent().unwrap();
-    let mut doc: toml::Table = std::fs::read_to_string(pipeline).unwrap().parse().unwrap();
-    let absolute = |v: &mut toml::Value| {
-        let p = base.join(v.as_str().unwrap());
-        *v = toml::Value::String(p.to_str().unwrap().to_string());
-    };
-    absolute(doc.get_mut("sand").unwrap());
-    for (_, v) in doc["vehicles"].as_table_mut().unwrap().iter_mut() {
-        absolute(v);
-    }
-    for run in doc["runs"].as_array_mut().unwrap() {
-        absolute(run.get_mut("log").unwrap());
-    }
-    let surface: toml::Table = "rms_growth_free = true".parse().unwrap();
-    let mut fit = toml::Table::new();
-    fit.insert("surface".into(), toml::Value::Table(surface));
-    doc.insert("fit".into(), toml::Value::Table(fit));
-    let out = dir.join(pipeline.file_name().unwrap());
-    std::fs::write(&out, toml::to_string(&doc).unwrap()).unwrap();
-    out
-}
-
-/// The RMS growth along a run, where the user asks for it (`rms_growth_free = true`; off by
-/// default, BENCHMARKS.md "A growing RMS along the run"): on the `soft_patch` days (the RMS
-/// rising from 3 mm at the start to 7 mm at 180 m) it finds the rise, and takes the static
-/// sinkage within issue 32's 5 % (with the stationary model −5.1 … −6.7 %) with every
-/// parameter within 5 % or flagged with its interval holding the truth. Measured (release):
-/// growth 1.28 and 1.32 per 100 m, the sinkage −2.6 / −2.5 and −3.4 / −3.3 %.
-#[test]
-fn a_growing_rms_where_asked_takes_the_soft_patch_sinkage_within_5_percent() {
-    let dir = root().join("data-samples/open-surfaces/pipelines");
-    let out = tempdir("open-surfaces-growth");
-    let mut failures = Vec::new();
-    for day in ["soft_patch-day1", "soft_patch-day2"] {
-        let pipeline = with_growth_free(&dir.join(format!("{day}.toml")), &out);
-        let f = fit(&pipeline, &out.join(day));
-        let growth = f["prediction_error"]["surface"]["rms_growth"]
-            .as_f64()
-            .unwrap();
-        if growth < 1.1 {
-            failures.push(format!(
-                "{day}: rms_growth {growth:.3}, the course's RMS rises"
-            ));
-        }
-        for (name, truth) in TRUTH {
-            failures.extend(parameter_failure(&f, day, name, truth, 5.0));
-        }
-        let sink = sinkage_errors(&f);
-        eprintln!("{day}: rms_growth {growth:.3}, static sinkage {sink:+.1?} %");
-        if let Some(s) = sink.iter().find(|s| s.abs() > 5.0) {
-            failures.push(format!("{day}: static sinkage {s:+.2} % off"));
-        }
-    }
-    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

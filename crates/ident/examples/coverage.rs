@@ -141,6 +141,8 @@ fn main() {
     }
     // `[fit.surface] rms_growth_free = true`.
     pem.surface.rms_growth_free = std::env::var_os("COVERAGE_GROWTH").is_some();
+    // `[fit.surface] estimate_asked` (on in `sandvib fit`, off with `COVERAGE_ASKED=0`).
+    pem.estimate_asked = std::env::var("COVERAGE_ASKED").map_or(true, |v| v != "0");
     if std::env::var_os("COVERAGE_NOISE_TRUE").is_some() {
         // The sample logger's noise (ingest::generate), in SI units.
         let g = 9.80665;

@@ -90,7 +90,7 @@ pub struct InnovationStats {
 /// Whether a richer surface model would move the estimate ([`crate::pem::mismatch`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MismatchCheck {
-    /// Which (`steeper_slope`, `longer_waves`, `shorter_steep_corner`).
+    /// Which (`steeper_slope`, `longer_waves`, `shorter_steep_corner`, `rising_rms`).
     pub alternative: &'static str,
     /// The robust score statistic, standard normal where the fitted model is the data's;
     /// positive where the data ask for the alternative.
@@ -105,6 +105,9 @@ pub struct MismatchCheck {
     /// change in its standard errors.
     pub change: Vec<f64>,
     pub change_std: Vec<f64>,
+    /// The fit then estimated the alternative's parameter: the result is the richer
+    /// model's, and this check is what asked for it.
+    pub estimated: bool,
 }
 
 /// What the prediction-error fit adds to a [`FitResult`].

@@ -340,8 +340,8 @@ pub struct SurfaceConfig {
     #[serde(default)]
     pub steep_wavelength_free: bool,
     /// The RMS's factor per 100 m along a run (1: stationary), for a course whose roughness
-    /// changes along it (a soft patch); estimated when `rms_growth_free = true`. Off by
-    /// default: on the ten stationary independent days the fit takes it to 0.83–0.99
+    /// changes along it (a soft patch); estimated when `rms_growth_free = true`, or where
+    /// the data ask for a rising RMS (`estimate_asked`). Not free by default: on the ten stationary independent days the fit takes it to 0.83–0.99
     /// (something that changes with the speed, which rises along every run, reads as a
     /// falling RMS; on the filter's own surface model it ends at 0.98–0.99 since the
     /// covariance step is exact for the surface chain, so the rest is the surface model's:
@@ -353,6 +353,12 @@ pub struct SurfaceConfig {
     pub rms_growth: f64,
     #[serde(default)]
     pub rms_growth_free: bool,
+    /// Where a `surface_mismatch` check asks for a surface parameter this model holds and
+    /// the fit can estimate (`rising_rms`: the RMS's growth; `shorter_steep_corner`: the
+    /// steeper part's corner), estimate it, from the fit's estimate, and report the richer
+    /// model (`prediction_error.mismatch[].estimated`).
+    #[serde(default = "default_true")]
+    pub estimate_asked: bool,
 }
 
 impl Default for SurfaceConfig {

@@ -123,13 +123,14 @@ pub struct InnovationSummary {
 }
 
 /// Whether a richer surface model would move the estimate (`sandvib_ident::pem::mismatch`):
-/// a `surface_mismatch` warning where `score` ≥ 3, naming the parameters whose
+/// a `surface_mismatch` warning where `score` ≥ 1.645 (and the alternative not
+/// `estimated`), naming the parameters whose
 /// `change_std` is 1 or more.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct MismatchSummary {
     /// `steeper_slope` (the surface model's steeper part), `longer_waves` (a longer
-    /// corner λ_max) or `shorter_steep_corner` (the steeper part's corner shorter: a knee
-    /// in the band's slope).
+    /// corner λ_max), `shorter_steep_corner` (the steeper part's corner shorter: a knee
+    /// in the band's slope) or `rising_rms` (the surface's RMS rising along the runs).
     pub alternative: String,
     /// The robust score statistic: standard normal where the fitted model is the data's,
     /// positive where the data ask for the alternative.
@@ -144,6 +145,11 @@ pub struct MismatchSummary {
     /// in its standard errors.
     pub change: BTreeMap<String, Option<f64>>,
     pub change_std: BTreeMap<String, Option<f64>>,
+    /// The fit then estimated what this check asked for (`[fit.surface] estimate_asked`):
+    /// the estimates are the richer model's (`surface`), and the check is that of the fit
+    /// before it.
+    #[serde(default)]
+    pub estimated: bool,
 }
 
 /// What a prediction-error fit adds to `fit.json`.
@@ -220,6 +226,7 @@ impl PredictionErrorReport {
                     step: finite(c.step),
                     change: by_name(&c.change),
                     change_std: by_name(&c.change_std),
+                    estimated: c.estimated,
                 })
                 .collect(),
             innovations: r

@@ -492,6 +492,7 @@ mod tests {
             noise: Vec::new(),
             block: 1.0,
             burn_in: 0.2,
+            estimate_asked: false,
         };
         let prepared = prepare(run, &pem).unwrap();
         let mut track = SurfaceTrack::default();

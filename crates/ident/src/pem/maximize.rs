@@ -527,6 +527,7 @@ mod tests {
             noise: Vec::new(),
             block: 1.0,
             burn_in: 0.2,
+            estimate_asked: false,
         };
         let wanted = [
             ParamId::MotorInertia,

@@ -47,6 +47,19 @@
 //! 3.3 m with f0, c0, e0 within 0.4 % (BENCHMARKS.md, "Courses of other spectra"). Where the
 //! part ended at its lower bound (every well-specified day, the open set, the sample) it
 //! does not apply (BENCHMARKS.md, "A knee in the steeper part").
+//!
+//! And, where the RMS's growth along a run is not estimated, a rising RMS (the growth above
+//! the fitted one, in its log). Why one-sided, upwards: freed on stationary courses the
+//! growth ends below 1 (0.83–0.99 on the independent ones: the surface model's shape against
+//! the course's, read as a falling RMS as the car speeds up), so the data there never ask
+//! for a rising RMS: its score was −2.1 … −5.7 on the ten stationary independent days and
+//! −3.1 … −6.2 on 20 well-specified generated ones, and 4.9 and 4.1 on the independent
+//! `soft_patch` days (3 → 7 mm over 180 m), 5.1 on the generated mixed day whose RMS doubles
+//! over 100 m at waviness 1.53 (a0 −5.3 %, 3.3 standard errors, that no other check saw).
+//!
+//! Where the fit can estimate what a check asks for (the growth, the steeper part's corner:
+//! [`Alternative::freed`]) it does so ([`crate::pem::fit`]), and the check, marked
+//! `estimated`, warns and widens nothing: the result is the richer model's.
 
 use super::covariance::{self, MAX_FREE, width_warning};
 use super::filter::Innov;
@@ -59,8 +72,24 @@ use faer::Mat;
 use sandvib_model::{Warning, WarningCode};
 
 /// The robust score statistic (standard normal under the fitted model) beyond which the
-/// data are said to ask for an alternative.
-pub const MISMATCH_SCORE: f64 = 3.0;
+/// data are said to ask for an alternative: the warning, and the intervals widened. The
+/// one-sided 5 % point.
+///
+/// Why not 3 (as first set): on 20 generated mixed days two with an estimate beyond 3
+/// standard errors (a1 3.9 and 3.1, bands to 50 and 20 m) had `longer_waves` scores of 1.7
+/// and 2.8, and went unwarned; where the model is the course's the scores are far below the
+/// standard normal's, not near this point: at most −3.1 on 20 well-specified generated
+/// days (every alternative), −1.3 on the ten stationary independent days, −3.2 on the open
+/// set (BENCHMARKS.md, "The surface the data ask for").
+pub const MISMATCH_SCORE: f64 = 1.645;
+
+/// The score beyond which the fit estimates what an alternative asks for, where it can
+/// ([`Alternative::freed`], [`crate::pem::fit`]): changing the model changes every estimate,
+/// so only where the data ask clearly. The independent `soft_patch` days asked for a rising
+/// RMS at 4.9 and 4.1, `steep` for the knee at 11.6 and 5.4; on the generated mixed days a
+/// rising RMS asked at 2.0 on one day whose RMS doubles (a0 3.8 standard errors off,
+/// warned by `longer_waves`).
+pub const ESTIMATE_SCORE: f64 = 3.0;
 
 /// A parameter is put in doubt when the step towards an alternative the data ask for moves
 /// it by at least this many of its standard errors.
@@ -77,13 +106,17 @@ pub enum Alternative {
     /// A shorter corner of the steeper part (a knee in the band's slope), its in-band level
     /// kept.
     ShorterSteepCorner,
+    /// An RMS that rises along the runs (the growth per 100 m above the fitted one, in its
+    /// log).
+    RisingRms,
 }
 
 impl Alternative {
-    pub const ALL: [Alternative; 3] = [
+    pub const ALL: [Alternative; 4] = [
         Alternative::Steeper,
         Alternative::LongerWaves,
         Alternative::ShorterSteepCorner,
+        Alternative::RisingRms,
     ];
 
     /// The stable name in `fit.json`.
@@ -92,6 +125,7 @@ impl Alternative {
             Alternative::Steeper => "steeper_slope",
             Alternative::LongerWaves => "longer_waves",
             Alternative::ShorterSteepCorner => "shorter_steep_corner",
+            Alternative::RisingRms => "rising_rms",
         }
     }
 
@@ -104,6 +138,7 @@ impl Alternative {
             Alternative::ShorterSteepCorner => {
                 s.steep_rms > 0.0 && !steep_vanished && !s.steep_wavelength_free
             }
+            Alternative::RisingRms => !s.rms_growth_free,
         }
     }
 
@@ -112,7 +147,7 @@ impl Alternative {
     /// filter's rounding), for the corners 10 % in their log.
     fn h(self) -> f64 {
         match self {
-            Alternative::Steeper => 0.05,
+            Alternative::Steeper | Alternative::RisingRms => 0.05,
             Alternative::LongerWaves | Alternative::ShorterSteepCorner => 0.1,
         }
     }
@@ -139,6 +174,7 @@ impl Alternative {
             Alternative::ShorterSteepCorner => {
                 a.steep_wavelength = s.steep_wavelength * (-t).exp();
             }
+            Alternative::RisingRms => a.rms_growth = s.rms_growth * t.exp(),
         }
         a
     }
@@ -154,7 +190,28 @@ impl Alternative {
             Alternative::ShorterSteepCorner => {
                 (s.steep_wavelength / SurfaceParam::SteepWavelength.bounds().0).ln()
             }
+            Alternative::RisingRms => (SurfaceParam::RmsGrowth.bounds().1 / s.rms_growth).ln(),
         }
+    }
+
+    /// The surface model `s` with the alternative's parameter estimated, where the fit can
+    /// estimate it from its estimate: the RMS's growth, the steeper part's corner. Not the
+    /// steeper part itself (configured off, it stays off) nor the longer corner (estimated,
+    /// it went to 61–171 m on the independent `dunes` days and took a1 to its bound, c0 and
+    /// e0 11–22 % off: BENCHMARKS.md, "Courses of other spectra").
+    pub(super) fn freed(self, s: &SurfaceModel) -> Option<SurfaceModel> {
+        let mut out = *s;
+        match self {
+            Alternative::RisingRms => out.rms_growth_free = true,
+            Alternative::ShorterSteepCorner => out.steep_wavelength_free = true,
+            Alternative::Steeper | Alternative::LongerWaves => return None,
+        }
+        Some(out)
+    }
+
+    /// The alternative of a check's `key`.
+    pub(super) fn of_key(key: &str) -> Option<Alternative> {
+        Alternative::ALL.into_iter().find(|a| a.key() == key)
     }
 
     /// What the data would ask for, and what the user can do about it.
@@ -171,6 +228,10 @@ impl Alternative {
             Alternative::ShorterSteepCorner => (
                 "a knee in the surface's slope inside its band (the steeper part's corner shorter)",
                 "`[fit.surface] steep_wavelength_free = true` estimates that corner",
+            ),
+            Alternative::RisingRms => (
+                "a surface whose RMS rises along the runs",
+                "`[fit.surface] rms_growth_free = true` estimates its growth",
             ),
         }
     }
@@ -269,6 +330,7 @@ impl Step {
                 })
                 .collect(),
             change_std: (0..n_model).map(|i| d[i] / cov[(i, i)].sqrt()).collect(),
+            estimated: false,
         }
     }
 }
@@ -420,12 +482,10 @@ fn one_check(
 /// 20 generated n⁻² days and on the independent control, `rough`, `corrugated` and
 /// `soft_patch` days (every estimate there within 3.5 %).
 pub(super) fn warning(c: &MismatchCheck, names: &[&str], estimate: &[f64]) -> Option<Warning> {
-    if c.score < MISMATCH_SCORE {
+    if c.score < MISMATCH_SCORE || c.estimated {
         return None;
     }
-    let alt = Alternative::ALL
-        .into_iter()
-        .find(|a| a.key() == c.alternative)?;
+    let alt = Alternative::of_key(c.alternative)?;
     let doubt: Vec<usize> = (0..names.len())
         .filter(|&i| c.change_std[i].abs() >= MISMATCH_SHIFT)
         .collect();
@@ -481,7 +541,10 @@ pub(super) fn widen(res: &mut FitResult, log: &[bool]) {
     let Some(checks) = res.pem.as_ref().map(|p| p.mismatch.clone()) else {
         return;
     };
-    for c in checks.iter().filter(|c| c.score >= MISMATCH_SCORE) {
+    for c in checks
+        .iter()
+        .filter(|c| c.score >= MISMATCH_SCORE && !c.estimated)
+    {
         for i in 0..res.estimate.len() {
             let x = res.estimate[i];
             let (l, h) = res.ci95[i];
@@ -520,6 +583,7 @@ mod tests {
             step: 1.5,
             change: change_std.iter().map(|c| 0.01 * c).collect(),
             change_std: change_std.to_vec(),
+            estimated: false,
         }
     }
 
@@ -533,10 +597,10 @@ mod tests {
         // (score, change in standard errors, the parameters named; none: no warning)
         type Case<'a> = (f64, [f64; 3], Option<&'a [&'a str]>);
         let cases: [Case; 5] = [
-            (2.9, [0.2, -2.4, 2.2], None),
+            (1.6, [0.2, -2.4, 2.2], None),
             (8.0, [0.2, -0.9, 0.99], Some(&[])),
             (8.0, [0.2, -2.4, 2.2], Some(&["c0", "e0"])),
-            (3.0, [-1.0, 0.0, 0.0], Some(&["f0"])),
+            (MISMATCH_SCORE, [-1.0, 0.0, 0.0], Some(&["f0"])),
             (-8.0, [5.0, 5.0, 5.0], None),
         ];
         for (score, change_std, named) in cases {
@@ -556,6 +620,12 @@ mod tests {
                 }
             }
         }
+        // A check the fit then estimated is answered: the result is the richer model's.
+        let answered = MismatchCheck {
+            estimated: true,
+            ..check(8.0, [0.2, -2.4, 2.2])
+        };
+        assert!(warning(&answered, &names, &estimate).is_none());
     }
 
     /// The alternatives move the surface model in their own coordinate and apply only
@@ -595,14 +665,66 @@ mod tests {
             "the steeper part's variance moved by {kept}"
         );
         assert_eq!(longer.steep_wavelength, with_steep.steep_wavelength);
+        // A rising RMS: the growth's factor, every other surface parameter as it was.
+        assert!(Alternative::RisingRms.applies(&s, false));
+        let rising = Alternative::RisingRms.at(&s, 0.3);
+        assert!((rising.rms_growth - 0.3f64.exp()).abs() < 1e-12);
+        assert_eq!(
+            SurfaceModel {
+                rms_growth: s.rms_growth,
+                ..rising
+            },
+            s
+        );
         let free = SurfaceModel {
             wavelength_max_free: true,
             steep_rms: 0.002,
             steep_rms_free: true,
             steep_wavelength_free: true,
+            rms_growth_free: true,
             ..s
         };
         assert!(Alternative::ALL.iter().all(|a| !a.applies(&free, false)));
+    }
+
+    /// What a fit estimates where the data ask: the growth and the steeper part's corner,
+    /// each alone, and neither the steeper part nor the longer corner; an alternative so
+    /// freed no longer applies.
+    #[test]
+    fn the_fit_estimates_the_growth_and_the_knee_where_asked() {
+        let s = SurfaceModel {
+            steep_rms: 0.002,
+            steep_rms_free: true,
+            ..SurfaceModel::n2_for_tests(0.4)
+        };
+        let grown = Alternative::RisingRms
+            .freed(&s)
+            .expect("the growth is estimable");
+        assert_eq!(
+            grown,
+            SurfaceModel {
+                rms_growth_free: true,
+                ..s
+            }
+        );
+        assert!(!Alternative::RisingRms.applies(&grown, false));
+        let knee = Alternative::ShorterSteepCorner
+            .freed(&s)
+            .expect("the corner is estimable");
+        assert_eq!(
+            knee,
+            SurfaceModel {
+                steep_wavelength_free: true,
+                ..s
+            }
+        );
+        assert!(!Alternative::ShorterSteepCorner.applies(&knee, false));
+        assert_eq!(Alternative::Steeper.freed(&s), None);
+        assert_eq!(Alternative::LongerWaves.freed(&s), None);
+        for a in Alternative::ALL {
+            assert_eq!(Alternative::of_key(a.key()), Some(a));
+        }
+        assert_eq!(Alternative::of_key("flatter"), None);
     }
 
     /// The line search goes no further than the alternative's surface parameter's bound.
@@ -619,5 +741,8 @@ mod tests {
         let at_bound = longer.at(&s, longer.t_max(&s)).wavelength_max;
         assert!((at_bound - SurfaceParam::WavelengthMax.bounds().1).abs() < 1e-9);
         assert_eq!(Alternative::Steeper.t_max(&s), f64::INFINITY);
+        let rising = Alternative::RisingRms;
+        let at_bound = rising.at(&s, rising.t_max(&s)).rms_growth;
+        assert!((at_bound - SurfaceParam::RmsGrowth.bounds().1).abs() < 1e-9);
     }
 }

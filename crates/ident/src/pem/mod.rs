@@ -32,19 +32,21 @@
 //! change along a run by `g^(2x/100 m)` (`g` the RMS's factor per 100 m, `x` the distance
 //! from the run's start): the noise of `h₁` and `g₁` above times that factor.
 //!
-//! Why the growth is not on by default: on the independent `soft_patch` days (the RMS rising
-//! 3 → 7 mm over 180 m) it takes the static sinkage from −5.1 … −6.7 % to −2.5 … −3.4 %
-//! (g 1.28, 1.32; 1.31, 1.35 since the surface block is discretized exactly), but on every
-//! stationary course it ends below 1, ours and the independent ones alike (well specified:
-//! 0.83–0.86; the ten stationary independent days 0.81–0.92, 0.83–0.99 with the exact block):
-//! something that changes with the speed, which rises along every run, reads as a falling
-//! RMS. On the filter's own surface model (0.94) that was the covariance step's error, which
-//! grew with the speed; with the surface block exact ([`crate::kalman::BlockSeries`]) it ends
-//! at 0.98–0.99 there, so what is left on the other courses is the surface model's. Freed it moved
-//! the open set's f0 by +0.54 points, made the vehicle mass's tolerance 92 % of f0's variance
-//! (f0's interval ±2.4 → ±7.5 %), and on the generated mix cut a0's and a1's median errors
-//! (8.75 → 5.32, 20.4 → 16.1 %) but sent one day to a1 +205 % and f0 out on 2 of 20
-//! (BENCHMARKS.md, "A growing RMS along the run").
+//! Why the growth is not free on every fit: on every stationary course it ends below 1,
+//! ours and the independent ones alike (well specified: 0.83–0.86; the ten stationary
+//! independent days 0.81–0.92, 0.83–0.99 with the exact block): something that changes with
+//! the speed, which rises along every run, reads as a falling RMS. On the filter's own
+//! surface model (0.94) that was the covariance step's error, which grew with the speed; with
+//! the surface block exact ([`crate::kalman::BlockSeries`]) it ends at 0.98–0.99 there, so
+//! what is left on the other courses is the surface model's. Freed on every fit it moved the
+//! open set's f0 by +0.54 points and made the vehicle mass's tolerance 92 % of f0's variance
+//! (BENCHMARKS.md, "A growing RMS along the run"). So it is estimated only where the data ask
+//! for a rising RMS (the `rising_rms` check of [`mismatch`], one-sided, so the falling
+//! artifact never asks), as the steeper part's corner only where they ask for a knee
+//! (`estimate_asked`, on in `sandvib fit`): on the independent `soft_patch` days (the RMS
+//! rising 3 → 7 mm over 180 m) the static sinkage went from −5.5 … −6.9 % to −3.0 … −3.2 %,
+//! on `steep` day 1 (the knee) f0, c0, e0 from +4.9, −4.7, +4.4 % to +0.2, −0.2, −0.4 %
+//! (BENCHMARKS.md, "The surface the data ask for").
 //!
 //! Why the steeper part (issue 32): the in-band slope is confounded with the sinkage lag
 //! e0 (both shape how the surface reaches z_t in distance), so a course steeper than n⁻²
@@ -111,6 +113,7 @@ use crate::error::IdentError;
 use crate::estimates::FitResult;
 use crate::settings::{FitRun, FitSettings, ProgressFn};
 use maximize::{Screened, Stage};
+use sandvib_model::{Warning, WarningCode};
 use split::{LoadLine, StaticSplit};
 use vehicle::VehicleSplit;
 
@@ -148,6 +151,10 @@ pub fn fit(
         res.simulations += first.simulations;
         res.starts = first.starts;
         (fit, pem)
+    };
+    let (fit, pem) = match pem.estimate_asked {
+        true => estimate_asked(runs, (&fit, &pem), progress.clone(), &chosen, &mut res)?,
+        false => (fit, pem),
     };
     let fitted = vehicle::apply(runs, &res.vehicle);
     if let Some(split) = StaticSplit::of(&fitted, &fit, &res) {
@@ -206,6 +213,83 @@ fn screening_fit(
     res.simulations += first.simulations;
     res.starts = first.starts;
     Ok((res, screened))
+}
+
+/// Where the data ask for a surface parameter the model holds and the fit can estimate
+/// (a check of [`mismatch`] beyond [`mismatch::ESTIMATE_SCORE`] whose alternative is
+/// [`mismatch::Alternative::freed`]), the fit again from `res`'s estimate with it
+/// estimated; kept where its likelihood is the higher, the checks that asked for it then in
+/// its report marked `estimated`. The settings of the fit kept.
+///
+/// Why: the score says where the data ask for more of the model; estimating what they ask
+/// for there, and only there, leaves every fit where no check fires as it was (the open set,
+/// the sample, every well-specified generated day) and takes the model to the course where
+/// one does. Freed on every fit, the RMS's growth ended at 0.83–0.99 on stationary courses
+/// and moved the open set's f0 by 0.5 points; the steeper part's corner took a knee on n⁻²
+/// courses at 3.5 times the fit's time (BENCHMARKS.md, "Courses of other spectra", "A
+/// growing RMS along the run").
+fn estimate_asked(
+    runs: &[FitRun],
+    (fit, pem): (&FitSettings, &PemSettings),
+    progress: Option<ProgressFn>,
+    vehicle: &VehicleSplit,
+    res: &mut FitResult,
+) -> Result<(FitSettings, PemSettings), IdentError> {
+    let unchanged = || Ok((fit.clone(), pem.clone()));
+    let Some(report) = res.pem.as_ref() else {
+        return unchanged();
+    };
+    let mut richer = pem.clone();
+    let mut asked = Vec::new();
+    for c in &report.mismatch {
+        let freed = mismatch::Alternative::of_key(c.alternative)
+            .filter(|_| c.score >= mismatch::ESTIMATE_SCORE)
+            .and_then(|a| a.freed(&richer.surface));
+        if let Some(s) = freed {
+            richer.surface = s;
+            asked.push(MismatchCheck {
+                estimated: true,
+                ..c.clone()
+            });
+        }
+    }
+    if asked.is_empty() {
+        return unchanged();
+    }
+    let (fit2, pem2) = from_estimate(fit, &richer, res);
+    let stage = Stage {
+        from_estimate: true,
+        ..Stage::start(vehicle)
+    };
+    let mut refit = match maximize::fit_once(runs, &fit2, &pem2, progress, &stage) {
+        Ok(r) => r,
+        Err(e) => {
+            let which: Vec<&str> = asked.iter().map(|c| c.alternative).collect();
+            res.warnings.push(Warning::new(
+                WarningCode::RefitFailed,
+                format!(
+                    "the fit with the surface the data ask for ({}) failed ({}), so the result is the simpler model's",
+                    which.join(", "),
+                    crate::error::chain(&e)
+                ),
+            ));
+            return unchanged();
+        }
+    };
+    let nll = |r: &FitResult| r.pem.as_ref().map_or(f64::INFINITY, |p| p.nll_final);
+    if nll(&refit) >= nll(res) {
+        return unchanged();
+    }
+    refit.cost_initial = res.cost_initial;
+    refit.iterations += res.iterations;
+    refit.simulations += res.simulations;
+    refit.starts = res.starts.clone();
+    if let Some(p) = refit.pem.as_mut() {
+        p.nll_initial = res.pem.as_ref().map_or(p.nll_initial, |q| q.nll_initial);
+        p.mismatch.extend(asked);
+    }
+    *res = refit;
+    Ok((fit2, pem2))
 }
 
 /// The settings of a refit from `res`'s estimate: the model parameters and the surface's

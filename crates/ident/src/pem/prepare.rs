@@ -31,6 +31,10 @@ pub struct PemSettings {
     /// Innovations of the first `burn_in` seconds of each run are not in the likelihood:
     /// the filter starts from a guessed state.
     pub burn_in: f64,
+    /// Where a mismatch check asks for a surface parameter the model holds and can
+    /// estimate (a rising RMS, a knee in the steeper part), the fit estimates it from its
+    /// estimate ([`crate::pem::fit`]).
+    pub estimate_asked: bool,
 }
 
 /// One measurement: time, channel index, value.

@@ -198,6 +198,7 @@ pub fn pem_defaults() -> PemSettings {
             rms_growth: 1.0,
             rms_growth_free: false,
         },
+        estimate_asked: false,
         channels: CHANNELS.iter().map(|c| c.to_string()).collect(),
         noise: Vec::new(),
         block: 1.0,

@@ -169,6 +169,7 @@ pub fn pem_settings(
         noise,
         block: cfg.block,
         burn_in: 0.2,
+        estimate_asked: sf.estimate_asked,
     })
 }
 
