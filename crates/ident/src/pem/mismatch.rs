@@ -199,7 +199,7 @@ impl Alternative {
     /// steeper part itself (configured off, it stays off) nor the longer corner (estimated,
     /// it went to 61–171 m on the independent `dunes` days and took a1 to its bound, c0 and
     /// e0 11–22 % off: BENCHMARKS.md, "Courses of other spectra").
-    pub(super) fn freed(self, s: &SurfaceModel) -> Option<SurfaceModel> {
+    pub fn freed(self, s: &SurfaceModel) -> Option<SurfaceModel> {
         let mut out = *s;
         match self {
             Alternative::RisingRms => out.rms_growth_free = true,
@@ -210,7 +210,7 @@ impl Alternative {
     }
 
     /// The alternative of a check's `key`.
-    pub(super) fn of_key(key: &str) -> Option<Alternative> {
+    pub fn of_key(key: &str) -> Option<Alternative> {
         Alternative::ALL.into_iter().find(|a| a.key() == key)
     }
 
