@@ -528,6 +528,26 @@ pub(super) fn warning(c: &MismatchCheck, names: &[&str], estimate: &[f64]) -> Op
     )
 }
 
+/// What the fit estimated because the data asked for it (a check marked `estimated`), for
+/// the user: what they asked for, the score, and the value the fit gave it in `s`, the
+/// fitted surface model. None for a check that was not estimated.
+pub fn estimated_note(c: &MismatchCheck, s: &SurfaceModel) -> Option<String> {
+    let alt = Alternative::of_key(c.alternative).filter(|_| c.estimated)?;
+    let value = match alt {
+        Alternative::RisingRms => format!("the RMS's growth {:.3} per 100 m", s.rms_growth),
+        Alternative::ShorterSteepCorner => {
+            format!("the steeper part's corner {:.2} m", s.steep_wavelength)
+        }
+        Alternative::Steeper | Alternative::LongerWaves => return None,
+    };
+    Some(format!(
+        "the data ask for {} (`{}`, score {:.1}), so the fit estimated it: {value}",
+        alt.what().0,
+        c.alternative,
+        c.score
+    ))
+}
+
 /// Widens each model parameter's interval to hold the same interval moved by the step
 /// towards every alternative the data ask for (score beyond [`MISMATCH_SCORE`]): the
 /// union of what the fitted model and the nearest richer one say (`log` per parameter:
@@ -620,12 +640,29 @@ mod tests {
                 }
             }
         }
-        // A check the fit then estimated is answered: the result is the richer model's.
+        // A check the fit then estimated is answered: the result is the richer model's, and
+        // what it estimated is said instead.
         let answered = MismatchCheck {
+            alternative: Alternative::RisingRms.key(),
             estimated: true,
             ..check(8.0, [0.2, -2.4, 2.2])
         };
         assert!(warning(&answered, &names, &estimate).is_none());
+        let s = SurfaceModel {
+            rms_growth: 1.31,
+            rms_growth_free: true,
+            ..SurfaceModel::n2_for_tests(0.4)
+        };
+        let note = estimated_note(&answered, &s).expect("a note for an estimated check");
+        assert!(
+            note.contains("rising_rms") && note.contains("1.310"),
+            "{note}"
+        );
+        let not_estimated = MismatchCheck {
+            estimated: false,
+            ..answered
+        };
+        assert_eq!(estimated_note(&not_estimated, &s), None);
     }
 
     /// The alternatives move the surface model in their own coordinate and apply only
