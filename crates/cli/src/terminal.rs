@@ -71,12 +71,8 @@ pub fn print_fit(fit: &FitStage) {
         "cost {:.6e} -> {:.6e} in {} iterations, {} simulations, {:.2} s",
         res.cost_initial, res.cost_final, res.iterations, res.simulations, fit.report.wall_time_s
     );
-    if let Some(pem) = &res.pem {
-        for c in &pem.mismatch {
-            if let Some(note) = sandvib_ident::pem::mismatch::estimated_note(c, &pem.model) {
-                println!("surface: {note}");
-            }
-        }
+    for note in sandvib_ident::pem::mismatch::estimated_notes(res) {
+        println!("surface: {note}");
     }
     for w in &res.warnings {
         println!("warning: {w}");

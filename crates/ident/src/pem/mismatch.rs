@@ -548,6 +548,15 @@ pub fn estimated_note(c: &MismatchCheck, s: &SurfaceModel) -> Option<String> {
     ))
 }
 
+/// [`estimated_note`] of every check of `res` the fit estimated.
+pub fn estimated_notes(res: &FitResult) -> Vec<String> {
+    res.pem.as_ref().map_or_else(Vec::new, |p| {
+        (p.mismatch.iter())
+            .filter_map(|c| estimated_note(c, &p.model))
+            .collect()
+    })
+}
+
 /// Widens each model parameter's interval to hold the same interval moved by the step
 /// towards every alternative the data ask for (score beyond [`MISMATCH_SCORE`]): the
 /// union of what the fitted model and the nearest richer one say (`log` per parameter:
