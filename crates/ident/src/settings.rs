@@ -54,6 +54,23 @@ pub struct FitSettings {
     pub starts: usize,
 }
 
+impl FitSettings {
+    /// These settings with the start at an earlier fit's `estimate` (one value per free
+    /// parameter), clamped into the bounds: an estimate at a bound comes back from the
+    /// optimizer's log a rounding outside it (a0 at 1e-7 m/N as 9.99999…e-8 on the fault
+    /// variant `m01_body_late40ms`), and a start outside the bounds is refused.
+    pub fn starting_at(&self, estimate: &[f64]) -> FitSettings {
+        let initial = (estimate.iter().enumerate())
+            .take(self.free.len())
+            .map(|(i, x)| x.clamp(self.lower[i], self.upper[i]))
+            .collect();
+        FitSettings {
+            initial,
+            ..self.clone()
+        }
+    }
+}
+
 /// The loss on each scaled residual `r`: least squares, or a robust loss that grows only
 /// linearly for large residuals so that outliers (a dropped GNSS sample, a spike) do not
 /// pull the fit. Each is applied as the residual `r̃` with `r̃²/2 = ρ(r)`, so the same

@@ -79,8 +79,8 @@ use sandvib_model::{Warning, WarningCode};
 /// standard errors (a1 3.9 and 3.1, bands to 50 and 20 m) had `longer_waves` scores of 1.7
 /// and 2.8, and went unwarned; where the model is the course's the scores are far below the
 /// standard normal's, not near this point: at most −3.1 on 20 well-specified generated
-/// days (every alternative), −1.3 on the ten stationary independent days, −3.2 on the open
-/// set (BENCHMARKS.md, "The surface the data ask for").
+/// days (every alternative), −2.1 on the independent `control`, `corrugated` and `rough`
+/// days, −1.3 on `steep` once its corner is estimated, −3.2 on the open set (BENCHMARKS.md, "The surface the data ask for").
 pub const MISMATCH_SCORE: f64 = 1.645;
 
 /// The score beyond which the fit estimates what an alternative asks for, where it can

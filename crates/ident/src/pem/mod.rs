@@ -293,21 +293,13 @@ fn estimate_asked(
 }
 
 /// The settings of a refit from `res`'s estimate: the model parameters and the surface's
-/// model start there. An estimate at a bound comes back from the optimizer's log a rounding
-/// outside it (a0 at its 1e-7 m/N as 9.99999…e-8 on a faulted open-set variant), and a start
-/// outside the bounds is refused, so the start is clamped into them.
+/// model start there (clamped into the bounds: [`FitSettings::starting_at`]).
 fn from_estimate(
     fit: &FitSettings,
     pem: &PemSettings,
     res: &FitResult,
 ) -> (FitSettings, PemSettings) {
-    let initial = (res.estimate.iter().enumerate())
-        .map(|(i, x)| x.clamp(fit.lower[i], fit.upper[i]))
-        .collect();
-    let fit = FitSettings {
-        initial,
-        ..fit.clone()
-    };
+    let fit = fit.starting_at(&res.estimate);
     let pem = surface::pem_at_estimate(pem, res);
     (fit, pem)
 }

@@ -532,14 +532,7 @@ impl ClockStep<'_> {
                 cs.estimate.push((o.run.clone(), c.clone()));
             }
             self.realign(&o, &applied, runs, ingested)?;
-            let mut again = self.settings.clone();
-            // An estimate at a bound comes back from the optimizer's log a rounding outside
-            // it (a0 at 1e-7 m/N as 9.99999…e-8 on the fault variant `m01_body_late40ms`),
-            // and a start outside the bounds is refused.
-            again.initial = (current.estimate.iter().enumerate())
-                .take(self.settings.free.len())
-                .map(|(i, x)| x.clamp(self.settings.lower[i], self.settings.upper[i]))
-                .collect();
+            let again = self.settings.starting_at(&current.estimate);
             current = sandvib_ident::pem::fit(runs, &again, self.pem, Some(self.progress.clone()))
                 .map_err(identifying("the fit on clock-aligned data failed"))?;
             round += 1;
