@@ -415,6 +415,15 @@ fn the_report_and_fit_json_say_what_holds_a0_and_a1() {
         ),
         "the report does not say what holds a0 and a1"
     );
+    // And the surface the filter tracked, as fit.json has it.
+    let surface = &fit["prediction_error"]["surface"];
+    let said = format!(
+        "The surface under the runs (the filter's model at the estimate): height {:.2} mm RMS, low-pass corner {:.2} m, longest wavelength {:.1} m",
+        1e3 * surface["rms"].as_f64().unwrap(),
+        surface["wavelength_min"].as_f64().unwrap(),
+        surface["wavelength_max"].as_f64().unwrap()
+    );
+    assert!(page.contains(&said), "the report does not say: {said}");
     // The data-quality section: on the sample, nothing was found.
     assert!(
         page.contains("<h2>Data quality</h2>")

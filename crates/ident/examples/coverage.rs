@@ -30,6 +30,10 @@
 //! out to 50 m, washboards, a rising RMS; see `mix_course`), with `COVERAGE_REALISTIC=1`
 //! drawn as the independent `open-surfaces` generator draws its courses (1 500 sinusoids
 //! uniform in wavenumber from 0.2 m, complex-Gaussian amplitudes, a 0.2 m tyre envelope),
+//! `COVERAGE_ORACLE=1` (per day the mean surface height under each run, the a0, a1 and the
+//! sinkages at the two loads of the line through the static sinkages plus them, which is
+//! what the levels alone tell since the resistance sees the sinkage plus the surface under
+//! it, beside the fit's sinkages; and their medians),
 //! `COVERAGE_NOISE_TRUE=1` (the logger's noise levels given instead of estimated),
 //! `COVERAGE_VERBOSE=1` (every warning, the surface and the noise and innovations per
 //! channel).
@@ -58,16 +62,73 @@ fn params(vehicle: &str) -> Params {
     Params::new(v, s)
 }
 
-/// One run on its own surface ([`common::generated_run`]).
-fn run(dir: &Path, map: &ChannelMap, run: &common::DayRun) -> FitRun {
-    let surface = if std::env::var_os("COVERAGE_SURFACE_MODEL").is_some() {
+/// The surface of one run.
+fn surface_of(run: &common::DayRun) -> Surface {
+    if std::env::var_os("COVERAGE_SURFACE_MODEL").is_some() {
         common::model_surface(run.seed)
     } else if std::env::var_os("COVERAGE_MIX").is_some() {
         Surface::new(&mix_course(run.seed / 1000, run.seed)).unwrap()
     } else {
         common::course_surface(run.seed)
-    };
+    }
+}
+
+/// With `COVERAGE_ORACLE=1`, per run its static load and the mean surface height under it
+/// ([`common::mean_height_under`]).
+type Heights = std::cell::RefCell<Vec<(f64, f64)>>;
+
+/// One run on its own surface ([`common::generated_run`]).
+fn run(dir: &Path, map: &ChannelMap, run: &common::DayRun, heights: &Heights) -> FitRun {
+    let surface = surface_of(run);
+    if std::env::var_os("COVERAGE_ORACLE").is_some() {
+        let load = sandvib_model::Plant::new(run.params).static_load();
+        heights
+            .borrow_mut()
+            .push((load, common::mean_height_under(run, &surface)));
+    }
     common::generated_run(dir, map, run, &surface)
+}
+
+/// The line through the runs' static sinkages plus the mean surface height under each
+/// (least squares over the runs): what a fit that got everything else exactly right would
+/// read from the levels alone, since the resistance sees `f0 (a0 W + a1 + h̄)`. Its relative
+/// errors against the truth `a0`, `a1`, and of its sinkage at the least and the largest
+/// load. Not a bound on a fit: on 20 mixed days the fit's sinkage was within 1.5 % (median)
+/// where the levels alone are off by up to 25 % (BENCHMARKS.md, "The longer corner where
+/// asked, and what the levels tell").
+fn oracle_split(heights: &[(f64, f64)], a0: f64, a1: f64) -> [f64; 4] {
+    let n = heights.len() as f64;
+    let (sw, ss) = heights.iter().fold((0.0, 0.0), |(sw, ss), (w, h)| {
+        (sw + w, ss + a0 * w + a1 + h)
+    });
+    let (mw, ms) = (sw / n, ss / n);
+    let (sxy, sxx) = heights.iter().fold((0.0, 0.0), |(sxy, sxx), (w, h)| {
+        let s = a0 * w + a1 + h;
+        (sxy + (w - mw) * (s - ms), sxx + (w - mw) * (w - mw))
+    });
+    let b0 = sxy / sxx;
+    let b1 = ms - b0 * mw;
+    let at = |w: f64| (b0 * w + b1) / (a0 * w + a1) - 1.0;
+    let lo = heights.iter().map(|h| h.0).fold(f64::INFINITY, f64::min);
+    let hi = heights
+        .iter()
+        .map(|h| h.0)
+        .fold(f64::NEG_INFINITY, f64::max);
+    [b0 / a0 - 1.0, b1 / a1 - 1.0, at(lo), at(hi)]
+}
+
+/// The fit's static sinkage at its least and largest load against the truth `a0 W + a1`
+/// there (relative errors): from the loads' line, or, where the fit could not split the
+/// sinkage, its one sum at the mean load (twice).
+fn fit_sinkages(res: &sandvib_ident::FitResult, a0: f64, a1: f64) -> Option<[f64; 2]> {
+    let p = res.pem.as_ref()?;
+    if let Some(s) = &p.static_sinkage {
+        let e = s.sum / (a0 * s.load + a1) - 1.0;
+        return Some([e, e]);
+    }
+    let l = p.load_sinkages.as_ref()?;
+    let err = |i: usize| l.sum[i] / (a0 * l.loads[i] + a1) - 1.0;
+    Some([err(0), err(l.loads.len() - 1)])
 }
 
 /// The course of `day` in the mix of issue 32 (`COVERAGE_MIX=1`): waviness drawn uniform in
@@ -164,6 +225,10 @@ fn main() {
     // Per day: the largest |error| in standard errors, and whether the mismatch warning fired.
     let mut mismatch: Vec<(f64, bool)> = Vec::new();
     let names: Vec<&str> = free.iter().map(|id| id.info().name).collect();
+    // With `COVERAGE_ORACLE=1`: per day the |error| of a0 and a1 that the mean heights alone give.
+    let mut oracle: Vec<[f64; 4]> = Vec::new();
+    // And the fit's static sinkage at the two loads, relative errors.
+    let mut sinkages: Vec<[f64; 2]> = Vec::new();
     println!("day  {}  time", names.join("  "));
     for day in first..first + days {
         if std::env::var_os("COVERAGE_MIX").is_some() {
@@ -191,7 +256,25 @@ fn main() {
                 }
             );
         }
-        let runs = common::generated_day((&ev, &loaded), day, &|d| run(&dir, &map, d));
+        let heights = Heights::default();
+        let runs = common::generated_day((&ev, &loaded), day, &|d| run(&dir, &map, d, &heights));
+        let heights = heights.into_inner();
+        if !heights.is_empty() {
+            let o = oracle_split(&heights, truth[2], truth[3]);
+            let h: Vec<String> = heights
+                .iter()
+                .map(|(_, h)| format!("{:+.2}", 1e3 * h))
+                .collect();
+            println!(
+                "      oracle: mean heights {} mm; the line through the sinkages plus them: a0 {:+.1} %, a1 {:+.1} %, sinkage {:+.1} / {:+.1} %",
+                h.join(" "),
+                1e2 * o[0],
+                1e2 * o[1],
+                1e2 * o[2],
+                1e2 * o[3]
+            );
+            oracle.push(o);
+        }
         let t = Instant::now();
         let res = match fit(&runs, &fs, &pem, None) {
             Ok(r) => r,
@@ -262,6 +345,14 @@ fn main() {
                 .collect();
             println!("      refitted there: {}", refit.join(", "));
         }
+        if let Some(f) = fit_sinkages(&res, truth[2], truth[3]).filter(|_| !oracle.is_empty()) {
+            println!(
+                "      the fit's static sinkage {:+.1} / {:+.1} %",
+                1e2 * f[0],
+                1e2 * f[1]
+            );
+            sinkages.push(f);
+        }
         let (z, warn) = mismatch_line(&res, &truth);
         println!(
             "{line}  {:.1} s, {} iterations",
@@ -317,6 +408,27 @@ fn main() {
             inside[i],
             100.0 * med,
             warned[i]
+        );
+    }
+    if !oracle.is_empty() {
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        let of = |v: &[[f64; 4]], i: usize| 1e2 * median(v.iter().map(|o| o[i].abs()).collect());
+        println!(
+            "oracle (the levels alone, with the mean heights under the runs): median |error| a0 {:.2} %, a1 {:.2} %, sinkage {:.2} / {:.2} %",
+            of(&oracle, 0),
+            of(&oracle, 1),
+            of(&oracle, 2),
+            of(&oracle, 3)
+        );
+        let fs = |i: usize| 1e2 * median(sinkages.iter().map(|s| s[i].abs()).collect());
+        println!(
+            "the fit's static sinkage: median |error| {:.2} / {:.2} % ({} days)",
+            fs(0),
+            fs(1),
+            sinkages.len()
         );
     }
     let far: Vec<bool> = mismatch.iter().filter(|m| m.0 > 3.0).map(|m| m.1).collect();

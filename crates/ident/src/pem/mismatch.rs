@@ -196,9 +196,13 @@ impl Alternative {
 
     /// The surface model `s` with the alternative's parameter estimated, where the fit can
     /// estimate it from its estimate: the RMS's growth, the steeper part's corner. Not the
-    /// steeper part itself (configured off, it stays off) nor the longer corner (estimated,
+    /// steeper part itself (configured off, it stays off) nor the longer corner. Estimated,
     /// it went to 61–171 m on the independent `dunes` days and took a1 to its bound, c0 and
-    /// e0 11–22 % off: BENCHMARKS.md, "Courses of other spectra").
+    /// e0 11–22 % off (BENCHMARKS.md, "Courses of other spectra"). Moved out to 20 m where
+    /// asked (score ≥ 3), it took `dunes`' static sinkage within 5 % (day 2 +10.3 / +12.0 →
+    /// +0.3 / +4.3 %) but on generated mixed days of bands to 20 m a0 +7 → +48 %, a1 −13 →
+    /// −93 % (4.4 standard errors, and no check left to warn) and c0 +0.3 → −9.1 %, e0 +2.1
+    /// → +6.7 % outside its interval (BENCHMARKS.md, "The longer corner where asked").
     pub fn freed(self, s: &SurfaceModel) -> Option<SurfaceModel> {
         let mut out = *s;
         match self {

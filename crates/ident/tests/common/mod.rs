@@ -93,6 +93,29 @@ pub fn generated_run(dir: &Path, map: &ChannelMap, run: &DayRun, surface: &Surfa
     }
 }
 
+/// The mean surface height under generated `run` after its first second (where the fits'
+/// likelihood starts): the part of the resistance's sinkage `f0 z_t` that no measurement
+/// tells from the static sinkage `a0 W + a1` (`examples/coverage`, `COVERAGE_ORACLE=1`).
+/// The run is simulated again as [`generated_run`] simulates it.
+pub fn mean_height_under(run: &DayRun, surface: &Surface) -> f64 {
+    let plant = Plant::new(run.params);
+    let sim = Simulator::new(&plant, surface, 5e-4).unwrap();
+    let high = run.torque_high;
+    let torque = move |t: f64| if t < 1.0 { 20.0 } else { high };
+    let x0 = plant.rolling_state(2.0, 20.0, surface.eval(0.0).0);
+    let n = (GENERATED_DURATION * 1000.0) as usize + 1;
+    let truth = sim.simulate(&torque, x0, 0.0, 1e-3, n).unwrap();
+    let xi = sandvib_model::sim::idx::X;
+    let h: Vec<f64> = truth
+        .t
+        .iter()
+        .zip(&truth.x)
+        .filter(|(t, _)| **t >= 1.0)
+        .map(|(_, x)| surface.eval(x[xi]).0)
+        .collect();
+    h.iter().sum::<f64>() / h.len() as f64
+}
+
 /// The three runs of generated test day `day` (as `examples/coverage` has them): the EV
 /// `vehicles.0` at 190 and 225 Nm, the other vehicle `vehicles.1` at 210 Nm, seeded from
 /// `1000 day`, each made by `make`.

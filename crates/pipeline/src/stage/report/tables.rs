@@ -29,6 +29,32 @@ fn load_line_text(res: &sandvib_ident::FitResult) -> String {
     )
 }
 
+/// The surface the filter tracked under the runs, at the estimate, and what of it the fit
+/// estimated because the data asked (`prediction_error.mismatch[].estimated`); empty for an
+/// output-error fit.
+fn surface_text(res: &sandvib_ident::FitResult) -> String {
+    let Some(p) = res.pem.as_ref() else {
+        return String::new();
+    };
+    let m = &p.model;
+    let growth = if m.rms_growth_free || m.rms_growth != 1.0 {
+        format!(", its RMS times {:.3} per 100 m along a run", m.rms_growth)
+    } else {
+        String::new()
+    };
+    let notes = sandvib_ident::pem::mismatch::estimated_notes(res);
+    format!(
+        " The surface under the runs (the filter's model at the estimate): height {:.2} mm RMS, low-pass corner {:.2} m, longest wavelength {:.1} m{growth}.{}",
+        1e3 * p.surface_rms,
+        m.wavelength_min,
+        m.wavelength_max,
+        notes
+            .iter()
+            .map(|n| format!(" {}{}.", n[..1].to_uppercase(), &n[1..]))
+            .collect::<String>()
+    )
+}
+
 /// The report's tables: parameters, data quality, fit quality, on/off reductions,
 /// calibration.
 pub(super) fn sections(r: &ReportInputs<'_>) -> Vec<Section> {
@@ -147,7 +173,7 @@ fn parameters_section(r: &ReportInputs<'_>) -> Section {
     Section {
         title: "Parameters".into(),
         text: format!(
-            "Fitted to {} run(s) in {} iterations ({} simulations); cost {:.4e} → {:.4e}. {}{}",
+            "Fitted to {} run(s) in {} iterations ({} simulations); cost {:.4e} → {:.4e}. {}{}{}",
             fit.runs.len(),
             res.iterations,
             res.simulations,
@@ -165,7 +191,8 @@ fn parameters_section(r: &ReportInputs<'_>) -> Section {
                         .join("; ")
                 )
             },
-            load_line_text(res)
+            load_line_text(res),
+            surface_text(res)
         ),
         header: [
             "parameter",
