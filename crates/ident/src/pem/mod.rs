@@ -133,28 +133,23 @@ pub fn fit(
         free: Vec::new(),
         held: candidates.clone(),
     };
-    let (mut res, screened) = screening_fit(runs, (fit, pem), progress.clone(), &screen)?;
-    let chosen = vehicle::choose(candidates, &res.vehicle);
-    let (fit, pem) = if chosen.free.is_empty() {
-        (fit.clone(), pem.clone())
-    } else {
-        let (fit, pem) = from_estimate(fit, pem, &res);
-        let first = res;
-        let stage = Stage {
-            from_estimate: true,
-            after: screened.as_ref(),
-            ..Stage::start(&chosen)
-        };
-        res = maximize::fit_once(runs, &fit, &pem, progress.clone(), &stage)?;
-        res.cost_initial = first.cost_initial;
-        res.iterations += first.iterations;
-        res.simulations += first.simulations;
-        res.starts = first.starts;
-        (fit, pem)
-    };
-    let (fit, pem) = match pem.estimate_asked {
-        true => estimate_asked(runs, (&fit, &pem), progress.clone(), &chosen, &mut res)?,
-        false => (fit, pem),
+    let (res, screened) = screening_fit(runs, (fit, pem), progress.clone(), &screen)?;
+    let (fit, pem, chosen, mut res) = vehicle_stage(
+        runs,
+        (fit, pem),
+        progress.clone(),
+        &candidates,
+        (res, screened),
+    )?;
+    let (fit, pem, chosen) = match pem.estimate_asked {
+        true => estimate_asked(
+            runs,
+            (&fit, &pem),
+            progress.clone(),
+            (&candidates, chosen),
+            &mut res,
+        )?,
+        false => (fit, pem, chosen),
     };
     let fitted = vehicle::apply(runs, &res.vehicle);
     if let Some(split) = StaticSplit::of(&fitted, &fit, &res) {
@@ -163,6 +158,34 @@ pub fn fit(
         line.apply(&mut res);
     }
     Ok(res)
+}
+
+/// After a screening fit `res` (every vehicle value held), the values its data determine
+/// ([`vehicle::choose`]) estimated beside the model's parameters, from its estimate; the
+/// screening fit itself where there are none. The settings, the split and the result.
+fn vehicle_stage(
+    runs: &[FitRun],
+    (fit, pem): (&FitSettings, &PemSettings),
+    progress: Option<ProgressFn>,
+    candidates: &[vehicle::VehicleValue],
+    (res, screened): (FitResult, Option<Screened>),
+) -> Result<(FitSettings, PemSettings, VehicleSplit, FitResult), IdentError> {
+    let chosen = vehicle::choose(candidates.to_vec(), &res.vehicle);
+    if chosen.free.is_empty() {
+        return Ok((fit.clone(), pem.clone(), chosen, res));
+    }
+    let (fit, pem) = from_estimate(fit, pem, &res);
+    let stage = Stage {
+        from_estimate: true,
+        after: screened.as_ref(),
+        ..Stage::start(&chosen)
+    };
+    let mut out = maximize::fit_once(runs, &fit, &pem, progress, &stage)?;
+    out.cost_initial = res.cost_initial;
+    out.iterations += res.iterations;
+    out.simulations += res.simulations;
+    out.starts = res.starts;
+    Ok((fit, pem, chosen, out))
 }
 
 /// The fit with every vehicle value held. With the surface's steeper part free, first
@@ -218,8 +241,17 @@ fn screening_fit(
 /// Where the data ask for a surface parameter the model holds and the fit can estimate
 /// (a check of [`mismatch`] beyond [`mismatch::ESTIMATE_SCORE`] whose alternative is
 /// [`mismatch::Alternative::freed`]), the fit again from `res`'s estimate with it
-/// estimated; kept where its likelihood is the higher, the checks that asked for it then in
-/// its report marked `estimated`. The settings of the fit kept.
+/// estimated, its vehicle values screened again (every candidate held, then those its data
+/// determine estimated, as [`fit`] does first); kept where its likelihood is the higher,
+/// the checks that asked for it then in its report marked `estimated`. The settings and
+/// the vehicle split of the fit kept.
+///
+/// Why screened again: the surface decides what the data say about the vehicle. On the
+/// independent `steep` day 2 the vehicle mass was held by its tolerance under the model
+/// without the knee and is determined by the data with it; refitted with the first split,
+/// f0, c0, e0 ended +3.7, −2.8, +2.8 % and the static sinkage −5.2 %, screened again +1.8,
+/// −2.1, +2.0 % and −4.5 % (BENCHMARKS.md, "The vehicle screened again where the surface
+/// changed").
 ///
 /// Why: the score says where the data ask for more of the model; estimating what they ask
 /// for there, and only there, leaves every fit where no check fires as it was (the open set,
@@ -232,12 +264,12 @@ fn estimate_asked(
     runs: &[FitRun],
     (fit, pem): (&FitSettings, &PemSettings),
     progress: Option<ProgressFn>,
-    vehicle: &VehicleSplit,
+    (candidates, chosen): (&[vehicle::VehicleValue], VehicleSplit),
     res: &mut FitResult,
-) -> Result<(FitSettings, PemSettings), IdentError> {
-    let unchanged = || Ok((fit.clone(), pem.clone()));
+) -> Result<(FitSettings, PemSettings, VehicleSplit), IdentError> {
+    let unchanged = |chosen| Ok((fit.clone(), pem.clone(), chosen));
     let Some(report) = res.pem.as_ref() else {
-        return unchanged();
+        return unchanged(chosen);
     };
     let mut richer = pem.clone();
     let mut asked = Vec::new();
@@ -254,14 +286,27 @@ fn estimate_asked(
         }
     }
     if asked.is_empty() {
-        return unchanged();
+        return unchanged(chosen);
     }
+    // The richer model screens the vehicle values again: the surface decides what the
+    // data say about them (the independent `steep` day 2: with the knee's corner
+    // estimated the data determine the vehicle mass, held before).
     let (fit2, pem2) = from_estimate(fit, &richer, res);
+    let screen = VehicleSplit {
+        free: Vec::new(),
+        held: candidates.to_vec(),
+    };
     let stage = Stage {
         from_estimate: true,
-        ..Stage::start(vehicle)
+        screening: true,
+        ..Stage::start(&screen)
     };
-    let mut refit = match maximize::fit_once(runs, &fit2, &pem2, progress, &stage) {
+    let refit = maximize::run_stage(runs, (&fit2, &pem2), progress.clone(), &stage).and_then(
+        |(scr, screened)| {
+            vehicle_stage(runs, (&fit2, &pem2), progress, candidates, (scr, screened))
+        },
+    );
+    let (fit2, pem2, chosen2, mut refit) = match refit {
         Ok(r) => r,
         Err(e) => {
             let which: Vec<&str> = asked.iter().map(|c| c.alternative).collect();
@@ -273,12 +318,12 @@ fn estimate_asked(
                     crate::error::chain(&e)
                 ),
             ));
-            return unchanged();
+            return unchanged(chosen);
         }
     };
     let nll = |r: &FitResult| r.pem.as_ref().map_or(f64::INFINITY, |p| p.nll_final);
     if nll(&refit) >= nll(res) {
-        return unchanged();
+        return unchanged(chosen);
     }
     refit.cost_initial = res.cost_initial;
     refit.iterations += res.iterations;
@@ -289,7 +334,7 @@ fn estimate_asked(
         p.mismatch.extend(asked);
     }
     *res = refit;
-    Ok((fit2, pem2))
+    Ok((fit2, pem2, chosen2))
 }
 
 /// The settings of a refit from `res`'s estimate: the model parameters and the surface's

@@ -21,6 +21,9 @@
 //! 3. The others stay at their file's value; the sensitivity of the estimate to each,
 //!    `−I⁻¹ I_φh` (the Fisher information's regression), times its tolerance, adds
 //!    `S σ² Sᵀ` to the covariance of the free parameters (`propagate`).
+//! 4. Where the fit then estimates a surface parameter the data ask for (`estimate_asked`),
+//!    1–3 again on that surface model, from the estimate: what the data say about the
+//!    vehicle depends on the surface they are read against.
 //!
 //! A value is one factor on every fit run's file value (`f` times the file's, prior
 //! `f ~ N(1, σ_rel)`): the fit runs are one car, at several loads perhaps, and what is not
