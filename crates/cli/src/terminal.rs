@@ -33,22 +33,12 @@ impl Observer for Terminal {
     }
     /// One line per solver iteration, so a long fit shows that it moves.
     fn iteration(&self, p: &Progress) {
-        let mut start = if p.starts > 1 {
-            format!("start {}/{} ", p.start + 1, p.starts)
-        } else {
-            String::new()
-        };
-        if !p.held.is_empty() {
-            let held: Vec<String> = p
-                .held
-                .iter()
-                .map(|(n, v)| format!("{n} = {v:.4e}"))
-                .collect();
-            start += &format!("refit with {} held: ", held.join(", "));
-        }
         eprintln!(
-            "  {start}iteration {:>3}  cost {:.6e}  step {:.3e}",
-            p.iteration, p.cost, p.step
+            "  {}iteration {:>3}  cost {:.6e}  step {:.3e}",
+            p.context(),
+            p.iteration,
+            p.cost,
+            p.step
         );
     }
 }

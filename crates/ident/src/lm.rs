@@ -625,6 +625,7 @@ where
 pub(crate) struct ProgressObserver {
     pub(crate) start: usize,
     pub(crate) starts: usize,
+    pub(crate) stage: &'static str,
     pub(crate) held: Vec<(&'static str, f64)>,
     pub(crate) report: ProgressFn,
 }
@@ -634,6 +635,7 @@ impl Observe<LmState> for ProgressObserver {
         (self.report)(&Progress {
             start: self.start,
             starts: self.starts,
+            stage: self.stage,
             held: self.held.clone(),
             iteration: state.get_iter(),
             cost: state.get_cost(),

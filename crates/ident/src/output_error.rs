@@ -428,6 +428,7 @@ fn run_starts(
             let observer = progress.map(|report| ProgressObserver {
                 start: k,
                 starts: n_starts,
+                stage: "",
                 held: Vec::new(),
                 report: report.clone(),
             });

@@ -116,6 +116,9 @@ pub enum Method {
 pub struct Progress {
     pub start: usize,
     pub starts: usize,
+    /// Which of a fit's stages the iteration is of (a prediction-error fit runs several,
+    /// each from the one before: [`crate::pem::fit`]); empty where there is one.
+    pub stage: &'static str,
     /// Parameters held at these values in a refit after the fit (for example the split of
     /// the static sinkage at one load, `pem::fit`); empty in the fit itself.
     pub held: Vec<(&'static str, f64)>,
@@ -124,12 +127,61 @@ pub struct Progress {
     pub step: f64,
 }
 
+impl Progress {
+    /// What the line's iteration belongs to, for the user: the start of several, the
+    /// stage, the values a refit holds (empty for a fit of one start and one stage).
+    /// Why: each stage counts its iterations from 0 again, which without it looks like a
+    /// fit starting over.
+    pub fn context(&self) -> String {
+        let mut out = if self.starts > 1 {
+            format!("start {}/{} ", self.start + 1, self.starts)
+        } else {
+            String::new()
+        };
+        if !self.stage.is_empty() {
+            out += &format!("[{}] ", self.stage);
+        }
+        if !self.held.is_empty() {
+            let held: Vec<String> = (self.held.iter())
+                .map(|(n, v)| format!("{n} = {v:.4e}"))
+                .collect();
+            out += &format!("refit with {} held: ", held.join(", "));
+        }
+        out
+    }
+}
+
 /// Receives the progress of a fit; called from the solver threads.
 pub type ProgressFn = Arc<dyn Fn(&Progress) + Send + Sync>;
 
 #[cfg(test)]
 mod tests {
-    use super::Loss;
+    use super::{Loss, Progress};
+
+    /// A progress line says which start, stage and held values its iteration is of, and
+    /// nothing where there is one start and one stage.
+    #[test]
+    fn progress_says_what_its_iteration_belongs_to() {
+        let mut p = Progress {
+            start: 0,
+            starts: 1,
+            stage: "",
+            held: Vec::new(),
+            iteration: 3,
+            cost: 1.0,
+            step: 0.1,
+        };
+        assert_eq!(p.context(), "");
+        p.stage = "the surface the data ask for";
+        assert_eq!(p.context(), "[the surface the data ask for] ");
+        p.starts = 3;
+        p.start = 1;
+        p.held = vec![("a0", 2e-6)];
+        assert_eq!(
+            p.context(),
+            "start 2/3 [the surface the data ask for] refit with a0 = 2.0000e-6 held: "
+        );
+    }
 
     /// `r̃²/2` must equal the loss `ρ(r)` and keep the sign of `r`.
     fn check((loss, d): (Loss, f64), r: f64, rho: f64) {

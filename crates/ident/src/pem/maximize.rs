@@ -44,6 +44,8 @@ pub(super) struct Stage<'v> {
     /// The screening fit this one continues from its estimate: its Jacobian and residuals
     /// there are this fit's at its start.
     pub(super) after: Option<&'v Screened>,
+    /// The stage's name in the progress ([`crate::Progress::stage`]).
+    pub(super) label: &'static str,
 }
 
 impl<'v> Stage<'v> {
@@ -66,6 +68,7 @@ impl<'v> Stage<'v> {
             screening: false,
             start_only: false,
             after: None,
+            label: "",
         }
     }
 }
@@ -324,6 +327,7 @@ fn solve_once<'a>(
     let observer = progress.map(|report| ProgressObserver {
         start: 0,
         starts: 1,
+        stage: stage.label,
         held,
         report,
     });

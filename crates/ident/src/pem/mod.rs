@@ -178,6 +178,7 @@ fn vehicle_stage(
     let stage = Stage {
         from_estimate: true,
         after: screened.as_ref(),
+        label: "vehicle values",
         ..Stage::start(&chosen)
     };
     let mut out = maximize::fit_once(runs, &fit, &pem, progress, &stage)?;
@@ -219,6 +220,7 @@ fn screening_fit(
     let none = VehicleSplit::default();
     let first_stage = Stage {
         start_only: true,
+        label: "n⁻² surface",
         ..Stage::start(&none)
     };
     let first = maximize::fit_once(runs, fit, &off, progress.clone(), &first_stage)?;
@@ -228,6 +230,7 @@ fn screening_fit(
     with.surface.rms_growth = pem.surface.rms_growth;
     let stage = Stage {
         from_estimate: true,
+        label: "steeper part",
         ..stage
     };
     let (mut res, screened) = maximize::run_stage(runs, (&fit, &with), progress, &stage)?;
@@ -299,6 +302,7 @@ fn estimate_asked(
     let stage = Stage {
         from_estimate: true,
         screening: true,
+        label: "the surface the data ask for",
         ..Stage::start(&screen)
     };
     let refit = maximize::run_stage(runs, (&fit2, &pem2), progress.clone(), &stage).and_then(
