@@ -50,7 +50,14 @@ fn surface_text(res: &sandvib_ident::FitResult) -> String {
         m.wavelength_max,
         notes
             .iter()
-            .map(|n| format!(" {}{}.", n[..1].to_uppercase(), &n[1..]))
+            .map(|n| {
+                let mut c = n.chars();
+                let first: String = c
+                    .next()
+                    .map(|f| f.to_uppercase().collect())
+                    .unwrap_or_default();
+                format!(" {first}{}.", c.as_str())
+            })
             .collect::<String>()
     )
 }
