@@ -80,13 +80,14 @@ type Heights = std::cell::RefCell<Vec<(f64, f64)>>;
 /// One run on its own surface ([`common::generated_run`]).
 fn run(dir: &Path, map: &ChannelMap, run: &common::DayRun, heights: &Heights) -> FitRun {
     let surface = surface_of(run);
+    let truth = common::generated_truth(run, &surface);
     if std::env::var_os("COVERAGE_ORACLE").is_some() {
         let load = sandvib_model::Plant::new(run.params).static_load();
         heights
             .borrow_mut()
-            .push((load, common::mean_height_under(run, &surface)));
+            .push((load, common::mean_height_under(&truth, &surface)));
     }
-    common::generated_run(dir, map, run, &surface)
+    common::logged_run(dir, map, run, &truth)
 }
 
 /// The line through the runs' static sinkages plus the mean surface height under each

@@ -7,6 +7,7 @@ use sandvib_ident::pem::{CHANNELS, PemSettings, SurfaceModel};
 use sandvib_ident::{FitRun, FitSettings, Loss};
 use sandvib_ingest::generate::{Recording, to_mcap};
 use sandvib_ingest::{ChannelMap, IngestOptions, ingest};
+use sandvib_model::sim::Trajectory;
 use sandvib_model::{ParamId, Params, Plant, Sand, Simulator, Surface, SurfaceSpec, Vehicle};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -56,60 +57,61 @@ pub struct DayRun<'a> {
     pub seed: u64,
 }
 
-/// One generated run of a test day: 12 s of the EV with `run.params` on `surface`, the
-/// torque 20 Nm for a second and then `run.torque_high`, logged as MCAP by the sample logger
-/// into `dir`, and read back through `ingest` with `map`.
-pub fn generated_run(dir: &Path, map: &ChannelMap, run: &DayRun, surface: &Surface) -> FitRun {
-    let DayRun {
-        name,
-        params: p,
-        torque_high,
-        seed,
-    } = *run;
-    let plant = Plant::new(p);
+/// The torque request of generated `run`: 20 Nm for a second, then `run.torque_high`.
+fn generated_torque(run: &DayRun) -> impl Fn(f64) -> f64 {
+    let high = run.torque_high;
+    move |t: f64| if t < 1.0 { 20.0 } else { high }
+}
+
+/// The simulated truth of generated `run` on `surface`: 12 s of the EV with `run.params`,
+/// the torque of [`generated_torque`].
+pub fn generated_truth(run: &DayRun, surface: &Surface) -> Trajectory {
+    let plant = Plant::new(run.params);
     let sim = Simulator::new(&plant, surface, 5e-4).unwrap();
-    let torque = move |t: f64| if t < 1.0 { 20.0 } else { torque_high };
     let x0 = plant.rolling_state(2.0, 20.0, surface.eval(0.0).0);
     let n = (GENERATED_DURATION * 1000.0) as usize + 1;
-    let truth = sim.simulate(&torque, x0, 0.0, 1e-3, n).unwrap();
+    sim.simulate(&generated_torque(run), x0, 0.0, 1e-3, n)
+        .unwrap()
+}
+
+/// One generated run of a test day ([`generated_truth`]), logged as MCAP by the sample
+/// logger into `dir`, and read back through `ingest` with `map`.
+pub fn generated_run(dir: &Path, map: &ChannelMap, run: &DayRun, surface: &Surface) -> FitRun {
+    logged_run(dir, map, run, &generated_truth(run, surface))
+}
+
+/// `truth` of generated `run` logged as MCAP by the sample logger into `dir`, and read back
+/// through `ingest` with `map`.
+pub fn logged_run(dir: &Path, map: &ChannelMap, run: &DayRun, truth: &Trajectory) -> FitRun {
+    let torque = generated_torque(run);
     let request: Vec<f64> = truth.t.iter().map(|t| torque(*t)).collect();
     let rec = Recording {
-        truth: &truth,
+        truth,
         torque_request: &request,
         vib_control: false,
-        tire_radius: p.vehicle.tire_radius,
-        seed: seed ^ 0x5eed,
-        metadata: BTreeMap::from([("run".to_string(), name.to_string())]),
+        tire_radius: run.params.vehicle.tire_radius,
+        seed: run.seed ^ 0x5eed,
+        metadata: BTreeMap::from([("run".to_string(), run.name.to_string())]),
         attachments: Vec::new(),
         start_ns: sandvib_ingest::generate::BASE_NS,
     };
-    let path = dir.join(format!("{name}.mcap"));
+    let path = dir.join(format!("{}.mcap", run.name));
     std::fs::write(&path, to_mcap(&rec, true).unwrap()).unwrap();
-    let ing = ingest(name, &path, "testrig", map, &IngestOptions::default()).unwrap();
+    let ing = ingest(run.name, &path, "testrig", map, &IngestOptions::default()).unwrap();
     FitRun {
         data: ing.run,
-        params: *p,
+        params: *run.params,
         tolerances: sandvib_model::Tolerances::exact(),
     }
 }
 
-/// The mean surface height under generated `run` after its first second (where the fits'
-/// likelihood starts): the part of the resistance's sinkage `f0 z_t` that no measurement
-/// tells from the static sinkage `a0 W + a1` (`examples/coverage`, `COVERAGE_ORACLE=1`).
-/// The run is simulated again as [`generated_run`] simulates it.
-pub fn mean_height_under(run: &DayRun, surface: &Surface) -> f64 {
-    let plant = Plant::new(run.params);
-    let sim = Simulator::new(&plant, surface, 5e-4).unwrap();
-    let high = run.torque_high;
-    let torque = move |t: f64| if t < 1.0 { 20.0 } else { high };
-    let x0 = plant.rolling_state(2.0, 20.0, surface.eval(0.0).0);
-    let n = (GENERATED_DURATION * 1000.0) as usize + 1;
-    let truth = sim.simulate(&torque, x0, 0.0, 1e-3, n).unwrap();
+/// The mean surface height under a generated run's `truth` after its first second (where
+/// the fits' likelihood starts): what the runs' levels alone cannot tell from the static
+/// sinkage `a0 W + a1`, since the resistance sees `f0 (a0 W + a1 + h)`
+/// (`examples/coverage`, `COVERAGE_ORACLE=1`).
+pub fn mean_height_under(truth: &Trajectory, surface: &Surface) -> f64 {
     let xi = sandvib_model::sim::idx::X;
-    let h: Vec<f64> = truth
-        .t
-        .iter()
-        .zip(&truth.x)
+    let h: Vec<f64> = (truth.t.iter().zip(&truth.x))
         .filter(|(t, _)| **t >= 1.0)
         .map(|(_, x)| surface.eval(x[xi]).0)
         .collect();
