@@ -15,7 +15,9 @@
 //!
 //! (`--workspace`, so that the features resolve as for the binary and the release build of
 //! polars is reused.) Prints one line per day and, per parameter, how many intervals held the
-//! truth and the median |error|. Reported in BENCHMARKS.md. The variants there are set by environment
+//! truth, the median |error| and the median half-width of the 95 % interval (what the data
+//! determine: where the intervals hold, the median |error| is near a third of it, 0.674 / 1.96
+//! for a normal error). Reported in BENCHMARKS.md. The variants there are set by environment
 //! variables: `COVERAGE_WLMAX=M` (the surface model's longest wavelength, default 6 m, as
 //! `sandvib fit`), `COVERAGE_WLMAX_FREE=1` (estimate it), `COVERAGE_OTHER_LOAD=vehicles/…`
 //! (the third run's vehicle), `COVERAGE_SPRUNG_MASS_ADDED=KG` (instead, the EV with that
@@ -221,6 +223,10 @@ fn main() {
     std::fs::create_dir_all(&dir).unwrap();
     let mut inside = vec![0usize; free.len()];
     let mut errors: Vec<Vec<f64>> = vec![Vec::new(); free.len()];
+    // Per parameter and day the interval's half-width relative to the truth: what the data
+    // determine, against which a median |error| is to be read (an estimator whose intervals
+    // hold errs by about a third of the half-width at the median).
+    let mut widths: Vec<Vec<f64>> = vec![Vec::new(); free.len()];
     let mut warned = vec![0usize; free.len()];
     let mut times = Vec::new();
     // Per day: the largest |error| in standard errors, and whether the mismatch warning fired.
@@ -298,6 +304,7 @@ fn main() {
             let ok = lo <= truth[i] && truth[i] <= hi;
             inside[i] += usize::from(ok);
             errors[i].push(rel.abs());
+            widths[i].push(0.5 * (hi - lo) / truth[i].abs());
             if res
                 .warnings
                 .iter()
@@ -392,22 +399,23 @@ fn main() {
     let _ = std::fs::remove_dir_all(&dir);
     let n = times.len();
     println!("\n{n} days fitted; * = truth outside the 95 % interval");
-    println!("| parameter | truth | inside 95 % | median abs error | flagged |");
-    println!("|---|---|---|---|---|");
-    for i in 0..free.len() {
-        let mut e = errors[i].clone();
+    println!(
+        "| parameter | truth | inside 95 % | median abs error | median half-width of the interval | flagged |"
+    );
+    println!("|---|---|---|---|---|---|");
+    let median_of = |v: &[f64]| {
+        let mut e = v.to_vec();
         e.sort_by(f64::total_cmp);
-        let med = if e.is_empty() {
-            f64::NAN
-        } else {
-            e[e.len() / 2]
-        };
+        e.get(e.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    for i in 0..free.len() {
         println!(
-            "| {} | {} | {}/{n} | {:.2} % | {} |",
+            "| {} | {} | {}/{n} | {:.2} % | {:.2} % | {} |",
             names[i],
             truth[i],
             inside[i],
-            100.0 * med,
+            100.0 * median_of(&errors[i]),
+            100.0 * median_of(&widths[i]),
             warned[i]
         );
     }

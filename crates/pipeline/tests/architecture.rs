@@ -461,7 +461,7 @@ fn fit_json_warnings_are_typed_with_every_code() {
 fn nothing_reads_the_published_data_beside_the_clone() {
     let root = crates_dir().join("..");
     let mut files: Vec<PathBuf> = sources(&crates_dir());
-    for dir in ["pipelines", "data-samples", ".ci", "fuzz"] {
+    for dir in ["pipelines", "data-samples", ".ci", "fuzz", "benches"] {
         let mut stack = vec![root.join(dir)];
         while let Some(d) = stack.pop() {
             let Ok(entries) = std::fs::read_dir(&d) else {

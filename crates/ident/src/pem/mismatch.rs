@@ -218,7 +218,13 @@ impl Alternative {
         Alternative::ALL.into_iter().find(|a| a.key() == key)
     }
 
-    /// What the data would ask for, and what the user can do about it.
+    /// What the data would ask for, and what the user can do about it. For the longer
+    /// waves no setting answers (see [`Alternative::freed`]); what does is the test day:
+    /// each run's mean height under them reads as static sinkage, and runs at loads further
+    /// apart split the sinkage against it (on the generated mix, the third run 500 kg
+    /// heavier instead of 200 kg took a1's median error from 24.6 to 4.1 %, a0's from 7.2
+    /// to 1.3 %; BENCHMARKS.md "What the data determine of a0 and a1"), as more runs over
+    /// other stretches of the course average it.
     fn what(self) -> (&'static str, &'static str) {
         match self {
             Alternative::Steeper => (
@@ -227,7 +233,7 @@ impl Alternative {
             ),
             Alternative::LongerWaves => (
                 "undulations longer than the surface model's corner",
-                "the static sinkage (a0, a1) takes up their height",
+                "the static sinkage (a0, a1) takes up their height under each run: runs at loads further apart (another sprung mass), or more runs over other stretches of the course, split it from them",
             ),
             Alternative::ShorterSteepCorner => (
                 "a knee in the surface's slope inside its band (the steeper part's corner shorter)",
