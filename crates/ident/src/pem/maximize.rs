@@ -289,6 +289,22 @@ fn reported_extras(
     Ok((mismatch, fit_percent))
 }
 
+/// The negative log-likelihood at the start of `fit` (its estimate, for a fit from an
+/// estimate) under `pem`'s surface model, every vehicle value at its file value: one filter
+/// pass. With the filter passes it took, for the fit's count.
+pub(super) fn nll_at_start(
+    runs: &[FitRun],
+    fit: &FitSettings,
+    pem: &PemSettings,
+) -> Result<(f64, usize), IdentError> {
+    let problem = PemProblem::new(runs, fit, pem)?;
+    let names = problem.names();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    let z0 = problem.to_opt(&checked_start(&problem, &names)?);
+    let r = problem.apply(&z0).map_err(IdentError::from_solver)?;
+    Ok((cost_of(&r), problem.evaluations.load(Ordering::Relaxed)))
+}
+
 /// The solver's end: the problem, the estimate in the optimizer's coordinates, the
 /// iterations, the Jacobian it ended with (where it kept one), the checked start and the negative log-likelihood there.
 struct Solved<'a> {
@@ -495,10 +511,7 @@ fn solver(problem: &PemProblem, fit: &FitSettings, n: usize) -> LevenbergMarquar
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::estimates::SurfaceModel;
-    use crate::pem::fixtures::sample_run;
-    use crate::pem::prepare::CHANNELS;
-    use crate::settings::Loss;
+    use crate::pem::fixtures::{f0_c0_fit, n2_pem, sample_run};
     use sandvib_model::ParamId;
 
     /// The Jacobian a fit that frees vehicle values is given at its start from the screening
@@ -508,31 +521,8 @@ mod tests {
     #[test]
     fn the_seeded_jacobian_is_the_one_the_solver_differences() {
         let runs = [sample_run()];
-        let p = runs[0].params;
-        let free = vec![ParamId::F0, ParamId::C0];
-        let initial: Vec<f64> = free.iter().map(|id| p.get(*id)).collect();
-        let fit = FitSettings {
-            lower: initial.iter().map(|v| v / 20.0).collect(),
-            upper: initial.iter().map(|v| v * 20.0).collect(),
-            initial,
-            free,
-            window: 4.0,
-            burn_in: 1.5,
-            residual_rate: 100.0,
-            channels: Vec::new(),
-            max_iters: 10,
-            loss: Loss::Linear,
-            loss_scale: 0.1,
-            starts: 1,
-        };
-        let pem = PemSettings {
-            surface: SurfaceModel::n2_for_tests(0.6),
-            channels: CHANNELS.iter().map(|c| c.to_string()).collect(),
-            noise: Vec::new(),
-            block: 1.0,
-            burn_in: 0.2,
-            estimate_asked: false,
-        };
+        let fit = f0_c0_fit(&runs[0]);
+        let pem = n2_pem();
         let wanted = [
             ParamId::MotorInertia,
             ParamId::TireRadius,

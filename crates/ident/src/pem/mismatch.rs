@@ -142,6 +142,12 @@ impl Alternative {
         }
     }
 
+    /// The surface model `s` a difference step towards it: where the checks' Jacobian
+    /// column evaluates the likelihood.
+    pub(super) fn probe(self, s: &SurfaceModel) -> SurfaceModel {
+        self.at(s, self.h())
+    }
+
     /// The difference step of its Jacobian column: for the steeper part 5 % of the n⁻²
     /// part's variance (small enough that the likelihood is linear in it, far above the
     /// filter's rounding), for the corners 10 % in their log.

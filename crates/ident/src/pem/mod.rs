@@ -113,6 +113,7 @@ use crate::error::IdentError;
 use crate::estimates::FitResult;
 use crate::settings::{FitRun, FitSettings, ProgressFn};
 use maximize::{Screened, Stage};
+use problem::SurfaceParam;
 use sandvib_model::{Warning, WarningCode};
 use split::{LoadLine, StaticSplit};
 use vehicle::VehicleSplit;
@@ -225,20 +226,55 @@ fn screening_fit(
     };
     let first = maximize::fit_once(runs, fit, &off, progress.clone(), &first_stage)?;
     let (fit, mut with) = from_estimate(fit, pem, &first);
-    with.surface.steep_rms = pem.surface.steep_rms;
+    let (asked, probe_passes) = steeper_part_asked(runs, (&fit, &off), &first)?;
+    with.surface.steep_rms = match asked {
+        true => pem.surface.steep_rms,
+        false => SurfaceParam::SteepRms.bounds().0,
+    };
     with.surface.steep_wavelength = pem.surface.steep_wavelength;
     with.surface.rms_growth = pem.surface.rms_growth;
     let stage = Stage {
         from_estimate: true,
-        label: "steeper part",
+        label: match asked {
+            true => "steeper part",
+            false => "steeper part, from its bound",
+        },
         ..stage
     };
     let (mut res, screened) = maximize::run_stage(runs, (&fit, &with), progress, &stage)?;
     res.cost_initial = first.cost_initial;
     res.iterations += first.iterations;
-    res.simulations += first.simulations;
+    res.simulations += first.simulations + probe_passes;
     res.starts = first.starts;
     Ok((res, screened))
+}
+
+/// Whether the data at the n⁻² fit `first` (its settings `fit`, `off`) ask for the
+/// steeper part: the likelihood higher a difference step of the part in (the mismatch
+/// checks' [`mismatch::Alternative::Steeper`] column, one filter pass); and the passes.
+/// Where they do not, the part's stage starts at its lower bound, where the fit holds it
+/// unless the likelihood pulls it in, instead of at the configured level.
+///
+/// Why: on the open set the part's stage from its configured level (2 mm) took 7
+/// iterations, three of them rejected steps, to end at its bound with the likelihood as
+/// before it (6.246117e4), and issue 32's changes cost 1.57× the fit before them, over
+/// its 1.5×. The probe's cost is 5.1 above the n⁻² fit's there (3.0 on the independent
+/// `control` day 1), and from the bound the stage takes no iteration: 252 → 201 filter
+/// passes, every estimate within 3e-5 of before, 1.27× the fit before issue 32. The
+/// independent `steep` and `dunes` days ask and fit as before; on five of the other eight
+/// (compared) passes −6 … −18 %, estimates within 6e-5; on 20 generated mixed days 4 start
+/// at the bound,
+/// their estimates within 0.1 point of before (BENCHMARKS.md, "The steeper part from its
+/// bound where the data do not ask for it").
+fn steeper_part_asked(
+    runs: &[FitRun],
+    (fit, off): (&FitSettings, &PemSettings),
+    first: &FitResult,
+) -> Result<(bool, usize), IdentError> {
+    let mut probe = surface::pem_at_estimate(off, first);
+    probe.surface = mismatch::Alternative::Steeper.probe(&probe.surface);
+    let (nll, passes) = maximize::nll_at_start(runs, fit, &probe)?;
+    Ok((nll < first.cost_final, passes))
 }
 
 /// Where the data ask for a surface parameter the model holds and the fit can estimate
@@ -351,4 +387,41 @@ fn from_estimate(
     let fit = fit.starting_at(&res.estimate);
     let pem = surface::pem_at_estimate(pem, res);
     (fit, pem)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pem::fixtures::{f0_c0_fit, n2_pem, sample_run};
+
+    /// The n⁻² stage of f0 and c0 on `runs` under `pem`, and whether one filter pass after
+    /// it says the data ask for the steeper part.
+    fn asked_after_n2(runs: &[FitRun], pem: &PemSettings) -> bool {
+        let fit = f0_c0_fit(&runs[0]);
+        let none = VehicleSplit::default();
+        let stage = Stage {
+            start_only: true,
+            ..Stage::start(&none)
+        };
+        let first = maximize::fit_once(runs, &fit, pem, None, &stage).unwrap();
+        let (fit, _) = from_estimate(&fit, pem, &first);
+        let (asked, passes) = steeper_part_asked(runs, (&fit, pem), &first).unwrap();
+        assert_eq!(passes, 1, "the question costs one filter pass");
+        asked
+    }
+
+    /// The sample set's run is on an n⁻² course: after the n⁻² fit the data do not ask for
+    /// the steeper part (its stage then starts at its bound). With the model's height held
+    /// at a fifth of the course's they do: more height in the band lowers the likelihood's
+    /// cost there.
+    #[test]
+    fn the_steeper_part_is_asked_for_where_the_model_lacks_height_in_the_band() {
+        let runs = [sample_run()];
+        let pem = n2_pem();
+        assert!(!asked_after_n2(&runs, &pem));
+        let mut low = pem.clone();
+        low.surface.rms = 0.0008;
+        low.surface.rms_free = false;
+        assert!(asked_after_n2(&runs, &low));
+    }
 }
