@@ -15,9 +15,9 @@
 //!
 //! (`--workspace`, so that the features resolve as for the binary and the release build of
 //! polars is reused.) Prints one line per day and, per parameter, how many intervals held the
-//! truth, the median |error| and the median half-width of the 95 % interval (what the data
-//! determine: where the intervals hold, the median |error| is near a third of it, 0.674 / 1.96
-//! for a normal error). Reported in BENCHMARKS.md. The variants there are set by environment
+//! truth, the median |error| and the median half-width of the 95 % interval (an interval as
+//! wide as the data need has the median |error| near a third of it, 0.674 / 1.96 for a normal
+//! error; much less, and the interval is wider than they need). Reported in BENCHMARKS.md. The variants there are set by environment
 //! variables: `COVERAGE_WLMAX=M` (the surface model's longest wavelength, default 6 m, as
 //! `sandvib fit`), `COVERAGE_WLMAX_FREE=1` (estimate it), `COVERAGE_OTHER_LOAD=vehicles/…`
 //! (the third run's vehicle), `COVERAGE_SPRUNG_MASS_ADDED=KG` (instead, the EV with that
@@ -223,9 +223,9 @@ fn main() {
     std::fs::create_dir_all(&dir).unwrap();
     let mut inside = vec![0usize; free.len()];
     let mut errors: Vec<Vec<f64>> = vec![Vec::new(); free.len()];
-    // Per parameter and day the interval's half-width relative to the truth: what the data
-    // determine, against which a median |error| is to be read (an estimator whose intervals
-    // hold errs by about a third of the half-width at the median).
+    // Per parameter and day the interval's half-width relative to the truth, against which
+    // a median |error| is to be read (see the module docs: about a third of it where the
+    // interval is as wide as the data need).
     let mut widths: Vec<Vec<f64>> = vec![Vec::new(); free.len()];
     let mut warned = vec![0usize; free.len()];
     let mut times = Vec::new();

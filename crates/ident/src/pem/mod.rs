@@ -263,9 +263,8 @@ fn screening_fit(
 /// passes, every estimate within 3e-5 of before, 1.27× the fit before issue 32. The
 /// independent `steep` and `dunes` days ask and fit as before; on five of the other eight
 /// (compared) passes −6 … −18 %, estimates within 6e-5; on 20 generated mixed days 4 start
-/// at the bound,
-/// their estimates within 0.1 point of before (BENCHMARKS.md, "The steeper part from its
-/// bound where the data do not ask for it").
+/// at the bound, their estimates within 0.1 point of before (BENCHMARKS.md, "The steeper
+/// part from its bound where the data do not ask for it").
 fn steeper_part_asked(
     runs: &[FitRun],
     (fit, off): (&FitSettings, &PemSettings),
