@@ -361,6 +361,19 @@ fn main() {
             );
             sinkages.push(f);
         }
+        if let Some(l) = res.pem.as_ref().and_then(|p| p.load_sinkages.as_ref()) {
+            let levels: Vec<String> = (l.run_levels.iter())
+                .map(|r| format!("{:.2} ± {:.2}", 1e3 * r.level, 1e3 * r.level_std))
+                .collect();
+            let chi2 = l
+                .level_scatter
+                .map_or("-".to_string(), |(c, k)| format!("{c:.1} on {k}"));
+            println!(
+                "      the runs' levels {} mm, χ² {chi2}, the loads' line's errors ×{:.2}",
+                levels.join(", "),
+                l.scale
+            );
+        }
         let (z, warn) = mismatch_line(&res, &truth);
         println!(
             "{line}  {:.1} s, {} iterations",

@@ -138,17 +138,55 @@ pub struct PemReport {
 
 /// The static sinkage `a0 F_z + a1` at each distinct static load of the fit runs, and the
 /// intervals of a0 (slope) and a1 (intercept) of the line through them, the sinkages taken
-/// as independent.
+/// as independent, their errors scaled up where the runs' own levels scatter beyond theirs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoadSinkages {
     /// N, ascending.
     pub loads: Vec<f64>,
-    /// `a0 F_z + a1` at each load at the estimate, and its standard error, m.
+    /// `a0 F_z + a1` at each load at the estimate, and its standard error (the fit's, times
+    /// `scale`), m.
     pub sum: Vec<f64>,
     pub sum_std: Vec<f64>,
+    /// Each fit run's own reading of its static level (`pem::split::run_levels`), in the
+    /// order of the fit runs; empty where a run's likelihood is not convex in it.
+    pub run_levels: Vec<RunLevel>,
+    /// The χ² of the runs' levels about the weighted line through them and its degrees of
+    /// freedom (runs − 2); `None` with fewer than three levels.
+    pub level_scatter: Option<(f64, usize)>,
+    /// The factor on the fit's standard errors of the sinkages, in `sum_std` and the
+    /// intervals below: `sqrt(χ²/dof)` where the χ² is beyond its 95 % point, 1 otherwise.
+    pub scale: f64,
     /// 95 % intervals of the line's slope and intercept, within the bounds.
     pub a0_ci95: (f64, f64),
     pub a1_ci95: (f64, f64),
+}
+
+impl LoadSinkages {
+    /// Where the runs' levels scattered beyond their errors and widened the line's
+    /// intervals, what they are and by how much, for the user; `None` otherwise.
+    pub fn scatter_note(&self) -> Option<String> {
+        let (chi2, dof) = self.level_scatter.filter(|_| self.scale > 1.0)?;
+        let levels: Vec<String> = (self.run_levels.iter())
+            .map(|r| format!("{}: {:.4e} ± {:.1e} m", r.run, r.level, r.level_std))
+            .collect();
+        Some(format!(
+            "({}) scatter about their line beyond their errors (χ² {chi2:.1} on {dof} degrees of freedom; waves longer than the runs give each run a level of its own): the intervals of a0 and a1 are those of the loads' line with its errors {:.2} times wider",
+            levels.join(", "),
+            self.scale
+        ))
+    }
+}
+
+/// One fit run's static level `a0 F_z + a1 + d`: the shift `d` of a1 its own likelihood
+/// prefers at the estimate, every other value held.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunLevel {
+    pub run: String,
+    /// Its static load `(m_1 + m_2) g`, N.
+    pub load: f64,
+    /// The level and its standard error (the likelihood's curvature in it), m.
+    pub level: f64,
+    pub level_std: f64,
 }
 
 /// The static sinkage `a0 F_z + a1` at the fit runs' static load (one load, or loads too

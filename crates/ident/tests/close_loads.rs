@@ -19,21 +19,11 @@ struct Case {
 
 #[test]
 fn close_loads_give_intervals_that_hold() {
-    let dir = common::root().join("crates/ident/tests/load-cases");
-    let mut cases: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-        .collect();
-    cases.sort();
-    assert!(!cases.is_empty(), "no cases in {}", dir.display());
     let map = common::sample_map();
     let ev = common::params("vehicles/ev-csuv.toml");
     let tmp = std::env::temp_dir().join(format!("sandvib-close-loads-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).unwrap();
-    for path in &cases {
-        let case: Case = toml::from_str(&std::fs::read_to_string(path).unwrap())
-            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    for (path, case) in common::cases::<Case>("load-cases") {
         let other = common::with_added_sprung_mass(&ev, case.sprung_mass_added);
         let runs = common::generated_day((&ev, &other), case.day, &|d| {
             common::generated_run(&tmp, &map, d, &common::course_surface(d.seed))

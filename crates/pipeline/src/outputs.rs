@@ -183,13 +183,43 @@ pub struct PredictionErrorReport {
 pub struct LoadSinkagesReport {
     /// `(m_1 + m_2) g` of each distinct load, N, ascending.
     pub loads: Vec<f64>,
-    /// `a0 F_z + a1` at each load, m, and its standard error.
+    /// `a0 F_z + a1` at each load, m, and its standard error (the fit's, times `scale`).
     pub sum: Vec<f64>,
     pub sum_std: Vec<f64>,
+    /// Each fit run's own static level (the shift of a1 its likelihood alone prefers at
+    /// the estimate); empty where a run's likelihood is not convex in it.
+    #[serde(default)]
+    pub run_levels: Vec<RunLevelReport>,
+    /// The χ² of the runs' levels about the weighted line through them, and its degrees of
+    /// freedom (runs − 2); absent with fewer than three levels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub level_chi2: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub level_dof: Option<usize>,
+    /// The factor on the fit's standard errors of the sinkages, in `sum_std` and the
+    /// intervals below: `sqrt(χ²/dof)` where the runs' levels scatter beyond their errors
+    /// (the χ² beyond its 95 % point), 1 otherwise.
+    #[serde(default = "one")]
+    pub scale: f64,
     /// 95 % intervals of a0 (the slope of the line through the sinkages, m/N) and a1 (its
     /// intercept, m).
     pub a0_ci95: [f64; 2],
     pub a1_ci95: [f64; 2],
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// One fit run's static level `a0 F_z + a1 + d` (`sandvib_ident::pem::RunLevel`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RunLevelReport {
+    pub run: String,
+    /// Its static load, N.
+    pub load: f64,
+    /// m, and its standard error.
+    pub level: f64,
+    pub level_std: f64,
 }
 
 /// `a0 F_z + a1` at the fit runs' static load (`sandvib_ident::pem::fit`).
@@ -272,6 +302,17 @@ impl PredictionErrorReport {
                 loads: s.loads.clone(),
                 sum: s.sum.clone(),
                 sum_std: s.sum_std.clone(),
+                run_levels: (s.run_levels.iter())
+                    .map(|l| RunLevelReport {
+                        run: l.run.clone(),
+                        load: l.load,
+                        level: l.level,
+                        level_std: l.level_std,
+                    })
+                    .collect(),
+                level_chi2: s.level_scatter.map(|(c, _)| c),
+                level_dof: s.level_scatter.map(|(_, d)| d),
+                scale: s.scale,
                 a0_ci95: [s.a0_ci95.0, s.a0_ci95.1],
                 a1_ci95: [s.a1_ci95.0, s.a1_ci95.1],
             }),

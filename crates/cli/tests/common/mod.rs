@@ -1,5 +1,8 @@
-//! What the binary's integration tests (`cli.rs`, `pipeline.rs`) share: the repository
+//! What the binary's integration tests (`cli.rs`, `pipeline.rs`, …) share: the repository
 //! root, the binary, and a scratch directory per test.
+
+// Each test binary compiles this module and uses a part of it.
+#![allow(dead_code)]
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -22,7 +25,6 @@ pub fn sandvib_on(args: &[&str], threads: Option<&str>) -> Output {
 
 /// `sandvib ARGS` from directory `dir` (for paths that must not depend on the working
 /// directory).
-#[allow(dead_code)]
 pub fn sandvib_in(dir: &std::path::Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_sandvib"))
         .current_dir(dir)
@@ -45,7 +47,6 @@ pub fn tempdir(tag: &str) -> PathBuf {
 
 /// The published truth of the independent sets (`data-samples/open-set`, `open-faults` and
 /// `open-surfaces`: their READMEs).
-#[allow(dead_code)]
 pub const OPEN_TRUTH: [(&str, f64); 7] = [
     ("f0", 450000.0),
     ("c0", 0.030),
@@ -57,7 +58,6 @@ pub const OPEN_TRUTH: [(&str, f64); 7] = [
 ];
 
 /// `sandvib fit PIPELINE --out OUT --force`, asserted to succeed, and its `fit.json`.
-#[allow(dead_code)]
 pub fn fit_json(pipeline: &std::path::Path, out: &std::path::Path) -> serde_json::Value {
     let o = sandvib_on(
         &[
@@ -80,7 +80,6 @@ pub fn fit_json(pipeline: &std::path::Path, out: &std::path::Path) -> serde_json
 
 /// Parameter `name` of a `fit.json` against its `truth`: the error in % and the 95 %
 /// interval, and whether that holds the truth.
-#[allow(dead_code)]
 pub fn against_truth(f: &serde_json::Value, name: &str, truth: f64) -> (f64, (f64, f64), bool) {
     let e = &f["parameters"][name];
     let est = e["estimate"].as_f64().unwrap();

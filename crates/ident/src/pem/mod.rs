@@ -101,7 +101,7 @@ pub mod vehicle;
 mod vehicle_report;
 
 pub use crate::estimates::{
-    InnovationStats, LoadSinkages, MismatchCheck, PemReport, StaticSinkage, SurfaceModel,
+    InnovationStats, LoadSinkages, MismatchCheck, PemReport, RunLevel, StaticSinkage, SurfaceModel,
 };
 pub use covariance::{WHITENESS_P, WIDE_FRACTION};
 pub use filter::{BUTTERWORTH, NX, SurfaceTrack};
@@ -155,7 +155,7 @@ pub fn fit(
     let fitted = vehicle::apply(runs, &res.vehicle);
     if let Some(split) = StaticSplit::of(&fitted, &fit, &res) {
         split.apply((&fitted, &chosen), &fit, &pem, progress, &mut res)?;
-    } else if let Some(line) = LoadLine::of(&fitted, &fit, &res) {
+    } else if let Some(line) = LoadLine::of(&fitted, (&fit, &pem), &mut res) {
         line.apply(&mut res);
     }
     Ok(res)

@@ -6,8 +6,9 @@ use super::covariance::width_warning;
 use super::prepare::PemSettings;
 use super::refit::{Ends, Refits, refit_at_ends};
 use super::vehicle::VehicleSplit;
+use super::{maximize, surface};
 use crate::error::IdentError;
-use crate::estimates::{FitResult, IntervalMethod, LoadSinkages, StaticSinkage};
+use crate::estimates::{FitResult, IntervalMethod, LoadSinkages, RunLevel, StaticSinkage};
 use crate::settings::{FitRun, FitSettings, ProgressFn};
 use sandvib_model::Plant;
 use sandvib_model::warning::CORRELATION_LIMIT;
@@ -265,6 +266,16 @@ impl StaticSplit {
 /// (With a correlation near −1 and loads far apart it could be negative.) At loads 20 % and
 /// more apart (the sample and the open set) the line is some five times wider than the
 /// likelihood's interval and still inside ±12 % for a0; the estimates are untouched.
+///
+/// The sinkages' errors are the fit's, scaled up where the runs' own levels
+/// (`run_levels`) scatter about their line beyond their errors (the χ² beyond its 95 %
+/// point): the fit's covariance knows a run's mean height only as far as the surface model
+/// has waves that long. Measured (BENCHMARKS.md, "The runs' own levels"): on the
+/// independent `open-surfaces` days it fires on both `dunes` days (χ² 154 and 45 on one
+/// degree of freedom, the errors ×12.4 and ×6.7) and on none of the other ten (χ² ≤ 1.4);
+/// on the sample, the open set and the MDF pipeline χ² 0.30, 0.18, 0.32 (unchanged); on
+/// the generated mix with the third run +500 kg on 2 of the 10 days with a line, taking
+/// a0's and a1's intervals from 19 to 20 of 20 (day 17: a1 at its bound, −93 %, now inside).
 #[derive(Debug)]
 pub struct LoadLine {
     ia0: usize,
@@ -276,8 +287,14 @@ pub struct LoadLine {
 
 impl LoadLine {
     /// The line when a0 and a1 are both free and the fit runs have two or more distinct
-    /// static loads (to 1e-9); `None` otherwise.
-    pub(super) fn of(runs: &[FitRun], fit: &FitSettings, res: &FitResult) -> Option<LoadLine> {
+    /// static loads (to 1e-9); `None` otherwise. Reads each run's own level
+    /// ([`run_levels`]; its filter passes are added to `res.simulations`, a reading that
+    /// fails to its warnings).
+    pub(super) fn of(
+        runs: &[FitRun],
+        (fit, pem): (&FitSettings, &PemSettings),
+        res: &mut FitResult,
+    ) -> Option<LoadLine> {
         let (ia0, ia1) = split_indices(fit)?;
         let mut loads = static_loads(runs);
         loads.sort_by(f64::total_cmp);
@@ -286,6 +303,28 @@ impl LoadLine {
         let sum: Vec<f64> = loads.iter().map(|f| a0 * f + a1).collect();
         let sd: Vec<f64> = loads.iter().map(|f| sum_std(res, (ia0, ia1), *f)).collect();
         let (sd0, sd1) = line_std(&loads, &sd)?;
+        // A reading that fails leaves the line as the fit has it, and says so: the check
+        // must not cost the fit.
+        let (run_levels, passes) = match run_levels(runs, (fit, pem), res, (ia0, ia1)) {
+            Ok(read) => read,
+            Err(e) => {
+                let (n0, n1) = (res.names[ia0], res.names[ia1]);
+                res.warnings.push(
+                    Warning::new(
+                        WarningCode::RefitFailed,
+                        format!(
+                            "the runs' own static levels could not be read ({e}): the intervals of {n0} and {n1} do not hold a scatter of the runs' levels beyond the fit's errors"
+                        ),
+                    )
+                    .parameters([n0, n1]),
+                );
+                (Vec::new(), 0)
+            }
+        };
+        res.simulations += passes;
+        let level_scatter = level_scatter(&run_levels);
+        let scale = level_scatter.map_or(1.0, |(chi2, dof)| scatter_scale(chi2, dof));
+        let (sd0, sd1) = (scale * sd0, scale * sd1);
         let ci = |x: f64, sd: f64, i: usize| {
             (
                 (x - 1.96 * sd).max(fit.lower[i]),
@@ -299,7 +338,10 @@ impl LoadLine {
             report: LoadSinkages {
                 loads,
                 sum,
-                sum_std: sd,
+                sum_std: sd.iter().map(|s| scale * s).collect(),
+                run_levels,
+                level_scatter,
+                scale,
                 a0_ci95: ci(a0, sd0, ia0),
                 a1_ci95: ci(a1, sd1, ia1),
             },
@@ -331,6 +373,130 @@ impl LoadLine {
         if let Some(p) = res.pem.as_mut() {
             p.load_sinkages = Some(self.report);
         }
+    }
+}
+
+/// Half the spacing of the three values of a1 at which each run's likelihood is read for
+/// its level, m: 0.5 mm, 1.7 % of the generated static sinkage (28.6 mm). The resistance is
+/// linear in the sinkage, so the likelihood is near quadratic in the level over it.
+const LEVEL_STEP: f64 = 5e-4;
+
+/// Each fit run's own reading of its static level, and the filter passes it took (in
+/// passes over every run: three). Per run its likelihood alone, at the fit's estimate
+/// (`res`, the settings `fit`, `pem`) with a1 at three values `LEVEL_STEP` apart inside
+/// its bounds; the parabola through them gives the shift `d` the run prefers and its
+/// standard error (its curvature). Empty where a run's likelihood is not convex in it or
+/// the bounds leave no room for the three values.
+///
+/// Why: the loads' line takes its points' errors from the fit's covariance, which knows a
+/// run's mean height only as far as the surface model has waves that long. Under waves
+/// longer than the model's corner each run reads a level of its own (a run's mean height
+/// is a sinkage at its load), and the line's interval was too narrow there: generated mix
+/// day 17 with 500 kg more on the third run (a band out to 50 m, the runs' mean heights
+/// −2.5, +3.9, +7.0 mm) had a1 at its lower bound, −93 %, outside its interval
+/// (BENCHMARKS.md, "What the data determine of a0 and a1"). The runs' own levels show that
+/// scatter where the runs share a load, or lie off the line through the loads.
+pub(super) fn run_levels(
+    runs: &[FitRun],
+    (fit, pem): (&FitSettings, &PemSettings),
+    res: &FitResult,
+    (ia0, ia1): (usize, usize),
+) -> Result<(Vec<RunLevel>, usize), IdentError> {
+    let (at, at_pem) = (
+        fit.starting_at(&res.estimate),
+        surface::pem_at_estimate(pem, res),
+    );
+    let (lo, hi) = (at.lower[ia1], at.upper[ia1]);
+    let first = (at.initial[ia1] - LEVEL_STEP)
+        .min(hi - 2.0 * LEVEL_STEP)
+        .max(lo);
+    let xs = [first, first + LEVEL_STEP, first + 2.0 * LEVEL_STEP];
+    if xs[2] > hi || runs.is_empty() {
+        return Ok((Vec::new(), 0));
+    }
+    let a0 = at.initial[ia0];
+    let mut levels = Vec::with_capacity(runs.len());
+    let mut run_passes = 0;
+    for run in runs {
+        let mut nll = [0.0; 3];
+        for (n, x) in nll.iter_mut().zip(xs) {
+            let mut one = at.clone();
+            one.initial[ia1] = x;
+            let (v, passes) = maximize::nll_at_start(std::slice::from_ref(run), &one, &at_pem)?;
+            *n = v;
+            run_passes += passes;
+        }
+        let curvature = (nll[0] - 2.0 * nll[1] + nll[2]) / (LEVEL_STEP * LEVEL_STEP);
+        if !(curvature > 0.0 && curvature.is_finite()) {
+            return Ok((Vec::new(), run_passes.div_ceil(runs.len())));
+        }
+        let slope = (nll[2] - nll[0]) / (2.0 * LEVEL_STEP);
+        let load = Plant::new(&run.params).static_load();
+        levels.push(RunLevel {
+            run: run.data.name.clone(),
+            load,
+            level: a0 * load + xs[1] - slope / curvature,
+            level_std: curvature.sqrt().recip(),
+        });
+    }
+    Ok((levels, run_passes.div_ceil(runs.len())))
+}
+
+/// The χ² of the levels about the weighted least-squares line through them (weights
+/// `1/level_std²`) and its degrees of freedom, levels − 2; `None` with fewer than three
+/// levels or fewer than two distinct loads.
+fn level_scatter(levels: &[RunLevel]) -> Option<(f64, usize)> {
+    if levels.len() < 3 {
+        return None;
+    }
+    let w: Vec<f64> = levels.iter().map(|l| l.level_std.powi(-2)).collect();
+    let sw: f64 = w.iter().sum();
+    let mean = |f: &dyn Fn(&RunLevel) -> f64| {
+        levels.iter().zip(&w).map(|(l, w)| w * f(l)).sum::<f64>() / sw
+    };
+    let (mx, my) = (mean(&|l| l.load), mean(&|l| l.level));
+    let sxx: f64 = levels
+        .iter()
+        .zip(&w)
+        .map(|(l, w)| w * (l.load - mx).powi(2))
+        .sum();
+    if !(sxx > 1e-18 * sw * mx * mx && sxx.is_finite()) {
+        return None;
+    }
+    let sxy: f64 = (levels.iter().zip(&w))
+        .map(|(l, w)| w * (l.load - mx) * (l.level - my))
+        .sum();
+    let slope = sxy / sxx;
+    let chi2 = (levels.iter().zip(&w))
+        .map(|(l, w)| w * (l.level - my - slope * (l.load - mx)).powi(2))
+        .sum();
+    Some((chi2, levels.len() - 2))
+}
+
+/// The 95 % point of the χ² distribution with `k` degrees of freedom: tables to 10, the
+/// Wilson–Hilferty approximation beyond (within 0.2 % there).
+fn chi2_95(k: usize) -> f64 {
+    const TABLE: [f64; 10] = [
+        3.841, 5.991, 7.815, 9.488, 11.070, 12.592, 14.067, 15.507, 16.919, 18.307,
+    ];
+    match k {
+        0 => f64::INFINITY,
+        1..=10 => TABLE[k - 1],
+        _ => {
+            let a = 2.0 / (9.0 * k as f64);
+            k as f64 * (1.0 - a + 1.644_854 * a.sqrt()).powi(3)
+        }
+    }
+}
+
+/// The factor on the loads' line's errors: `sqrt(χ²/dof)` where the runs' levels scatter
+/// beyond their errors (the χ² beyond its 95 % point), 1 otherwise (the line's errors are
+/// never made narrower, and a scatter the errors explain leaves them as the fit has them).
+fn scatter_scale(chi2: f64, dof: usize) -> f64 {
+    if chi2.is_finite() && chi2 > chi2_95(dof) {
+        (chi2 / dof as f64).sqrt()
+    } else {
+        1.0
     }
 }
 
@@ -389,6 +555,67 @@ mod tests {
         assert_eq!(line_std(&[9000.0, 9000.0], &[3e-4, 3e-4]), None);
         assert_eq!(line_std(&f, &[3e-4, 0.0]), None);
         assert_eq!(line_std(&f, &[3e-4, f64::NAN]), None);
+    }
+
+    fn level(load: f64, level: f64, level_std: f64) -> RunLevel {
+        RunLevel {
+            run: String::new(),
+            load,
+            level,
+            level_std,
+        }
+    }
+
+    /// The runs' levels against their line: on it, a χ² of 0; two runs at one load 6.4 mm
+    /// apart with errors of 0.2 mm (generated mix day 17's mean heights), far beyond the
+    /// 95 % point and the errors scaled by sqrt(χ²); a scatter within the errors leaves
+    /// them; fewer than three levels or one load, no scatter to read.
+    #[test]
+    fn the_runs_levels_widen_the_line_only_where_they_scatter_beyond_their_errors() {
+        let on = [level(9316.3, 0.0286, 2e-4), level(9316.3, 0.0286, 2e-4)];
+        let on = [on[0].clone(), on[1].clone(), level(14221.3, 0.0384, 2e-4)];
+        let (chi2, dof) = level_scatter(&on).unwrap();
+        assert!(chi2 < 1e-12 && dof == 1, "{chi2} {dof}");
+        assert_eq!(scatter_scale(chi2, dof), 1.0);
+        // Two at one load: the line goes through their mean, each 3.2 mm off it.
+        let apart = [
+            level(9316.3, 0.0254, 2e-4),
+            level(9316.3, 0.0318, 2e-4),
+            level(14221.3, 0.0384, 2e-4),
+        ];
+        let (chi2, dof) = level_scatter(&apart).unwrap();
+        let want = 2.0 * (3.2e-3f64 / 2e-4).powi(2);
+        assert!((chi2 - want).abs() < 1e-6 * want && dof == 1, "{chi2}");
+        assert!((scatter_scale(chi2, dof) - want.sqrt()).abs() < 1e-9);
+        // 0.25 mm apart: χ² 0.78, within the 95 % point of one degree of freedom (3.84).
+        let near = [
+            level(9316.3, 0.028475, 2e-4),
+            level(9316.3, 0.028725, 2e-4),
+            level(14221.3, 0.0384, 2e-4),
+        ];
+        let (chi2, dof) = level_scatter(&near).unwrap();
+        assert!(
+            chi2 < chi2_95(1) && scatter_scale(chi2, dof) == 1.0,
+            "{chi2}"
+        );
+        assert_eq!(level_scatter(&apart[..2]), None);
+        let one_load = [
+            apart[0].clone(),
+            apart[1].clone(),
+            level(9316.3, 0.03, 2e-4),
+        ];
+        assert_eq!(level_scatter(&one_load), None);
+    }
+
+    /// The 95 % points: the table's, and beyond it the approximation against tables
+    /// (20: 31.410, 50: 67.505).
+    #[test]
+    fn the_chi2_95_percent_points() {
+        assert_eq!(chi2_95(1), 3.841);
+        assert!(chi2_95(0).is_infinite());
+        assert!((chi2_95(20) / 31.410 - 1.0).abs() < 2e-3, "{}", chi2_95(20));
+        assert!((chi2_95(50) / 67.505 - 1.0).abs() < 2e-3, "{}", chi2_95(50));
+        assert!(chi2_95(11) > chi2_95(10));
     }
 
     #[test]

@@ -23,6 +23,27 @@ pub fn params(vehicle: &str) -> Params {
     Params::new(v, s)
 }
 
+/// The cases of a data-driven test: every `.toml` file in `tests/NAME/` (sorted), each read
+/// as a `T`, with its path; at least one.
+pub fn cases<T: serde::de::DeserializeOwned>(name: &str) -> Vec<(PathBuf, T)> {
+    let dir = root().join("crates/ident/tests").join(name);
+    let mut paths: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    paths.sort();
+    assert!(!paths.is_empty(), "no cases in {}", dir.display());
+    paths
+        .into_iter()
+        .map(|p| {
+            let case = toml::from_str(&std::fs::read_to_string(&p).unwrap())
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            (p, case)
+        })
+        .collect()
+}
+
 /// The sample pipeline's channel map of the test rig's logs.
 pub fn sample_map() -> ChannelMap {
     let text = std::fs::read_to_string(root().join("pipelines/sample.toml")).unwrap();

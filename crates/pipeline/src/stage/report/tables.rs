@@ -18,8 +18,11 @@ fn load_line_text(res: &sandvib_ident::FitResult) -> String {
         .zip(&l.sum_std)
         .map(|((f, s), sd)| format!("{f:.0} N: {s:.4e} ± {sd:.1e} m"))
         .collect();
+    let scatter = l.scatter_note().map_or(String::new(), |n| {
+        format!(" The runs' own static levels {n}.")
+    });
     format!(
-        " The intervals of a0 and a1 also hold the line through the static sinkages a0 F_z + a1 at the fit runs' {} loads ({}), its slope a0 in [{:.4e}, {:.4e}] and intercept a1 in [{:.4e}, {:.4e}]: the likelihood's own reading of the split from the dynamics is biased, so it is not trusted alone.",
+        " The intervals of a0 and a1 also hold the line through the static sinkages a0 F_z + a1 at the fit runs' {} loads ({}), its slope a0 in [{:.4e}, {:.4e}] and intercept a1 in [{:.4e}, {:.4e}]: the likelihood's own reading of the split from the dynamics is biased, so it is not trusted alone.{scatter}",
         l.loads.len(),
         at.join(", "),
         l.a0_ci95.0,
