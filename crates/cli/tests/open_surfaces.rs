@@ -5,8 +5,9 @@
 //! it worse: per variant the largest error of a parameter the fit does not flag (a flagged
 //! one must hold the truth in its interval), the static sinkage at both loads, and the share
 //! of intervals that hold the truth; and where a variant says so, the `surface_mismatch`
-//! warning (silent, or naming the parameters it must) and the richer surface models the fit
-//! estimated because the data asked for them. The table it prints is BENCHMARKS.md's "Courses of other
+//! warning (silent, or naming the parameters it must), the richer surface models the fit
+//! estimated because the data asked for them, and whether the runs' own levels widened the
+//! loads' line. The table it prints is BENCHMARKS.md's "Courses of other
 //! spectra".
 
 mod common;
@@ -160,6 +161,16 @@ fn courses_of_other_spectra_do_not_get_worse() {
             let wanted: Vec<&str> = wanted.iter().map(|a| a.as_str().unwrap()).collect();
             if let Some(failure) = estimated_failure(&f, &wanted) {
                 failures.push(format!("{day}: {failure}"));
+            }
+        }
+        if let Some(expected) = limits.get("levels_widened").and_then(|w| w.as_bool()) {
+            let line = &f["prediction_error"]["load_sinkages"];
+            let scale = line["scale"].as_f64();
+            if scale.map(|s| s > 1.0) != Some(expected) {
+                failures.push(format!(
+                    "{day}: the loads' line widened by the runs' levels: scale {scale:?}, χ² {}, expected widened {expected}",
+                    line["level_chi2"]
+                ));
             }
         }
         let sink = sinkage_errors(&f);

@@ -169,8 +169,9 @@ impl LoadSinkages {
         let levels: Vec<String> = (self.run_levels.iter())
             .map(|r| format!("{}: {:.4e} ± {:.1e} m", r.run, r.level, r.level_std))
             .collect();
+        let freedom = if dof == 1 { "degree" } else { "degrees" };
         Some(format!(
-            "({}) scatter about their line beyond their errors (χ² {chi2:.1} on {dof} degrees of freedom; waves longer than the runs give each run a level of its own): the intervals of a0 and a1 are those of the loads' line with its errors {:.2} times wider",
+            "({}) scatter about their line beyond their errors (χ² {chi2:.1} on {dof} {freedom} of freedom; waves longer than the runs give each run a level of its own): the intervals of a0 and a1 are those of the loads' line with its errors {:.2} times wider",
             levels.join(", "),
             self.scale
         ))
@@ -301,4 +302,44 @@ pub enum IntervalMethod {
     /// The sandwich's, widened to hold the same interval moved by the step towards a
     /// richer surface model the data ask for (`pem::mismatch::widen`).
     SurfaceMismatch,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The note is there only where the runs' levels widened the line, and says by how much
+    /// and on how many degrees of freedom.
+    #[test]
+    fn the_scatter_note_says_where_the_levels_widened_the_line() {
+        let level = |run: &str, level| RunLevel {
+            run: run.into(),
+            load: 9316.3,
+            level,
+            level_std: 5e-5,
+        };
+        let mut line = LoadSinkages {
+            loads: vec![9316.3, 14220.5],
+            sum: vec![0.0345, 0.0439],
+            sum_std: vec![5e-5, 6e-5],
+            run_levels: vec![level("r1", 0.0345), level("r2", 0.0340)],
+            level_scatter: Some((2.1, 1)),
+            scale: 1.0,
+            a0_ci95: (1e-7, 4e-6),
+            a1_ci95: (5e-4, 0.037),
+        };
+        assert_eq!(line.scatter_note(), None);
+        line.level_scatter = Some((45.2, 1));
+        line.scale = 45.2f64.sqrt();
+        let note = line.scatter_note().unwrap();
+        for part in [
+            "r1: 3.4500e-2",
+            "χ² 45.2 on 1 degree of freedom",
+            "6.72 times wider",
+        ] {
+            assert!(note.contains(part), "{part:?} not in {note:?}");
+        }
+        line.level_scatter = None;
+        assert_eq!(line.scatter_note(), None);
+    }
 }
