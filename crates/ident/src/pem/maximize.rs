@@ -297,12 +297,32 @@ pub(super) fn nll_at_start(
     fit: &FitSettings,
     pem: &PemSettings,
 ) -> Result<(f64, usize), IdentError> {
+    let (nll, passes) = nll_at_starts(runs, (fit, pem), &[Vec::new()])?;
+    Ok((nll[0], passes))
+}
+
+/// The negative log-likelihood as [`nll_at_start`] has it at each of `starts`: the start
+/// with its first values replaced by the start's (values of `fit.free`; an empty one is the
+/// start itself), one problem made for them all and one filter pass each; with the passes.
+pub(super) fn nll_at_starts(
+    runs: &[FitRun],
+    (fit, pem): (&FitSettings, &PemSettings),
+    starts: &[Vec<f64>],
+) -> Result<(Vec<f64>, usize), IdentError> {
     let problem = PemProblem::new(runs, fit, pem)?;
     let names = problem.names();
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
-    let z0 = problem.to_opt(&checked_start(&problem, &names)?);
-    let r = problem.apply(&z0).map_err(IdentError::from_solver)?;
-    Ok((cost_of(&r), problem.evaluations.load(Ordering::Relaxed)))
+    let x0 = checked_start(&problem, &names)?;
+    let mut nll = Vec::with_capacity(starts.len());
+    for start in starts {
+        let mut x = x0.clone();
+        x[..start.len()].copy_from_slice(start);
+        let z = problem.to_opt(&checked_at(&problem, &names, x)?);
+        nll.push(cost_of(
+            &problem.apply(&z).map_err(IdentError::from_solver)?,
+        ));
+    }
+    Ok((nll, problem.evaluations.load(Ordering::Relaxed)))
 }
 
 /// The solver's end: the problem, the estimate in the optimizer's coordinates, the
@@ -449,7 +469,11 @@ fn checked_start(problem: &PemProblem, names: &[&str]) -> Result<Vec<f64>, Ident
             max: MAX_FREE,
         });
     }
-    let x0 = problem.initial.clone();
+    checked_at(problem, names, problem.initial.clone())
+}
+
+/// `x0`, every value inside the problem's bounds.
+fn checked_at(problem: &PemProblem, names: &[&str], x0: Vec<f64>) -> Result<Vec<f64>, IdentError> {
     let (lower, upper) = (&problem.lower, &problem.upper);
     for (i, name) in names.iter().enumerate() {
         if !(lower[i] <= x0[i] && x0[i] <= upper[i]) {

@@ -273,7 +273,7 @@ impl StaticSplit {
 /// has waves that long. Measured (BENCHMARKS.md, "The runs' own levels"): on the
 /// independent `open-surfaces` days it fires on both `dunes` days (χ² 154 and 45 on one
 /// degree of freedom, the errors ×12.4 and ×6.7) and on none of the other ten (χ² ≤ 1.4);
-/// on the sample, the open set and the MDF pipeline χ² 0.30, 0.18, 0.32 (unchanged); on
+/// on the sample, the open set and the MDF pipeline χ² 0.30, 0.18, 0.32 (factor 1); on
 /// the generated mix with the third run +500 kg on 2 of the 10 days with a line, taking
 /// a0's and a1's intervals from 19 to 20 of 20 (day 17: a1 at its bound, −93 %, now inside).
 #[derive(Debug)]
@@ -296,7 +296,8 @@ impl LoadLine {
         res: &mut FitResult,
     ) -> Option<LoadLine> {
         let (ia0, ia1) = split_indices(fit)?;
-        let mut loads = static_loads(runs);
+        let run_loads = static_loads(runs);
+        let mut loads = run_loads.clone();
         loads.sort_by(f64::total_cmp);
         loads.dedup_by(|a, b| (*a - *b).abs() <= 1e-9 * b.abs());
         let (a0, a1) = (res.estimate[ia0], res.estimate[ia1]);
@@ -305,7 +306,8 @@ impl LoadLine {
         let (sd0, sd1) = line_std(&loads, &sd)?;
         // A reading that fails leaves the line as the fit has it, and says so: the check
         // must not cost the fit.
-        let (run_levels, passes) = match run_levels(runs, (fit, pem), res, (ia0, ia1)) {
+        let (run_levels, passes) = match run_levels((runs, &run_loads), (fit, pem), res, (ia0, ia1))
+        {
             Ok(read) => read,
             Err(e) => {
                 let (n0, n1) = (res.names[ia0], res.names[ia1]);
@@ -381,8 +383,8 @@ impl LoadLine {
 /// linear in the sinkage, so the likelihood is near quadratic in the level over it.
 const LEVEL_STEP: f64 = 5e-4;
 
-/// Each fit run's own reading of its static level, and the filter passes it took (in
-/// passes over every run: three). Per run its likelihood alone, at the fit's estimate
+/// Each fit run's own reading of its static level (`loads`: the runs' static loads), and the
+/// filter passes it took (in passes over every run: three). Per run its likelihood alone, at the fit's estimate
 /// (`res`, the settings `fit`, `pem`) with a1 at three values `LEVEL_STEP` apart inside
 /// its bounds; the parabola through them gives the shift `d` the run prefers and its
 /// standard error (its curvature). Empty where a run's likelihood is not convex in it or
@@ -397,7 +399,7 @@ const LEVEL_STEP: f64 = 5e-4;
 /// (BENCHMARKS.md, "What the data determine of a0 and a1"). The runs' own levels show that
 /// scatter where the runs share a load, or lie off the line through the loads.
 pub(super) fn run_levels(
-    runs: &[FitRun],
+    (runs, loads): (&[FitRun], &[f64]),
     (fit, pem): (&FitSettings, &PemSettings),
     res: &FitResult,
     (ia0, ia1): (usize, usize),
@@ -415,26 +417,27 @@ pub(super) fn run_levels(
         return Ok((Vec::new(), 0));
     }
     let a0 = at.initial[ia0];
+    let starts: Vec<Vec<f64>> = (xs.iter())
+        .map(|x| {
+            let mut v = at.initial.clone();
+            v[ia1] = *x;
+            v
+        })
+        .collect();
     let mut levels = Vec::with_capacity(runs.len());
     let mut run_passes = 0;
-    for run in runs {
-        let mut nll = [0.0; 3];
-        for (n, x) in nll.iter_mut().zip(xs) {
-            let mut one = at.clone();
-            one.initial[ia1] = x;
-            let (v, passes) = maximize::nll_at_start(std::slice::from_ref(run), &one, &at_pem)?;
-            *n = v;
-            run_passes += passes;
-        }
+    for (run, load) in runs.iter().zip(loads) {
+        let (nll, passes) =
+            maximize::nll_at_starts(std::slice::from_ref(run), (&at, &at_pem), &starts)?;
+        run_passes += passes;
         let curvature = (nll[0] - 2.0 * nll[1] + nll[2]) / (LEVEL_STEP * LEVEL_STEP);
         if !(curvature > 0.0 && curvature.is_finite()) {
             return Ok((Vec::new(), run_passes.div_ceil(runs.len())));
         }
         let slope = (nll[2] - nll[0]) / (2.0 * LEVEL_STEP);
-        let load = Plant::new(&run.params).static_load();
         levels.push(RunLevel {
             run: run.data.name.clone(),
-            load,
+            load: *load,
             level: a0 * load + xs[1] - slope / curvature,
             level_std: curvature.sqrt().recip(),
         });
@@ -450,16 +453,9 @@ fn level_scatter(levels: &[RunLevel]) -> Option<(f64, usize)> {
         return None;
     }
     let w: Vec<f64> = levels.iter().map(|l| l.level_std.powi(-2)).collect();
-    let sw: f64 = w.iter().sum();
-    let mean = |f: &dyn Fn(&RunLevel) -> f64| {
-        levels.iter().zip(&w).map(|(l, w)| w * f(l)).sum::<f64>() / sw
-    };
-    let (mx, my) = (mean(&|l| l.load), mean(&|l| l.level));
-    let sxx: f64 = levels
-        .iter()
-        .zip(&w)
-        .map(|(l, w)| w * (l.load - mx).powi(2))
-        .sum();
+    let loads: Vec<f64> = levels.iter().map(|l| l.load).collect();
+    let (sw, mx, sxx) = weighted_spread(&loads, &w);
+    let my = levels.iter().zip(&w).map(|(l, w)| w * l.level).sum::<f64>() / sw;
     if !(sxx > 1e-18 * sw * mx * mx && sxx.is_finite()) {
         return None;
     }
@@ -500,6 +496,15 @@ fn scatter_scale(chi2: f64, dof: usize) -> f64 {
     }
 }
 
+/// The sum of the weights `w`, the weighted mean of `x` and the weighted sum of squares
+/// about it: what a weighted least-squares line through points at `x` is made of.
+fn weighted_spread(x: &[f64], w: &[f64]) -> (f64, f64, f64) {
+    let sw: f64 = w.iter().sum();
+    let mean = x.iter().zip(w).map(|(x, w)| x * w).sum::<f64>() / sw;
+    let sxx: f64 = x.iter().zip(w).map(|(x, w)| w * (x - mean).powi(2)).sum();
+    (sw, mean, sxx)
+}
+
 /// Standard errors of the slope and the intercept of the weighted least-squares line
 /// through points at `x` with independent errors `sd`; `None` with fewer than two distinct
 /// `x` or an error that is not positive and finite.
@@ -508,9 +513,7 @@ fn line_std(x: &[f64], sd: &[f64]) -> Option<(f64, f64)> {
         return None;
     }
     let w: Vec<f64> = sd.iter().map(|s| 1.0 / (s * s)).collect();
-    let sw: f64 = w.iter().sum();
-    let mean = x.iter().zip(&w).map(|(x, w)| x * w).sum::<f64>() / sw;
-    let sxx: f64 = x.iter().zip(&w).map(|(x, w)| w * (x - mean).powi(2)).sum();
+    let (sw, mean, sxx) = weighted_spread(x, &w);
     if !(sxx > 0.0 && sxx.is_finite()) {
         return None;
     }
@@ -572,8 +575,11 @@ mod tests {
     /// them; fewer than three levels or one load, no scatter to read.
     #[test]
     fn the_runs_levels_widen_the_line_only_where_they_scatter_beyond_their_errors() {
-        let on = [level(9316.3, 0.0286, 2e-4), level(9316.3, 0.0286, 2e-4)];
-        let on = [on[0].clone(), on[1].clone(), level(14221.3, 0.0384, 2e-4)];
+        let on = [
+            level(9316.3, 0.0286, 2e-4),
+            level(9316.3, 0.0286, 2e-4),
+            level(14221.3, 0.0384, 2e-4),
+        ];
         let (chi2, dof) = level_scatter(&on).unwrap();
         assert!(chi2 < 1e-12 && dof == 1, "{chi2} {dof}");
         assert_eq!(scatter_scale(chi2, dof), 1.0);
