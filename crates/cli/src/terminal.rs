@@ -64,10 +64,6 @@ pub fn print_fit(fit: &FitStage) {
     for note in sandvib_ident::pem::mismatch::estimated_notes(res) {
         println!("surface: {note}");
     }
-    let line = res.pem.as_ref().and_then(|p| p.load_sinkages.as_ref());
-    if let Some(note) = line.and_then(|l| l.scatter_note()) {
-        println!("static sinkage: the runs' levels {note}");
-    }
     for w in &res.warnings {
         println!("warning: {w}");
     }

@@ -3,7 +3,8 @@
 //! control; truth in its README) fitted by `sandvib fit` with the tool's defaults, and what
 //! the fit reaches there held against `open-surfaces/reached.toml`, so that no change makes
 //! it worse: per variant the largest error of a parameter the fit does not flag (a flagged
-//! one must hold the truth in its interval), the static sinkage at both loads, and the share
+//! one must hold the truth in its interval), the static sinkage at both loads (beyond issue
+//! 32's 5 % the fit must flag it, `levels_scatter`, with an interval that holds the truth), and the share
 //! of intervals that hold the truth; and where a variant says so, the `surface_mismatch`
 //! warning (silent, or naming the parameters it must), the richer surface models the fit
 //! estimated because the data asked for them, and whether the runs' own levels widened the
@@ -46,6 +47,53 @@ fn sinkage_errors(f: &Value) -> Vec<f64> {
         let w = s["load"].as_f64().unwrap();
         vec![(s["sum"].as_f64().unwrap() / (a0 * w + a1) - 1.0) * 100.0]
     }
+}
+
+/// Issue 32's bound on the static sinkage's error, %: beyond it the fit must say that the
+/// sinkage is in doubt (`levels_scatter`) with an interval that holds the truth.
+const SINKAGE_GOAL: f64 = 5.0;
+
+/// Whether the fit warns that the runs' own levels put the static sinkage in doubt.
+fn sinkage_flagged(f: &Value) -> bool {
+    (f["warnings"].as_array().unwrap().iter()).any(|w| w["code"] == "levels_scatter")
+}
+
+/// What is wrong with the static sinkage on `day`: beyond [`SINKAGE_GOAL`] at some load
+/// without the `levels_scatter` warning, or with it and a 95 % interval (`sum ± 1.96
+/// sum_std`) that misses the truth at some load.
+fn sinkage_failure(f: &Value, day: &str) -> Option<String> {
+    let errors = sinkage_errors(f);
+    let worst = errors.iter().copied().fold(0.0f64, |m, e| m.max(e.abs()));
+    if worst <= SINKAGE_GOAL {
+        return None;
+    }
+    if !sinkage_flagged(f) {
+        return Some(format!(
+            "{day}: static sinkage {worst:.2} % off and no `levels_scatter` warning"
+        ));
+    }
+    let l = &f["prediction_error"]["load_sinkages"];
+    let (a0, a1) = (TRUTH[2].1, TRUTH[3].1);
+    let num = |v: &Value| v.as_f64().unwrap();
+    let misses: Vec<String> = (l["loads"].as_array().unwrap().iter())
+        .zip(l["sum"].as_array().unwrap())
+        .zip(l["sum_std"].as_array().unwrap())
+        .filter(|((w, s), sd)| (num(s) - (a0 * num(w) + a1)).abs() > 1.96 * num(sd))
+        .map(|((w, s), sd)| {
+            format!(
+                "{:.2} ± {:.2} mm at {:.0} N",
+                1e3 * num(s),
+                1.96e3 * num(sd),
+                num(w)
+            )
+        })
+        .collect();
+    (!misses.is_empty()).then(|| {
+        format!(
+            "{day}: static sinkage flagged, but its interval misses the truth: {}",
+            misses.join(", ")
+        )
+    })
 }
 
 /// What is wrong with parameter `name` on `day` against `truth`: flagged as hardly
@@ -166,21 +214,28 @@ fn courses_of_other_spectra_do_not_get_worse() {
         if let Some(expected) = limits.get("levels_widened").and_then(|w| w.as_bool()) {
             let line = &f["prediction_error"]["load_sinkages"];
             let scale = line["scale"].as_f64();
-            if scale.map(|s| s > 1.0) != Some(expected) {
+            if scale.map(|s| s > 1.0) != Some(expected) || sinkage_flagged(&f) != expected {
                 failures.push(format!(
-                    "{day}: the loads' line widened by the runs' levels: scale {scale:?}, χ² {}, expected widened {expected}",
-                    line["level_chi2"]
+                    "{day}: the loads' line widened by the runs' levels: scale {scale:?}, χ² {}, `levels_scatter` {}, expected widened and warned {expected}",
+                    line["level_chi2"],
+                    sinkage_flagged(&f)
                 ));
             }
         }
         let sink = sinkage_errors(&f);
         row.push_str(&format!(
-            " {} |",
+            " {}{} |",
             sink.iter()
                 .map(|s| format!("{s:+.1}"))
                 .collect::<Vec<_>>()
-                .join(" / ")
+                .join(" / "),
+            if sinkage_flagged(&f) {
+                " (flagged)"
+            } else {
+                ""
+            }
         ));
+        failures.extend(sinkage_failure(&f, day));
         if let Some(s) = sink.iter().find(|s| s.abs() > sinkage) {
             failures.push(format!(
                 "{day}: static sinkage {s:+.2} % off (reached: {sinkage} %)"

@@ -143,8 +143,8 @@ pub struct PemReport {
 pub struct LoadSinkages {
     /// N, ascending.
     pub loads: Vec<f64>,
-    /// `a0 F_z + a1` at each load at the estimate, and its standard error (the fit's, times
-    /// `scale`), m.
+    /// `a0 F_z + a1` at each load at the estimate, and its standard error (the fit's, its
+    /// part from the data times `scale`), m.
     pub sum: Vec<f64>,
     pub sum_std: Vec<f64>,
     /// Each fit run's own reading of its static level (`pem::split::run_levels`), in the
@@ -153,8 +153,10 @@ pub struct LoadSinkages {
     /// The χ² of the runs' levels about the weighted line through them and its degrees of
     /// freedom (runs − 2); `None` with fewer than three levels.
     pub level_scatter: Option<(f64, usize)>,
-    /// The factor on the fit's standard errors of the sinkages, in `sum_std` and the
-    /// intervals below: `sqrt(χ²/dof)` where the χ² is beyond its 95 % point, 1 otherwise.
+    /// The factor on the data's part of the fit's standard errors of the sinkages, in
+    /// `sum_std` and the intervals below: `sqrt(χ²/dof)` where the χ² is beyond its 95 %
+    /// point, 1 otherwise. The vehicle values' tolerances are common to the runs and do not
+    /// scatter their levels, so their part is not scaled.
     pub scale: f64,
     /// 95 % intervals of the line's slope and intercept, within the bounds.
     pub a0_ci95: (f64, f64),
@@ -266,7 +268,9 @@ pub struct VehicleEstimate {
 /// Per model parameter (in [`FitResult::names`] order), its standard error split into
 /// the part from the measurement noise and the surface, and the part from each vehicle
 /// value's tolerance (named in `labels`), in the parameter's unit. The variances add up to
-/// the sandwich's (before any widening for the static sinkage).
+/// the sandwich's (before any widening for the static sinkage). A vehicle value's part is
+/// signed (the parameters' errors move together with it): the covariance's part from value
+/// k is the outer product of `from_vehicle[k]` with itself.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UncertaintyParts {
     pub from_data: Vec<f64>,

@@ -50,6 +50,10 @@ pub enum WarningCode {
     /// A richer surface model the data ask for would move a model parameter beyond its
     /// standard error: the surface model may not be the course's.
     SurfaceMismatch,
+    /// The fit runs' own static levels scatter about the loads' line beyond their errors:
+    /// the course gives each run a level of its own (waves longer than the runs), so the
+    /// static sinkage at each load, and a0 and a1, are known only to the widened intervals.
+    LevelsScatter,
 }
 
 /// The correlation beyond which two estimates are said to be correlated, and a0 and a1 too
@@ -58,7 +62,7 @@ pub const CORRELATION_LIMIT: f64 = 0.95;
 
 impl WarningCode {
     /// Every code, in declaration order.
-    pub const ALL: [WarningCode; 15] = [
+    pub const ALL: [WarningCode; 16] = [
         WarningCode::NotWhite,
         WarningCode::AtBound,
         WarningCode::Correlated,
@@ -74,6 +78,7 @@ impl WarningCode {
         WarningCode::Unexplained,
         WarningCode::VehicleValue,
         WarningCode::SurfaceMismatch,
+        WarningCode::LevelsScatter,
     ];
 
     /// The stable name (`not_white`, …), as serialized.
@@ -94,6 +99,7 @@ impl WarningCode {
             WarningCode::Unexplained => "unexplained",
             WarningCode::VehicleValue => "vehicle_value",
             WarningCode::SurfaceMismatch => "surface_mismatch",
+            WarningCode::LevelsScatter => "levels_scatter",
         }
     }
 }

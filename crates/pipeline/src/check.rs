@@ -296,11 +296,13 @@ pub fn baseline_from(r: &Reached) -> Baseline {
 /// a fit whose estimate is a bound's, whose split or parameter the data do not determine,
 /// whose refit failed, one of whose runs the model does not explain, or whose surface
 /// model the data now say is not the course's (silent on every well-specified fit measured,
-/// so new where it appears: BENCHMARKS.md, "A mismatch warning with meaning").
-pub const GATED_WARNINGS: [WarningCode; 5] = [
+/// so new where it appears: BENCHMARKS.md, "A mismatch warning with meaning"), or whose
+/// runs' levels scatter beyond their errors (silent there too: "The runs' own levels").
+pub const GATED_WARNINGS: [WarningCode; 6] = [
     WarningCode::AtBound,
     WarningCode::NotDetermined,
     WarningCode::RefitFailed,
     WarningCode::Unexplained,
     WarningCode::SurfaceMismatch,
+    WarningCode::LevelsScatter,
 ];

@@ -183,7 +183,8 @@ pub struct PredictionErrorReport {
 pub struct LoadSinkagesReport {
     /// `(m_1 + m_2) g` of each distinct load, N, ascending.
     pub loads: Vec<f64>,
-    /// `a0 F_z + a1` at each load, m, and its standard error (the fit's, times `scale`).
+    /// `a0 F_z + a1` at each load, m, and its standard error (the fit's, its part from the
+    /// data times `scale`).
     pub sum: Vec<f64>,
     pub sum_std: Vec<f64>,
     /// Each fit run's own static level (the shift of a1 its likelihood alone prefers at
@@ -196,9 +197,10 @@ pub struct LoadSinkagesReport {
     pub level_chi2: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub level_dof: Option<usize>,
-    /// The factor on the fit's standard errors of the sinkages, in `sum_std` and the
-    /// intervals below: `sqrt(χ²/dof)` where the runs' levels scatter beyond their errors
-    /// (the χ² beyond its 95 % point), 1 otherwise.
+    /// The factor on the data's part of the fit's standard errors of the sinkages (the
+    /// vehicle values' tolerances, common to the runs, are not scaled), in `sum_std` and
+    /// the intervals below: `sqrt(χ²/dof)` where the runs' levels scatter beyond their
+    /// errors (the χ² beyond its 95 % point), 1 otherwise.
     #[serde(default = "one")]
     pub scale: f64,
     /// 95 % intervals of a0 (the slope of the line through the sinkages, m/N) and a1 (its
@@ -461,7 +463,7 @@ fn vehicle_reports(
                         .labels
                         .iter()
                         .zip(&parts.from_vehicle)
-                        .map(|(l, row)| (l.clone(), row[i]))
+                        .map(|(l, row)| (l.clone(), row[i].abs()))
                         .collect(),
                 },
             );

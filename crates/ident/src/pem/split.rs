@@ -69,6 +69,29 @@ fn sum_std(res: &FitResult, (ia0, ia1): (usize, usize), load: f64) -> f64 {
         .sqrt()
 }
 
+/// The variance of the static sinkage `a0 F_z + a1` at `load` that the vehicle values'
+/// tolerances give (`FitResult::uncertainty_parts`, each value's signed part); 0 without
+/// them.
+fn vehicle_sum_var(res: &FitResult, (ia0, ia1): (usize, usize), load: f64) -> f64 {
+    res.uncertainty_parts.as_ref().map_or(0.0, |p| {
+        (p.from_vehicle.iter())
+            .map(|row| (load * row[ia0] + row[ia1]).powi(2))
+            .sum()
+    })
+}
+
+/// The standard error `total` of a sinkage with the part that is not the vehicle values'
+/// (variance `vehicle`) scaled by `scale`: what the runs' levels' scatter says of the data's
+/// errors. The tolerances are common to the runs (one file value per vehicle), so they do
+/// not scatter the levels and the χ² says nothing of them. Why: scaling the whole error,
+/// as first built, took the independent `dunes` day 1's sinkage at the EV's load to
+/// ±78.5 mm (95 %) on 31.7 mm, 93 % of its variance the tolerances'; with their part unscaled ±22.3 mm (day 2, 21 % the tolerances': ±38.8 → ±34.5
+/// mm). The truth inside on both (errors +1.4 and +10.3 %).
+fn scaled_sum_std(total: f64, vehicle: f64, scale: f64) -> f64 {
+    let vehicle = vehicle.min(total * total);
+    (vehicle + scale * scale * (total * total - vehicle)).sqrt()
+}
+
 /// The interval `sum ± half` of the static sinkage `a0 F_z + a1` at `load`, within what the
 /// bounds of a0 and a1 allow. Where the data hardly determine the sinkage (a fit on the
 /// motor speed alone of one sample run: 2.89e-2 ± 3.06e-2 m) the symmetric interval
@@ -267,7 +290,7 @@ impl StaticSplit {
 /// more apart (the sample and the open set) the line is some five times wider than the
 /// likelihood's interval and still inside ±12 % for a0; the estimates are untouched.
 ///
-/// The sinkages' errors are the fit's, scaled up where the runs' own levels
+/// The sinkages' errors are the fit's, their data's part scaled up where the runs' own levels
 /// (`run_levels`) scatter about their line beyond their errors (the χ² beyond its 95 %
 /// point): the fit's covariance knows a run's mean height only as far as the surface model
 /// has waves that long. Measured (BENCHMARKS.md, "The runs' own levels"): on the
@@ -276,6 +299,11 @@ impl StaticSplit {
 /// on the sample, the open set and the MDF pipeline χ² 0.30, 0.18, 0.32 (factor 1); on
 /// the generated mix with the third run +500 kg on 2 of the 10 days with a line, taking
 /// a0's and a1's intervals from 19 to 20 of 20 (day 17: a1 at its bound, −93 %, now inside).
+/// The χ² compares the levels' scatter with each level's error with every other value
+/// held, and the factor multiplies the sinkage's error with them free, which is far
+/// larger: conservative by construction (`dunes` day 2: levels 0.24 mm off their line,
+/// the sinkage ±34 mm), kept because it is what holds the truth on the mix; the
+/// `levels_scatter` warning says how wide it leaves the sinkage.
 #[derive(Debug)]
 pub struct LoadLine {
     ia0: usize,
@@ -303,7 +331,7 @@ impl LoadLine {
         let (a0, a1) = (res.estimate[ia0], res.estimate[ia1]);
         let sum: Vec<f64> = loads.iter().map(|f| a0 * f + a1).collect();
         let sd: Vec<f64> = loads.iter().map(|f| sum_std(res, (ia0, ia1), *f)).collect();
-        let (sd0, sd1) = line_std(&loads, &sd)?;
+        let (line_sd0, line_sd1) = line_std(&loads, &sd)?;
         // A reading that fails leaves the line as the fit has it, and says so: the check
         // must not cost the fit.
         let (run_levels, passes) = match run_levels((runs, &run_loads), (fit, pem), res, (ia0, ia1))
@@ -326,7 +354,15 @@ impl LoadLine {
         res.simulations += passes;
         let level_scatter = level_scatter(&run_levels);
         let scale = level_scatter.map_or(1.0, |(chi2, dof)| scatter_scale(chi2, dof));
-        let (sd0, sd1) = (scale * sd0, scale * sd1);
+        let (sd, (sd0, sd1)) = if scale > 1.0 {
+            let sd: Vec<f64> = (loads.iter().zip(&sd))
+                .map(|(f, s)| scaled_sum_std(*s, vehicle_sum_var(res, (ia0, ia1), *f), scale))
+                .collect();
+            let line = line_std(&loads, &sd)?;
+            (sd, line)
+        } else {
+            (sd, (line_sd0, line_sd1))
+        };
         let ci = |x: f64, sd: f64, i: usize| {
             (
                 (x - 1.96 * sd).max(fit.lower[i]),
@@ -340,7 +376,7 @@ impl LoadLine {
             report: LoadSinkages {
                 loads,
                 sum,
-                sum_std: sd.iter().map(|s| scale * s).collect(),
+                sum_std: sd,
                 run_levels,
                 level_scatter,
                 scale,
@@ -372,10 +408,42 @@ impl LoadLine {
             res.warnings
                 .extend(width_warning(name, res.estimate[i], res.ci95[i]));
         }
+        res.warnings.extend(scatter_warning(
+            &self.report,
+            (res.names[self.ia0], res.names[self.ia1]),
+        ));
         if let Some(p) = res.pem.as_mut() {
             p.load_sinkages = Some(self.report);
         }
     }
+}
+
+/// Where the runs' own levels widened the loads' line (`scale` above 1), the warning that
+/// says the static sinkage itself is in doubt: at each load its value and 95 % interval,
+/// the runs' levels and their χ², naming a0 and a1 (`names`). `None` otherwise.
+///
+/// Why a warning and not only a note: on the independent `dunes` days the fit's static
+/// sinkage is +1.4 / +3.2 % and +10.3 / +12.0 % off (the truth inside its widened
+/// interval on both), and nothing else in `fit.json` said that the sinkage, rather than
+/// the split, is what the course leaves uncertain; the gate and `history` key on codes.
+/// It is silent wherever the levels agree: the sample, the open set, the MDF pipeline, the
+/// other ten independent days and the 20 well-specified generated days (BENCHMARKS.md,
+/// "The runs' own levels").
+fn scatter_warning(line: &LoadSinkages, (n0, n1): (&str, &str)) -> Option<Warning> {
+    let note = line.scatter_note()?;
+    let at: Vec<String> = (line.loads.iter().zip(&line.sum).zip(&line.sum_std))
+        .map(|((f, s), sd)| format!("{:.2} ± {:.2} mm at {f:.0} N", 1e3 * s, 1.96e3 * sd))
+        .collect();
+    Some(
+        Warning::new(
+            WarningCode::LevelsScatter,
+            format!(
+                "the static sinkage is known only to {} (95 %): the runs' own levels {note}; more runs at each load, over other stretches of the course, average the course's levels out",
+                at.join(" and ")
+            ),
+        )
+        .parameters([n0, n1]),
+    )
 }
 
 /// Half the spacing of the three values of a1 at which each run's likelihood is read for
@@ -611,6 +679,39 @@ mod tests {
             level(9316.3, 0.03, 2e-4),
         ];
         assert_eq!(level_scatter(&one_load), None);
+    }
+
+    /// The warning is there only where the levels widened the line, names a0 and a1, and
+    /// gives the static sinkage at each load with its 95 % interval (`sum_std` already
+    /// scaled): `dunes` day 2's figures.
+    #[test]
+    fn the_scatter_warning_gives_the_sinkage_at_each_load_where_the_levels_widened_it() {
+        let mut line = LoadSinkages {
+            loads: vec![9319.5, 14224.5],
+            sum: vec![0.034192, 0.044107],
+            sum_std: vec![0.0029422, 0.0035207],
+            run_levels: vec![
+                level(9319.5, 0.034517, 4e-4),
+                level(9319.5, 0.034036, 4e-4),
+                level(14224.5, 0.043937, 5e-4),
+            ],
+            level_scatter: Some((45.2, 1)),
+            scale: 45.2f64.sqrt(),
+            a0_ci95: (1e-7, 1.5e-5),
+            a1_ci95: (5e-4, 0.159),
+        };
+        let w = scatter_warning(&line, ("a0", "a1")).unwrap();
+        assert_eq!(w.code, WarningCode::LevelsScatter);
+        assert_eq!(w.parameters, ["a0", "a1"]);
+        for part in [
+            "34.19 ± 5.77 mm at 9320 N",
+            "44.11 ± 6.90 mm at 14224 N",
+            "χ² 45.2 on 1 degree of freedom",
+        ] {
+            assert!(w.message.contains(part), "{part:?} not in {:?}", w.message);
+        }
+        line.scale = 1.0;
+        assert_eq!(scatter_warning(&line, ("a0", "a1")), None);
     }
 
     /// The 95 % points: the table's, and beyond it the approximation against tables

@@ -193,7 +193,8 @@ fn entries(problem: &PemProblem, v: &VehicleValue, f: &Factor) -> Vec<VehicleEst
 }
 
 /// Per model parameter, its standard error from the data and from each vehicle value (the
-/// report's order: free, then held), in the parameter's unit (first order in the log).
+/// report's order: free, then held), in the parameter's unit (first order in the log); a
+/// vehicle value's part signed, so that its row is the covariance's part from it.
 ///
 /// The maximum a posteriori estimate errs by `H⁻¹` times the score, the score being the
 /// data's plus each prior's (its file value off by its tolerance), so the covariance is
@@ -220,9 +221,9 @@ fn parts(
         let f = off + k;
         let row: Vec<f64> = (0..n_model)
             .map(|i| {
-                let var = (ii[(i, f)] / v.sigma).powi(2);
-                explained[i] += var;
-                scale(i) * var.sqrt()
+                let part = ii[(i, f)] / v.sigma;
+                explained[i] += part * part;
+                scale(i) * part
             })
             .collect();
         from_vehicle.push(row);
@@ -231,7 +232,7 @@ fn parts(
         let row = (0..n_model)
             .map(|i| {
                 let s = held.map_or(0.0, |p| p.sensitivity[(i, h)]);
-                scale(i) * (s * v.sigma).abs()
+                scale(i) * s * v.sigma
             })
             .collect();
         from_vehicle.push(row);
