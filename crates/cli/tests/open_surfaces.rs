@@ -211,14 +211,14 @@ fn courses_of_other_spectra_do_not_get_worse() {
                 failures.push(format!("{day}: {failure}"));
             }
         }
+        let warned = sinkage_flagged(&f);
         if let Some(expected) = limits.get("levels_widened").and_then(|w| w.as_bool()) {
             let line = &f["prediction_error"]["load_sinkages"];
             let scale = line["scale"].as_f64();
-            if scale.map(|s| s > 1.0) != Some(expected) || sinkage_flagged(&f) != expected {
+            if scale.map(|s| s > 1.0) != Some(expected) || warned != expected {
                 failures.push(format!(
-                    "{day}: the loads' line widened by the runs' levels: scale {scale:?}, χ² {}, `levels_scatter` {}, expected widened and warned {expected}",
+                    "{day}: the loads' line widened by the runs' levels: scale {scale:?}, χ² {}, `levels_scatter` {warned}, expected widened and warned {expected}",
                     line["level_chi2"],
-                    sinkage_flagged(&f)
                 ));
             }
         }
@@ -229,11 +229,7 @@ fn courses_of_other_spectra_do_not_get_worse() {
                 .map(|s| format!("{s:+.1}"))
                 .collect::<Vec<_>>()
                 .join(" / "),
-            if sinkage_flagged(&f) {
-                " (flagged)"
-            } else {
-                ""
-            }
+            if warned { " (flagged)" } else { "" }
         ));
         failures.extend(sinkage_failure(&f, day));
         if let Some(s) = sink.iter().find(|s| s.abs() > sinkage) {

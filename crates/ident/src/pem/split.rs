@@ -85,8 +85,9 @@ fn vehicle_sum_var(res: &FitResult, (ia0, ia1): (usize, usize), load: f64) -> f6
 /// errors. The tolerances are common to the runs (one file value per vehicle), so they do
 /// not scatter the levels and the χ² says nothing of them. Why: scaling the whole error,
 /// as first built, took the independent `dunes` day 1's sinkage at the EV's load to
-/// ±78.5 mm (95 %) on 31.7 mm, 93 % of its variance the tolerances'; with their part unscaled ±22.3 mm (day 2, 21 % the tolerances': ±38.8 → ±34.5
-/// mm). The truth inside on both (errors +1.4 and +10.3 %).
+/// ±78.5 mm (95 %) on 31.7 mm, 93 % of its variance the tolerances'; with their part
+/// unscaled ±22.3 mm (day 2, 21 % the tolerances': ±38.8 → ±34.5 mm). The truth inside on
+/// both (errors +1.4 and +10.3 %).
 fn scaled_sum_std(total: f64, vehicle: f64, scale: f64) -> f64 {
     let vehicle = vehicle.min(total * total);
     (vehicle + scale * scale * (total * total - vehicle)).sqrt()
@@ -331,7 +332,7 @@ impl LoadLine {
         let (a0, a1) = (res.estimate[ia0], res.estimate[ia1]);
         let sum: Vec<f64> = loads.iter().map(|f| a0 * f + a1).collect();
         let sd: Vec<f64> = loads.iter().map(|f| sum_std(res, (ia0, ia1), *f)).collect();
-        let (line_sd0, line_sd1) = line_std(&loads, &sd)?;
+        let mut line = line_std(&loads, &sd)?;
         // A reading that fails leaves the line as the fit has it, and says so: the check
         // must not cost the fit.
         let (run_levels, passes) = match run_levels((runs, &run_loads), (fit, pem), res, (ia0, ia1))
@@ -354,15 +355,18 @@ impl LoadLine {
         res.simulations += passes;
         let level_scatter = level_scatter(&run_levels);
         let scale = level_scatter.map_or(1.0, |(chi2, dof)| scatter_scale(chi2, dof));
-        let (sd, (sd0, sd1)) = if scale > 1.0 {
-            let sd: Vec<f64> = (loads.iter().zip(&sd))
+        // Scaled only where the levels scatter, so that a factor of 1 leaves the fit's
+        // errors bit for bit.
+        let sd = if scale > 1.0 {
+            let scaled: Vec<f64> = (loads.iter().zip(&sd))
                 .map(|(f, s)| scaled_sum_std(*s, vehicle_sum_var(res, (ia0, ia1), *f), scale))
                 .collect();
-            let line = line_std(&loads, &sd)?;
-            (sd, line)
+            line = line_std(&loads, &scaled)?;
+            scaled
         } else {
-            (sd, (line_sd0, line_sd1))
+            sd
         };
+        let (sd0, sd1) = line;
         let ci = |x: f64, sd: f64, i: usize| {
             (
                 (x - 1.96 * sd).max(fit.lower[i]),
