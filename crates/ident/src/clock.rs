@@ -72,7 +72,21 @@ pub struct SourceOffset {
     pub compensate: bool,
     /// Whether the minimum was at the end of the search (no estimate).
     pub at_limit: bool,
+    /// Whether the data say the clock is off at all: compensated, or its interval widened
+    /// for every source checked on the day ([`FOUND_LEVEL`]) excludes zero.
+    pub found: bool,
 }
+
+/// The chance, over every source of every fit run checked together, that an offset is said
+/// to be found where no clock is off (Bonferroni: each source's interval at `1 −
+/// FOUND_LEVEL / m` for `m` sources).
+///
+/// Why not each source's own 95 % interval: the sample set's seven fit runs with four
+/// sources each make 28 of them, and one excludes zero by chance on three days in four
+/// (`1 − 0.95²⁸`). There (every clock exact but for the GNSS latency the channel map states)
+/// the first run's GNSS read 2.6 ms [0.1, 5.2] once the fit's vehicle values were screened
+/// together; the family's interval there is ±4.1 ms.
+pub const FOUND_LEVEL: f64 = 0.05;
 
 /// The offsets of every non-reference source of every run at `values` (the free
 /// parameters' estimate; `pem`'s surface model taken as fixed, at the estimate).
@@ -148,9 +162,23 @@ pub fn offsets(
                             settings.tolerance
                         },
                 at_limit,
+                found: false,
             })
         })
-        .collect()
+        .collect::<Result<Vec<_>, IdentError>>()
+        .map(found)
+}
+
+/// The offsets with [`SourceOffset::found`] set: compensated, at the search's limit, or
+/// beyond their interval widened to the family of all of them ([`FOUND_LEVEL`]).
+fn found(mut offsets: Vec<SourceOffset>) -> Vec<SourceOffset> {
+    let z =
+        crate::uncertainty::normal_upper_quantile(0.5 * FOUND_LEVEL / offsets.len().max(1) as f64);
+    for o in &mut offsets {
+        let sigma = 0.5 * (o.ci95.1 - o.ci95.0) / 1.96;
+        o.found = o.compensate || o.at_limit || (sigma.is_finite() && o.offset.abs() > z * sigma);
+    }
+    offsets
 }
 
 /// The minimum of `f` over `[-max, max]` near 0: (its place, the curvature there, `f(0)`

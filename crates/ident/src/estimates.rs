@@ -237,6 +237,19 @@ pub struct FitResult {
     pub vehicle: Vec<VehicleEstimate>,
     /// Where each model parameter's uncertainty comes from (with `vehicle`).
     pub uncertainty_parts: Option<UncertaintyParts>,
+    /// The data's joint information about the held vehicle values, for the choice of which
+    /// of them a fit estimates (`None` without held values).
+    pub held_information: Option<HeldInformation>,
+}
+
+/// The data's joint information about the held vehicle values with the free parameters
+/// (the model's and the surface's) profiled out, in units of their tolerances: `matrix[a][b]`
+/// for `names[a]` and `names[b]`, its diagonal their `information_ratio`
+/// ([`crate::pem::vehicle`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeldInformation {
+    pub names: Vec<&'static str>,
+    pub matrix: Vec<Vec<f64>>,
 }
 
 /// A vehicle value with a tolerance, as the fit used it ([`crate::pem::vehicle`]).
@@ -263,6 +276,9 @@ pub struct VehicleEstimate {
     /// tolerance's, at the fit with every vehicle value held: 1 means the data know it as
     /// well as its tolerance does.
     pub information_ratio: f64,
+    /// The same with the values of larger ratios that the fit estimates profiled out too:
+    /// what the data know of it beyond what those values explain.
+    pub information_ratio_given: f64,
 }
 
 /// Per model parameter (in [`FitResult::names`] order), its standard error split into

@@ -549,6 +549,7 @@ pub fn fit_with_progress(
         pem: None,
         vehicle: Vec::new(),
         uncertainty_parts: None,
+        held_information: None,
     })
 }
 

@@ -153,8 +153,49 @@ pub(crate) fn invert(a: &Mat<f64>) -> Option<Mat<f64>> {
     Some(llt.solve(Mat::<f64>::identity(n, n)))
 }
 
+/// Complementary error function (Numerical Recipes' erfcc, |rel. error| < 1.2e-7).
+pub(crate) fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let r = t
+        * (-z * z - 1.26551223
+            + t * (1.00002368
+                + t * (0.37409196
+                    + t * (0.09678418
+                        + t * (-0.18628806
+                            + t * (0.27886807
+                                + t * (-1.13520398
+                                    + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277)))))))))
+            .exp();
+    if x >= 0.0 { r } else { 2.0 - r }
+}
+
+/// The standard normal's upper quantile: `z` with `P(Z > z) = p` (bisection on [`erfc`],
+/// to 1e-9 in `z`), for `p` in (0, 0.5].
+pub(crate) fn normal_upper_quantile(p: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0_f64, 40.0_f64);
+    while hi - lo > 1e-9 {
+        let mid = 0.5 * (lo + hi);
+        if 0.5 * erfc(mid / std::f64::consts::SQRT_2) > p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_normal_quantiles_are_the_tables() {
+        // 1.959964 at 2.5 %, 2.575829 at 0.5 %, 3.290527 at 0.05 % (any table).
+        for (p, z) in [(0.025, 1.959964), (0.005, 2.575829), (0.0005, 3.290527)] {
+            let q = super::normal_upper_quantile(p);
+            assert!((q - z).abs() < 1e-5, "{p}: {q} against {z}");
+        }
+    }
+
     use super::Uncertainty;
     use faer::Mat;
 

@@ -67,6 +67,11 @@ pub struct OffsetReport {
     /// Whether it was compensated (beyond the tolerance, or `delay = "estimate"`) and the
     /// fit redone on the aligned data.
     pub compensated: bool,
+    /// Whether the data say this clock is off at all: compensated, or its interval widened
+    /// for every source of the day's fit runs (Bonferroni, family-wise 95 %:
+    /// `sandvib_ident::clock::FOUND_LEVEL`) excludes zero. The report's data-quality table
+    /// has a row for it only then.
+    pub found: bool,
 }
 
 impl OffsetReport {
@@ -77,6 +82,7 @@ impl OffsetReport {
             offset_s: o.offset,
             ci95_s: [o.ci95.0, o.ci95.1],
             compensated: o.compensate,
+            found: o.found,
         }
     }
 }
@@ -148,7 +154,7 @@ pub fn table(runs: &[RunQuality]) -> (Vec<String>, Vec<Vec<String>>) {
                 .offsets
                 .iter()
                 .find(|o| o.channels.contains(&c.channel))
-                .filter(|o| o.compensated || o.ci95_s[0] > 0.0 || o.ci95_s[1] < 0.0);
+                .filter(|o| o.compensated || o.found);
             let quiet = c.masks.is_empty()
                 && c.gaps.is_empty()
                 && c.sorted == 0

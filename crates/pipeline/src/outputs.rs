@@ -408,8 +408,15 @@ pub struct VehicleValueReport {
     /// `determined by the data` (estimated, its tolerance a prior) or `held by its
     /// tolerance` (kept at the file's value, its tolerance carried into the intervals).
     pub status: String,
-    /// The data's information about it over its tolerance's (≥ 1: estimated).
+    /// The data's information about it over its tolerance's, with the model's parameters
+    /// and the surface profiled out: estimated where at least
+    /// `sandvib_ident::pem::vehicle::DETERMINED_RATIO` (100) and `information_ratio_given`
+    /// at least `JOINTLY_DETERMINED_RATIO` (30).
     pub information_ratio: Option<f64>,
+    /// The same with the estimated vehicle values of larger ratios profiled out too: what
+    /// the data know of it beyond what those explain (the spring rate's is small where the
+    /// sprung mass and the damper rate are estimated: the body knows `k₁/m₂` and `c₁/m₂`).
+    pub information_ratio_given: Option<f64>,
 }
 
 /// Where one parameter's standard error comes from: the measurement noise and the surface,
@@ -450,6 +457,7 @@ fn vehicle_reports(
             }
             .to_string(),
             information_ratio: finite(v.information_ratio),
+            information_ratio_given: finite(v.information_ratio_given),
         })
         .collect();
     let mut sources = BTreeMap::new();

@@ -54,9 +54,13 @@ impl<'v> Stage<'v> {
     fn superseded(&self, report: &VehicleReport) -> bool {
         self.start_only
             || self.screening
-                && !vehicle::choose(self.vehicle.held.clone(), &report.values)
-                    .free
-                    .is_empty()
+                && !vehicle::choose(
+                    self.vehicle.held.clone(),
+                    &report.values,
+                    report.held_information.as_ref(),
+                )
+                .free
+                .is_empty()
     }
 
     /// A fit from the configured start.
@@ -261,6 +265,7 @@ pub(super) fn run_stage(
         }),
         vehicle: report.values,
         uncertainty_parts: report.parts,
+        held_information: report.held_information,
     };
     mismatch::widen(&mut res, &problem.log[..n_model]);
     let screened = jh

@@ -13,8 +13,10 @@
 //!    each toleranced value's information from the data with the free parameters profiled
 //!    out (the Schur complement of the Fisher information, one filter pass per value):
 //!    `information_ratio = I_profile σ²` in the value's log.
-//! 2. The values whose ratio is at least [`DETERMINED_RATIO`] are estimated beside the
-//!    model's parameters, maximum a posteriori with the tolerance as the prior's σ (a prior
+//! 2. The values whose ratio is at least [`DETERMINED_RATIO`], and at least
+//!    [`JOINTLY_DETERMINED_RATIO`] with the values of larger ratios chosen before them
+//!    profiled out too (the same information's joint block, `choose`), are estimated beside
+//!    the model's parameters, maximum a posteriori with the tolerance as the prior's σ (a prior
 //!    residual each), starting from the first fit's estimate, with its Jacobian and
 //!    residuals there (`maximize::Screened`; with the corner's grid not searched again and
 //!    no checks on the superseded screening fit, the open set's 235 passes became 206).
@@ -33,7 +35,7 @@
 //! drag, and a0 went +40 %, a1 −49 % (f0 −2.3 %, k_slip out of its interval); with one
 //! factor for the three files, as below.
 
-use crate::estimates::VehicleEstimate;
+use crate::estimates::{HeldInformation, VehicleEstimate};
 use crate::settings::{FitRun, FitSettings};
 use faer::Mat;
 use sandvib_model::{ParamId, ToleranceOrigin};
@@ -61,6 +63,25 @@ pub const PRIOR_SPAN: f64 = 6.0;
 ///   against 1.1–9.9 at 100.
 pub const DETERMINED_RATIO: f64 = 100.0;
 
+/// A vehicle value is estimated only where the data's information about it is also at
+/// least this many times its tolerance's with the values already chosen free (those of
+/// larger ratios) profiled out: what two or more values explain together is not known of
+/// each of them (`conditional_ratio`).
+///
+/// Why 30: the ratios given the values before them fall into two groups on every set
+/// measured. On the open set, the sample set and the independent `open-surfaces` `dunes`
+/// day 2 the spring rate (8.3, 11.3, 7.3: the body knows `k₁/m₂` and `c₁/m₂`, and the
+/// damper rate and sprung mass go free before it), the unsprung mass (1.8, 8.6) and the
+/// rolling coefficient (3.2, 7.8) are at most 11.3; every other value is at least 93.6
+/// (the vehicle mass on the open set 98.5, on the sample 377, on `dunes` 141). 30 lies
+/// between them, near their geometric mean (32); at 100 the open set's mass (98.5) is held
+/// and f0's 95 % half-width goes 2.5 → 8.0 %. Against the values' own ratios alone, with the
+/// spring rate held: the sample's a0 +7.7 → +0.6 % (the sprung mass, spring and damper
+/// rates had gone −4.5 % together, with the peak traction +5.0 %), `dunes` day 2's static
+/// sinkage +10.3 / +12.0 → +6.2 / +7.1 % (BENCHMARKS.md, "The vehicle values screened
+/// together").
+pub const JOINTLY_DETERMINED_RATIO: f64 = 30.0;
+
 /// A vehicle value with a tolerance, as one factor on the file value of each fit run that
 /// has it, with its relative tolerance (1σ).
 #[derive(Debug, Clone, PartialEq)]
@@ -74,6 +95,9 @@ pub struct VehicleValue {
     pub origin: ToleranceOrigin,
     /// The data's information over the tolerance's, from the screening fit.
     pub information_ratio: f64,
+    /// The same with the values chosen free before it profiled out (`choose`,
+    /// [`JOINTLY_DETERMINED_RATIO`]).
+    pub information_ratio_given: f64,
 }
 
 impl VehicleValue {
@@ -118,6 +142,7 @@ pub fn candidates(runs: &[FitRun], fit: &FitSettings) -> Vec<VehicleValue> {
                 sigma: 0.0,
                 origin: run.tolerances.origin(info.id),
                 information_ratio: f64::NAN,
+                information_ratio_given: f64::NAN,
             });
             c.nominal.push((i, v));
             c.sigma = c.sigma.max(s / v);
@@ -134,6 +159,10 @@ pub(super) struct Propagation {
     /// `n_free × n_held`.
     pub(super) sensitivity: Mat<f64>,
     pub(super) information_ratio: Vec<f64>,
+    /// `n_held × n_held`: the data's joint information about the held values with the free
+    /// parameters profiled out, in their tolerances' units (`σ_a σ_b` times it in the
+    /// logs); its diagonal `information_ratio`.
+    pub(super) joint: Mat<f64>,
 }
 
 /// The held values' sensitivities and information ratios from the Fisher information `info`
@@ -146,16 +175,18 @@ pub(super) fn propagate(
     jh: &Mat<f64>,
 ) -> Propagation {
     let (n, m, rows) = (j.ncols(), jh.ncols(), j.nrows().min(jh.nrows()));
-    // I_φh = Jᵀ J_h and the diagonal of I_hh.
+    // I_φh = Jᵀ J_h and I_hh = J_hᵀ J_h.
     let mut ifh = Mat::<f64>::zeros(n, m);
-    let mut ihh = vec![0.0; m];
+    let mut ihh = Mat::<f64>::zeros(m, m);
     for k in 0..rows {
         for b in 0..m {
             let x = jh[(k, b)];
             if x == 0.0 {
                 continue;
             }
-            ihh[b] += x * x;
+            for c in 0..m {
+                ihh[(b, c)] += x * jh[(k, c)];
+            }
             for a in 0..n {
                 ifh[(a, b)] += j[(k, a)] * x;
             }
@@ -173,12 +204,20 @@ pub(super) fn propagate(
             sensitivity[(a, b)] = -s;
             explained += ifh[(a, b)] * s;
         }
-        let profile = (ihh[b] - explained).max(0.0);
+        let profile = (ihh[(b, b)] - explained).max(0.0);
         information_ratio[b] = profile * held[b].sigma.powi(2);
     }
+    let joint = Mat::from_fn(m, m, |b, c| {
+        if b == c {
+            return information_ratio[b];
+        }
+        let explained: f64 = (0..n).map(|a| -ifh[(a, b)] * sensitivity[(a, c)]).sum();
+        (ihh[(b, c)] - explained) * held[b].sigma * held[c].sigma
+    });
     Propagation {
         sensitivity,
         information_ratio,
+        joint,
     }
 }
 
@@ -216,20 +255,177 @@ pub fn apply_to(params: &mut sandvib_model::Params, run: &str, values: &[Vehicle
     }
 }
 
-/// The screening fit's values split by their information ratio ([`DETERMINED_RATIO`]):
-/// `values` is the screening fit's report (an entry per file value, named by parameter).
-pub(super) fn choose(candidates: Vec<VehicleValue>, values: &[VehicleEstimate]) -> VehicleSplit {
-    let mut split = VehicleSplit::default();
-    for mut c in candidates {
+/// The screening fit's values split by their information ratios: `values` is the screening
+/// fit's report (an entry per file value, named by parameter), `joint` the data's joint
+/// information about them there. Taking them by their own ratios, the largest first, a
+/// value is estimated where its own ratio reaches [`DETERMINED_RATIO`] and its ratio with
+/// the values already chosen free profiled out ([`conditional_ratio`]) reaches
+/// [`JOINTLY_DETERMINED_RATIO`]; the split keeps the candidates' order.
+pub(super) fn choose(
+    candidates: Vec<VehicleValue>,
+    values: &[VehicleEstimate],
+    joint: Option<&HeldInformation>,
+) -> VehicleSplit {
+    let mut candidates = candidates;
+    for c in &mut candidates {
         c.information_ratio = values
             .iter()
             .find(|e| e.name == c.id.name())
             .map_or(0.0, |e| e.information_ratio);
-        if c.information_ratio >= DETERMINED_RATIO {
-            split.free.push(c);
-        } else {
-            split.held.push(c);
+    }
+    let mut order: Vec<usize> = (0..candidates.len()).collect();
+    order.sort_by(|a, b| {
+        (candidates[*b].information_ratio).total_cmp(&candidates[*a].information_ratio)
+    });
+    let mut free: Vec<&'static str> = Vec::new();
+    for &i in &order {
+        let (name, own) = (candidates[i].id.name(), candidates[i].information_ratio);
+        let given = joint.and_then(|j| conditional_ratio(j, name, &free));
+        candidates[i].information_ratio_given = given.unwrap_or(own);
+        let c = &candidates[i];
+        if c.information_ratio >= DETERMINED_RATIO
+            && c.information_ratio_given >= JOINTLY_DETERMINED_RATIO
+        {
+            free.push(c.id.name());
+        }
+    }
+    let mut split = VehicleSplit::default();
+    for c in candidates {
+        match free.contains(&c.id.name()) {
+            true => split.free.push(c),
+            false => split.held.push(c),
         }
     }
     split
+}
+
+/// The data's information about `name` with the values `given` free beside it (profiled
+/// out), in its tolerance's units: `P_cc − P_cS P_SS⁻¹ P_Sc` of the joint information
+/// `joint`. `None` where `name` is not in it; its own ratio where `given` is empty or its
+/// block singular.
+///
+/// Why: the ratio of each value alone misses what two or more of them explain together.
+/// The body's vertical motion knows the spring and damper rates over the sprung mass
+/// (`k₁/m₂`, `c₁/m₂`) very well, so each alone has a ratio in the thousands, but the three
+/// together only through the static load, which the static sinkage and the course's mean
+/// height under each run also set. Screened one by one, on the independent
+/// `open-surfaces` `dunes` day 2 the three were estimated together at −5.1, −5.2, −5.1 % of
+/// their (exact) file values and the static sinkage was +10.3 / +12.0 % off, on the sample
+/// set at −4.5 % each, with a0 +7.7 %; with the spring rate held given the other two
+/// (ratio 7.3 and 11.3) the sprung mass and damper rate stay within 0.2 % there, the
+/// sinkage is +6.2 / +7.1 % and a0 +0.6 %.
+pub(super) fn conditional_ratio(
+    joint: &HeldInformation,
+    name: &str,
+    given: &[&str],
+) -> Option<f64> {
+    let at = |n: &str| joint.names.iter().position(|x| *x == n);
+    let c = at(name)?;
+    let s: Vec<usize> = given
+        .iter()
+        .filter_map(|g| at(g))
+        .filter(|i| *i != c)
+        .collect();
+    let own = joint.matrix[c][c];
+    if s.is_empty() {
+        return Some(own);
+    }
+    let pss = Mat::from_fn(s.len(), s.len(), |a, b| joint.matrix[s[a]][s[b]]);
+    let Some(inv) = crate::uncertainty::invert(&pss) else {
+        return Some(own);
+    };
+    let mut explained = 0.0;
+    for a in 0..s.len() {
+        for b in 0..s.len() {
+            explained += joint.matrix[c][s[a]] * inv[(a, b)] * joint.matrix[s[b]][c];
+        }
+    }
+    Some((own - explained).max(0.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A file of `tests/screening-cases/`: the data's joint information about some vehicle
+    /// values (in their tolerances' units, its diagonal their own ratios) and which of them
+    /// the screening must estimate.
+    #[derive(serde::Deserialize)]
+    struct Case {
+        names: Vec<String>,
+        information: Vec<Vec<f64>>,
+        free: Vec<String>,
+    }
+
+    #[test]
+    fn the_screening_estimates_what_the_data_know_beyond_the_values_before() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/screening-cases");
+        let mut paths: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+            .collect();
+        paths.sort();
+        assert!(
+            paths.len() >= 4,
+            "{} cases in {}",
+            paths.len(),
+            dir.display()
+        );
+        for path in paths {
+            let case: Case = toml::from_str(&std::fs::read_to_string(&path).unwrap())
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            let ids: Vec<ParamId> = case
+                .names
+                .iter()
+                .map(|n| ParamId::from_name(n).unwrap_or_else(|| panic!("{n}")))
+                .collect();
+            let candidates = ids
+                .iter()
+                .map(|id| VehicleValue {
+                    id: *id,
+                    nominal: vec![(0, 1.0)],
+                    sigma: 0.05,
+                    origin: ToleranceOrigin::Default,
+                    information_ratio: f64::NAN,
+                    information_ratio_given: f64::NAN,
+                })
+                .collect();
+            let values: Vec<VehicleEstimate> = ids
+                .iter()
+                .enumerate()
+                .map(|(i, id)| VehicleEstimate {
+                    name: id.name(),
+                    runs: vec!["r1".into()],
+                    prior: 1.0,
+                    tolerance: 0.05,
+                    tolerance_from_file: false,
+                    estimate: 1.0,
+                    std_error: 0.05,
+                    ci95: (0.9, 1.1),
+                    determined: false,
+                    information_ratio: case.information[i][i],
+                    information_ratio_given: f64::NAN,
+                })
+                .collect();
+            let joint = HeldInformation {
+                names: ids.iter().map(|id| id.name()).collect(),
+                matrix: case.information.clone(),
+            };
+            let split = choose(candidates, &values, Some(&joint));
+            let free: Vec<&str> = split.free.iter().map(|v| v.id.name()).collect();
+            assert_eq!(free, case.free, "{}", path.display());
+            for v in split.free.iter().chain(&split.held) {
+                assert!(
+                    v.information_ratio_given.is_finite()
+                        && v.information_ratio_given <= v.information_ratio + 1e-9,
+                    "{}: {} given {} against its own {}",
+                    path.display(),
+                    v.id.name(),
+                    v.information_ratio_given,
+                    v.information_ratio
+                );
+            }
+        }
+    }
 }

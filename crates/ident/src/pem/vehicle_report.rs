@@ -5,7 +5,7 @@
 use super::covariance::Intervals;
 use super::problem::PemProblem;
 use super::vehicle::{Propagation, VehicleValue};
-use crate::estimates::{UncertaintyParts, VehicleEstimate};
+use crate::estimates::{HeldInformation, UncertaintyParts, VehicleEstimate};
 use faer::Mat;
 use sandvib_model::{ToleranceOrigin, Warning, WarningCode};
 
@@ -20,6 +20,8 @@ pub(super) struct VehicleReport {
     pub(super) parts: Option<UncertaintyParts>,
     /// The labels of the held values (in `parts`).
     held_labels: Vec<String>,
+    /// The data's joint information about the held values (`propagate`).
+    pub(super) held_information: Option<HeldInformation>,
 }
 
 /// A model parameter whose variance is more than this share held vehicle values'
@@ -86,6 +88,7 @@ impl VehicleReport {
                 ci,
                 determined: true,
                 ratio: v.information_ratio,
+                ratio_given: v.information_ratio_given,
             };
             values.extend(entries(problem, v, &factor));
         }
@@ -104,6 +107,11 @@ impl VehicleReport {
                 } else {
                     computed
                 },
+                ratio_given: if v.information_ratio_given.is_finite() {
+                    v.information_ratio_given
+                } else {
+                    computed
+                },
             };
             values.extend(entries(problem, v, &factor));
         }
@@ -112,10 +120,17 @@ impl VehicleReport {
             _ => None,
         };
         let held_labels = problem.held.iter().map(|v| v.label()).collect();
+        let held_information = iv.held.as_ref().map(|p| HeldInformation {
+            names: problem.held.iter().map(|v| v.id.name()).collect(),
+            matrix: (0..p.joint.nrows())
+                .map(|a| (0..p.joint.ncols()).map(|b| p.joint[(a, b)]).collect())
+                .collect(),
+        });
         VehicleReport {
             values,
             parts,
             held_labels,
+            held_information,
         }
     }
 
@@ -160,6 +175,7 @@ struct Factor {
     ci: (f64, f64),
     determined: bool,
     ratio: f64,
+    ratio_given: f64,
 }
 
 /// An entry per distinct file value of `v` (held values at the runs' current values, which
@@ -187,6 +203,7 @@ fn entries(problem: &PemProblem, v: &VehicleValue, f: &Factor) -> Vec<VehicleEst
             ci95: (base * f.ci.0, base * f.ci.1),
             determined: f.determined,
             information_ratio: f.ratio,
+            information_ratio_given: f.ratio_given,
         });
     }
     out

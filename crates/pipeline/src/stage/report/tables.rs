@@ -101,6 +101,8 @@ fn vehicle_section(r: &ReportInputs<'_>) -> Section {
                 v.status.clone(),
                 v.information_ratio
                     .map_or("-".into(), |x| format!("{x:.3e}")),
+                v.information_ratio_given
+                    .map_or("-".into(), |x| format!("{x:.3e}")),
                 v.unit.clone(),
             ]
         })
@@ -108,8 +110,9 @@ fn vehicle_section(r: &ReportInputs<'_>) -> Section {
     Section {
         title: "Vehicle values".into(),
         text: format!(
-            "Each vehicle value's tolerance (1σ: from the vehicle file, else the documented default) is a prior: where the data's information about it is at least {} times its tolerance's (the information ratio), it is estimated with the sand; else it is kept at the file's value and its tolerance widens the parameters' intervals.",
-            sandvib_ident::pem::vehicle::DETERMINED_RATIO
+            "Each vehicle value's tolerance (1σ: from the vehicle file, else the documented default) is a prior: where the data's information about it is at least {} times its tolerance's (the information ratio), and at least {} times with the values of larger ratios that are estimated profiled out (given the others), it is estimated with the sand; else it is kept at the file's value and its tolerance widens the parameters' intervals.",
+            sandvib_ident::pem::vehicle::DETERMINED_RATIO,
+            sandvib_ident::pem::vehicle::JOINTLY_DETERMINED_RATIO
         ),
         header: [
             "value",
@@ -120,6 +123,7 @@ fn vehicle_section(r: &ReportInputs<'_>) -> Section {
             "95 % interval",
             "status",
             "information ratio",
+            "given the others",
             "unit",
         ]
         .map(String::from)
