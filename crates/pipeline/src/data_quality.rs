@@ -70,7 +70,8 @@ pub struct OffsetReport {
     /// Whether the data say this clock is off at all: compensated, or its interval widened
     /// for every source of the day's fit runs (Bonferroni, family-wise 95 %:
     /// `sandvib_ident::clock::FOUND_LEVEL`) excludes zero. The report's data-quality table
-    /// has a row for it only then.
+    /// has a row for it only then. Absent (false) in the files of earlier versions.
+    #[serde(default)]
     pub found: bool,
 }
 
