@@ -243,13 +243,13 @@ pub struct FitResult {
 }
 
 /// The data's joint information about the held vehicle values with the free parameters
-/// (the model's and the surface's) profiled out, in units of their tolerances: `matrix[a][b]`
-/// for `names[a]` and `names[b]`, its diagonal their `information_ratio`
+/// (the model's and the surface's) profiled out, in units of their tolerances: `matrix[(a,
+/// b)]` for `names[a]` and `names[b]`, its diagonal their `information_ratio`
 /// ([`crate::pem::vehicle`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct HeldInformation {
     pub names: Vec<&'static str>,
-    pub matrix: Vec<Vec<f64>>,
+    pub matrix: faer::Mat<f64>,
 }
 
 /// A vehicle value with a tolerance, as the fit used it ([`crate::pem::vehicle`]).

@@ -54,13 +54,9 @@ impl<'v> Stage<'v> {
     fn superseded(&self, report: &VehicleReport) -> bool {
         self.start_only
             || self.screening
-                && !vehicle::choose(
-                    self.vehicle.held.clone(),
-                    &report.values,
-                    report.held_information.as_ref(),
-                )
-                .free
-                .is_empty()
+                && !vehicle::choose(self.vehicle.held.clone(), report.held_information.as_ref())
+                    .free
+                    .is_empty()
     }
 
     /// A fit from the configured start.

@@ -171,11 +171,7 @@ fn vehicle_stage(
     candidates: &[vehicle::VehicleValue],
     (res, screened): (FitResult, Option<Screened>),
 ) -> Result<(FitSettings, PemSettings, VehicleSplit, FitResult), IdentError> {
-    let chosen = vehicle::choose(
-        candidates.to_vec(),
-        &res.vehicle,
-        res.held_information.as_ref(),
-    );
+    let chosen = vehicle::choose(candidates.to_vec(), res.held_information.as_ref());
     if chosen.free.is_empty() {
         return Ok((fit.clone(), pem.clone(), chosen, res));
     }

@@ -71,10 +71,10 @@ pub const DETERMINED_RATIO: f64 = 100.0;
 /// Why 30: the ratios given the values before them fall into two groups on every set
 /// measured. On the open set, the sample set and the independent `open-surfaces` `dunes`
 /// day 2 the spring rate (8.3, 11.3, 7.3: the body knows `k₁/m₂` and `c₁/m₂`, and the
-/// damper rate and sprung mass go free before it), the unsprung mass (1.8, 8.6) and the
-/// rolling coefficient (3.2, 7.8) are at most 11.3; every other value is at least 93.6
-/// (the vehicle mass on the open set 98.5, on the sample 377, on `dunes` 141). 30 lies
-/// between them, near their geometric mean (32); at 100 the open set's mass (98.5) is held
+/// damper rate and sprung mass go free before it), the unsprung mass (1.8, 8.6, 1.4) and
+/// the rolling coefficient (3.2, 7.8, 6.0) are at most 11.3; every other value is at least
+/// 98.5 (the vehicle mass on the open set; on the sample 377, on `dunes` 141). 30 lies
+/// between them, near their geometric mean (33); at 100 the open set's mass (98.5) is held
 /// and f0's 95 % half-width goes 2.5 → 8.0 %. Against the values' own ratios alone, with the
 /// spring rate held: the sample's a0 +7.7 → +0.6 % (the sprung mass, spring and damper
 /// rates had gone −4.5 % together, with the peak traction +5.0 %), `dunes` day 2's static
@@ -255,23 +255,24 @@ pub fn apply_to(params: &mut sandvib_model::Params, run: &str, values: &[Vehicle
     }
 }
 
-/// The screening fit's values split by their information ratios: `values` is the screening
-/// fit's report (an entry per file value, named by parameter), `joint` the data's joint
-/// information about them there. Taking them by their own ratios, the largest first, a
-/// value is estimated where its own ratio reaches [`DETERMINED_RATIO`] and its ratio with
-/// the values already chosen free profiled out ([`conditional_ratio`]) reaches
-/// [`JOINTLY_DETERMINED_RATIO`]; the split keeps the candidates' order.
+/// The screening fit's values split by their information ratios, from `joint`, the data's
+/// joint information about them there (its diagonal their own ratios; `None` where the fit
+/// has no covariance, and then every value is held). Taking them by their own ratios, the
+/// largest first, a value is estimated where its own ratio reaches [`DETERMINED_RATIO`] and
+/// its ratio with the values already chosen free profiled out ([`conditional_ratio`])
+/// reaches [`JOINTLY_DETERMINED_RATIO`]; the split keeps the candidates' order.
 pub(super) fn choose(
     candidates: Vec<VehicleValue>,
-    values: &[VehicleEstimate],
     joint: Option<&HeldInformation>,
 ) -> VehicleSplit {
     let mut candidates = candidates;
     for c in &mut candidates {
-        c.information_ratio = values
-            .iter()
-            .find(|e| e.name == c.id.name())
-            .map_or(0.0, |e| e.information_ratio);
+        c.information_ratio = joint.map_or(f64::NAN, |j| {
+            j.names
+                .iter()
+                .position(|n| *n == c.id.name())
+                .map_or(0.0, |i| j.matrix[(i, i)])
+        });
     }
     let mut order: Vec<usize> = (0..candidates.len()).collect();
     order.sort_by(|a, b| {
@@ -326,18 +327,18 @@ pub(super) fn conditional_ratio(
         .filter_map(|g| at(g))
         .filter(|i| *i != c)
         .collect();
-    let own = joint.matrix[c][c];
+    let own = joint.matrix[(c, c)];
     if s.is_empty() {
         return Some(own);
     }
-    let pss = Mat::from_fn(s.len(), s.len(), |a, b| joint.matrix[s[a]][s[b]]);
+    let pss = Mat::from_fn(s.len(), s.len(), |a, b| joint.matrix[(s[a], s[b])]);
     let Some(inv) = crate::uncertainty::invert(&pss) else {
         return Some(own);
     };
     let mut explained = 0.0;
     for a in 0..s.len() {
         for b in 0..s.len() {
-            explained += joint.matrix[c][s[a]] * inv[(a, b)] * joint.matrix[s[b]][c];
+            explained += joint.matrix[(c, s[a])] * inv[(a, b)] * joint.matrix[(s[b], c)];
         }
     }
     Some((own - explained).max(0.0))
@@ -391,28 +392,12 @@ mod tests {
                     information_ratio_given: f64::NAN,
                 })
                 .collect();
-            let values: Vec<VehicleEstimate> = ids
-                .iter()
-                .enumerate()
-                .map(|(i, id)| VehicleEstimate {
-                    name: id.name(),
-                    runs: vec!["r1".into()],
-                    prior: 1.0,
-                    tolerance: 0.05,
-                    tolerance_from_file: false,
-                    estimate: 1.0,
-                    std_error: 0.05,
-                    ci95: (0.9, 1.1),
-                    determined: false,
-                    information_ratio: case.information[i][i],
-                    information_ratio_given: f64::NAN,
-                })
-                .collect();
+            let n = ids.len();
             let joint = HeldInformation {
                 names: ids.iter().map(|id| id.name()).collect(),
-                matrix: case.information.clone(),
+                matrix: Mat::from_fn(n, n, |a, b| case.information[a][b]),
             };
-            let split = choose(candidates, &values, Some(&joint));
+            let split = choose(candidates, Some(&joint));
             let free: Vec<&str> = split.free.iter().map(|v| v.id.name()).collect();
             assert_eq!(free, case.free, "{}", path.display());
             for v in split.free.iter().chain(&split.held) {

@@ -97,21 +97,16 @@ impl VehicleReport {
                 .held
                 .as_ref()
                 .map_or(f64::NAN, |p| p.information_ratio[k]);
+            // A value not screened yet (the screening fit itself) has the ratio computed here,
+            // and none of the others chosen before it.
+            let or_computed = |x: f64| if x.is_finite() { x } else { computed };
             let factor = Factor {
                 value: 1.0,
                 std: v.sigma,
                 ci: (1.0 - 1.96 * v.sigma, 1.0 + 1.96 * v.sigma),
                 determined: false,
-                ratio: if v.information_ratio.is_finite() {
-                    v.information_ratio
-                } else {
-                    computed
-                },
-                ratio_given: if v.information_ratio_given.is_finite() {
-                    v.information_ratio_given
-                } else {
-                    computed
-                },
+                ratio: or_computed(v.information_ratio),
+                ratio_given: or_computed(v.information_ratio_given),
             };
             values.extend(entries(problem, v, &factor));
         }
@@ -122,9 +117,7 @@ impl VehicleReport {
         let held_labels = problem.held.iter().map(|v| v.label()).collect();
         let held_information = iv.held.as_ref().map(|p| HeldInformation {
             names: problem.held.iter().map(|v| v.id.name()).collect(),
-            matrix: (0..p.joint.nrows())
-                .map(|a| (0..p.joint.ncols()).map(|b| p.joint[(a, b)]).collect())
-                .collect(),
+            matrix: p.joint.clone(),
         });
         VehicleReport {
             values,
